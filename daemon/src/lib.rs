@@ -1,0 +1,1 @@
+//! vinescan daemon library (placeholder).

@@ -1,0 +1,21 @@
+//! The depth camera.
+
+use crate::{DeviceError, DeviceInfo};
+use async_trait::async_trait;
+use vinescan_protocol::capture::{DepthFrame, Intrinsics};
+
+/// A depth camera with per-pixel confidence and optional colour (Kinect via OpenNI2, ToF
+/// via V4L2 on the lab rig).
+#[async_trait]
+pub trait DepthCamera: Send {
+    /// What the device says about itself.
+    fn info(&self) -> DeviceInfo;
+
+    /// Intrinsics of the depth stream.
+    fn intrinsics(&self) -> Intrinsics;
+
+    /// Captures one frame, timestamped at exposure on the rig clock.
+    ///
+    /// Cancel safety: cancel-safe; a cancelled capture is discarded.
+    async fn capture(&mut self) -> Result<DepthFrame, DeviceError>;
+}

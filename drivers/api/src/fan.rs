@@ -1,0 +1,16 @@
+//! The foliage fan.
+
+use crate::{DeviceError, DeviceInfo};
+use async_trait::async_trait;
+
+/// The fan that agitates the foliage in `agitated` phases (thesis: 2.5 m/s at the leaves).
+#[async_trait]
+pub trait Fan: Send {
+    /// What the device says about itself.
+    fn info(&self) -> DeviceInfo;
+
+    /// Switches the fan on or off; returns once the airflow is established or stopped.
+    ///
+    /// Cancel safety: cancel-safe; the fan is left in the state last reached.
+    async fn set_running(&mut self, on: bool) -> Result<(), DeviceError>;
+}

@@ -1,0 +1,64 @@
+//! # vinescan-drivers
+//!
+//! The device traits the daemon drives, and the one error vocabulary they share. Real
+//! drivers (DT9836 over USB, GRBL over serial, OpenNI2/V4L2 cameras, a HID thermometer)
+//! and the simulator implement these traits in their own crates; the daemon holds each
+//! device as a trait object chosen by config, so swapping the simulator for hardware is a
+//! config change.
+//!
+//! | trait | real device | one call does |
+//! |---|---|---|
+//! | [`Daq`] | DT9836 | fire the DAC waveform and record every ADC channel, synchronously |
+//! | [`Gantry`] | GRBL 1.1 | move, returning only once idle at the target |
+//! | [`DepthCamera`] | OpenNI2 / V4L2 | one depth (+ confidence, colour) capture |
+//! | [`EnvSensor`] | HID thermometer | one temperature reading |
+//! | [`Fan`] | relay | switch the foliage fan |
+//!
+//! ## For driver authors
+//! - Define one error enum for the crate (`thiserror`, `#[non_exhaustive]`, fields for
+//!   port, axis, expected/got) implementing [`DriverError`], and convert it with
+//!   [`DeviceError::from_driver`] at the trait boundary, naming the device and action.
+//! - Take timestamps from the [`Clock`] you are given, at the moment of acquisition.
+//! - Blocking calls (ioctls, libusb) go to `spawn_blocking` or a thread of their own.
+//! - Document cancel safety for every method; the daemon cancels only on shutdown and
+//!   then calls [`Gantry::hold`].
+//!
+//! ## For the daemon
+//! Every failure maps to an [`ErrorKind`], so one scan policy decides what happens: the
+//! scan suspends with the gantry held and the fault published, whatever the device.
+
+mod camera;
+mod clock;
+mod daq;
+mod env;
+mod error;
+mod fan;
+mod gantry;
+
+pub use camera::DepthCamera;
+pub use clock::{Clock, SystemClock};
+pub use daq::{AcquisitionSetup, Daq};
+pub use env::EnvSensor;
+pub use error::{DeviceError, DriverError, ErrorKind};
+pub use fan::Fan;
+pub use gantry::{Gantry, GantryState, GantryStatus};
+pub use vinescan_protocol::capture::DeviceInfo;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_send<T: Send + ?Sized>() {}
+    fn assert_send_sync<T: Send + Sync + ?Sized>() {}
+
+    #[test]
+    fn handles_cross_tasks() {
+        assert_send::<Box<dyn Daq>>();
+        assert_send::<Box<dyn Gantry>>();
+        assert_send::<Box<dyn DepthCamera>>();
+        assert_send::<Box<dyn EnvSensor>>();
+        assert_send::<Box<dyn Fan>>();
+        assert_send_sync::<std::sync::Arc<dyn Clock>>();
+        assert_send_sync::<DeviceError>();
+    }
+}
