@@ -1,1 +1,71 @@
-//! System tests (placeholder).
+//! Helpers for vinescan's cross-crate system tests: run scans on the simulator in-process
+//! and check the results with independent readers (the Python `mcap` and
+//! `eclipse-zenoh` packages).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+use vinescan::config_file::{self, LoadedConfig};
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `configs/sim.toml`, loaded, with Zenoh listening on `listen` (or disabled).
+pub fn sim_config(listen: Option<String>) -> LoadedConfig {
+    let path = repo_root().join("configs/sim.toml");
+    let mut loaded = config_file::load(&path).expect("configs/sim.toml loads");
+    match listen {
+        Some(l) => loaded.config.zenoh.listen = vec![l],
+        None => loaded.config.zenoh.enabled = false,
+    }
+    loaded
+}
+
+/// A loopback TCP endpoint on a port that was free a moment ago.
+pub fn free_endpoint() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
+    let port = l.local_addr().expect("local addr").port();
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// The Python interpreter (`VINESCAN_PYTHON` or `python3`).
+pub fn python() -> String {
+    std::env::var("VINESCAN_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+/// Runs a script under `tests/python/` with a time limit; returns (exit ok, stdout JSON).
+pub fn run_python(
+    script: &str,
+    args: &[String],
+    limit: Duration,
+) -> (bool, serde_json::Value, String) {
+    let mut child = Command::new(python())
+        .arg(repo_root().join("tests/python").join(script))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("python3 runs");
+    let started = std::time::Instant::now();
+    loop {
+        match child.try_wait().expect("wait on python") {
+            Some(_) => break,
+            None if started.elapsed() > limit => {
+                let _ = child.kill();
+                panic!("{script} did not finish within {limit:?}");
+            }
+            None => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+    let out = child.wait_with_output().expect("python output");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let json = serde_json::from_str(stdout.trim()).unwrap_or(serde_json::Value::Null);
+    (
+        out.status.success(),
+        json,
+        format!("stdout: {stdout}\nstderr: {stderr}"),
+    )
+}

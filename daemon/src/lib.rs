@@ -1,1 +1,33 @@
-//! vinescan daemon library (placeholder).
+//! # vinescan
+//!
+//! The daemon and CLI. It owns the instruments behind the `vinescan-drivers` traits,
+//! runs raster scans ([`engine`]), records every capture to MCAP ([`recorder`]), publishes
+//! it live over Zenoh ([`live`]), and is steered over Zenoh queryables ([`control`]).
+//!
+//! | module | role |
+//! |---|---|
+//! | [`config_file`] | load and validate `configs/*.toml` with errors naming file, key, reason |
+//! | [`devices`] | devices as trait objects chosen by `kind` |
+//! | [`motion`] | soft limits and alarm checks in front of every gantry move |
+//! | [`engine`] | the scan loop and the one fault policy |
+//! | [`scan_run`] | one scan from metadata to a closed file |
+//! | [`rig`] | the running rig: devices, session, one scan at a time |
+//! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
+//! | [`live`], [`drop_queue`] | Zenoh publishers behind drop-oldest queues; schema queryables |
+//! | [`control`] | `control/{start,pause,resume,abort,status}` |
+//! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
+
+pub mod cli;
+pub mod commands;
+pub mod config_file;
+pub mod control;
+pub mod devices;
+pub mod drop_queue;
+pub mod engine;
+pub mod live;
+pub mod motion;
+pub mod progress;
+pub mod recorder;
+pub mod rig;
+pub mod scan_run;
+pub mod status_json;

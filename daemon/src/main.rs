@@ -1,1 +1,45 @@
-fn main() {}
+//! The `vinescan` binary.
+
+use clap::Parser;
+use std::process::ExitCode;
+use vinescan::cli::{Cli, CliCommand};
+use vinescan::commands;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("VINESCAN_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,vinescan=warn")),
+        )
+        .init();
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: starting the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = runtime.block_on(async {
+        match cli.command {
+            CliCommand::Scan(a) => commands::scan(a).await,
+            CliCommand::Bench(a) => commands::bench(a).await,
+            CliCommand::Daemon(a) => commands::daemon(a).await,
+            CliCommand::Ctl(a) => commands::ctl(a).await,
+            CliCommand::Plan(a) => commands::plan(a),
+        }
+    });
+    // Don't wait for zenoh's background tasks.
+    runtime.shutdown_timeout(std::time::Duration::from_millis(500));
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}

@@ -1,1 +1,36 @@
-//! Processing (placeholder).
+//! # vinescan-processing
+//!
+//! Pure signal-processing functions of the thesis's acoustic pipeline (ch. 5 §4 and
+//! app. 1 §IV–V): no I/O, no runtime, `f64` in and out. Start small, stay faithful:
+//!
+//! | step | function | thesis |
+//! |---|---|---|
+//! | far-field receive (plain mean of the 12 ring channels) | [`far_field_sum`] | ch. 5 §4 |
+//! | near-field RX beamforming to a depth z | [`delay_and_sum`] | ch. 5 §4, app. 1 §IV |
+//! | transmit reference at the ADC rate | [`resample_reference`] | ch. 5 eq. 1 |
+//! | cross-correlation with the reference | [`matched_filter`] | ch. 5 §4 |
+//! | echo envelope and range of its peak | [`envelope`], [`envelope_peak_range_mm`] | ch. 5 §4 |
+//! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
+//!
+//! ```
+//! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
+//! use vinescan_protocol::waveform::Chirp;
+//! let fs = 225_000.0;
+//! let c = 345.0;
+//! let h = resample_reference(&Chirp::default(), fs);
+//! // An echo from 800 mm: round trip 1.6 m.
+//! let delay = (1.6 / c * fs) as usize;
+//! let mut s = vec![0.0; 4500];
+//! for (k, v) in h.iter().enumerate() { s[delay + k] += 0.5 * v; }
+//! let r = matched_filter(&s, &h);
+//! let (range, _) = envelope_peak_range_mm(&r, fs, c, 500.0).expect("test value");
+//! assert!((range - 800.0).abs() < 2.0);
+//! ```
+
+mod beamforming;
+mod correlation;
+mod windows;
+
+pub use beamforming::{delay_and_sum, far_field_sum, ring_delay_s};
+pub use correlation::{envelope, envelope_peak_range_mm, matched_filter, resample_reference};
+pub use windows::{rms_window_centre_range_mm, rms_windows};

@@ -48,7 +48,12 @@ pub struct Envelope {
 impl Default for Envelope {
     /// The thesis's gantry: 1.4 × 1.4 m of travel (ch. 3 §2.1).
     fn default() -> Self {
-        Self { x_min_mm: 0.0, x_max_mm: 1400.0, y_min_mm: 0.0, y_max_mm: 1400.0 }
+        Self {
+            x_min_mm: 0.0,
+            x_max_mm: 1400.0,
+            y_min_mm: 0.0,
+            y_max_mm: 1400.0,
+        }
     }
 }
 

@@ -25,7 +25,10 @@ pub struct ConfigError {
 impl ConfigError {
     /// A new error for `key`.
     pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self { key: key.into(), reason: reason.into() }
+        Self {
+            key: key.into(),
+            reason: reason.into(),
+        }
     }
 }
 
@@ -111,7 +114,10 @@ fn default_daq_timeout_s() -> f64 {
 
 impl Default for DaqConfig {
     fn default() -> Self {
-        Self { kind: DaqKind::Sim, timeout_s: default_daq_timeout_s() }
+        Self {
+            kind: DaqKind::Sim,
+            timeout_s: default_daq_timeout_s(),
+        }
     }
 }
 
@@ -421,7 +427,10 @@ fn default_depth_frames() -> u32 {
     1
 }
 fn default_phases() -> Vec<PhaseConfig> {
-    vec![PhaseConfig { name: "static".into(), fan: false }]
+    vec![PhaseConfig {
+        name: "static".into(),
+        fan: false,
+    }]
 }
 
 impl Default for ScanConfig {
@@ -494,13 +503,17 @@ impl PlanOverrides {
             s.phases = names
                 .iter()
                 .map(|n| {
-                    scan.phases.iter().find(|p| &p.name == n).cloned().unwrap_or_else(|| {
-                        let (name, fan) = match n.strip_suffix("+fan") {
-                            Some(base) => (base.to_owned(), true),
-                            None => (n.clone(), n == "agitated"),
-                        };
-                        PhaseConfig { name, fan }
-                    })
+                    scan.phases
+                        .iter()
+                        .find(|p| &p.name == n)
+                        .cloned()
+                        .unwrap_or_else(|| {
+                            let (name, fan) = match n.strip_suffix("+fan") {
+                                Some(base) => (base.to_owned(), true),
+                                None => (n.clone(), n == "agitated"),
+                            };
+                            PhaseConfig { name, fan }
+                        })
                 })
                 .collect();
         }
@@ -761,7 +774,10 @@ fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(key, format!("must be a positive number (got {v})")))
+        Err(ConfigError::new(
+            key,
+            format!("must be a positive number (got {v})"),
+        ))
     }
 }
 
@@ -769,7 +785,10 @@ fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(key, format!("must be zero or positive (got {v})")))
+        Err(ConfigError::new(
+            key,
+            format!("must be zero or positive (got {v})"),
+        ))
     }
 }
 
@@ -786,21 +805,33 @@ impl Config {
         if !(e.x_min_mm.is_finite() && e.x_max_mm.is_finite() && e.x_min_mm < e.x_max_mm) {
             return Err(ConfigError::new(
                 "devices.gantry.envelope",
-                format!("x_min_mm ({}) must be below x_max_mm ({})", e.x_min_mm, e.x_max_mm),
+                format!(
+                    "x_min_mm ({}) must be below x_max_mm ({})",
+                    e.x_min_mm, e.x_max_mm
+                ),
             ));
         }
         if !(e.y_min_mm.is_finite() && e.y_max_mm.is_finite() && e.y_min_mm < e.y_max_mm) {
             return Err(ConfigError::new(
                 "devices.gantry.envelope",
-                format!("y_min_mm ({}) must be below y_max_mm ({})", e.y_min_mm, e.y_max_mm),
+                format!(
+                    "y_min_mm ({}) must be below y_max_mm ({})",
+                    e.y_min_mm, e.y_max_mm
+                ),
             ));
         }
         positive("devices.daq.timeout_s", self.devices.daq.timeout_s)?;
         let c = &self.devices.camera;
         if c.width == 0 || c.height == 0 {
-            return Err(ConfigError::new("devices.camera", "width and height must be non-zero"));
+            return Err(ConfigError::new(
+                "devices.camera",
+                "width and height must be non-zero",
+            ));
         }
-        for (k, v) in [("devices.camera.hfov_deg", c.hfov_deg), ("devices.camera.vfov_deg", c.vfov_deg)] {
+        for (k, v) in [
+            ("devices.camera.hfov_deg", c.hfov_deg),
+            ("devices.camera.vfov_deg", c.vfov_deg),
+        ] {
             positive(k, v)?;
             if v >= 180.0 {
                 return Err(ConfigError::new(k, format!("must be below 180 (got {v})")));
@@ -823,16 +854,31 @@ impl Config {
             }
         }
         if self.recording.chunk_size_bytes == 0 {
-            return Err(ConfigError::new("recording.chunk_size_bytes", "must be non-zero"));
+            return Err(ConfigError::new(
+                "recording.chunk_size_bytes",
+                "must be non-zero",
+            ));
         }
         if self.recording.queue_depth == 0 {
-            return Err(ConfigError::new("recording.queue_depth", "must be non-zero"));
+            return Err(ConfigError::new(
+                "recording.queue_depth",
+                "must be non-zero",
+            ));
         }
         if self.zenoh.live_queue_depth == 0 {
-            return Err(ConfigError::new("zenoh.live_queue_depth", "must be non-zero"));
+            return Err(ConfigError::new(
+                "zenoh.live_queue_depth",
+                "must be non-zero",
+            ));
         }
-        if self.zenoh.enabled && self.zenoh.mode == ZenohMode::Client && self.zenoh.connect.is_empty() {
-            return Err(ConfigError::new("zenoh.connect", "client mode needs at least one endpoint"));
+        if self.zenoh.enabled
+            && self.zenoh.mode == ZenohMode::Client
+            && self.zenoh.connect.is_empty()
+        {
+            return Err(ConfigError::new(
+                "zenoh.connect",
+                "client mode needs at least one endpoint",
+            ));
         }
         self.validate_scan(&self.scan)?;
         Ok(())
@@ -844,13 +890,22 @@ impl Config {
         positive("acquisition.adc_range_v", a.adc_range_v)?;
         positive("acquisition.dac_range_v", a.dac_range_v)?;
         if a.samples_per_channel == 0 {
-            return Err(ConfigError::new("acquisition.samples_per_channel", "must be non-zero"));
+            return Err(ConfigError::new(
+                "acquisition.samples_per_channel",
+                "must be non-zero",
+            ));
         }
         if a.adc_channels == 0 {
-            return Err(ConfigError::new("acquisition.adc_channels", "must be non-zero"));
+            return Err(ConfigError::new(
+                "acquisition.adc_channels",
+                "must be non-zero",
+            ));
         }
         if a.dac_channels == 0 {
-            return Err(ConfigError::new("acquisition.dac_channels", "must be non-zero"));
+            return Err(ConfigError::new(
+                "acquisition.dac_channels",
+                "must be non-zero",
+            ));
         }
         let ch = &a.chirp;
         positive("acquisition.chirp.start_hz", ch.start_hz)?;
@@ -874,7 +929,10 @@ impl Config {
         if ch.duration_s >= record_s {
             return Err(ConfigError::new(
                 "acquisition.chirp.duration_s",
-                format!("{} s does not fit in the {record_s} s record", ch.duration_s),
+                format!(
+                    "{} s does not fit in the {record_s} s record",
+                    ch.duration_s
+                ),
             ));
         }
         Ok(())
@@ -888,7 +946,10 @@ impl Config {
             if let Some((i, p)) = scan.phases.iter().enumerate().find(|(_, p)| p.fan) {
                 return Err(ConfigError::new(
                     format!("scan.phases[{i}].fan"),
-                    format!("phase `{}` needs the fan but devices.fan.kind is \"none\"", p.name),
+                    format!(
+                        "phase `{}` needs the fan but devices.fan.kind is \"none\"",
+                        p.name
+                    ),
                 ));
             }
         }
@@ -934,7 +995,10 @@ mod tests {
     fn fan_phase_without_fan_is_rejected() {
         let mut c = base();
         c.devices.fan.kind = FanKind::None;
-        c.scan.phases.push(PhaseConfig { name: "agitated".into(), fan: true });
+        c.scan.phases.push(PhaseConfig {
+            name: "agitated".into(),
+            fan: true,
+        });
         assert_eq!(c.validate().unwrap_err().key, "scan.phases[1].fan");
     }
 
@@ -942,14 +1006,21 @@ mod tests {
     fn chirp_longer_than_record_is_rejected() {
         let mut c = base();
         c.acquisition.samples_per_channel = 100;
-        assert_eq!(c.validate().unwrap_err().key, "acquisition.chirp.duration_s");
+        assert_eq!(
+            c.validate().unwrap_err().key,
+            "acquisition.chirp.duration_s"
+        );
     }
 
     #[test]
     fn overrides_replace_only_what_they_name() {
         let o = PlanOverrides {
             step_x_mm: Some(40.0),
-            phases: Some(vec!["static".into(), "agitated".into(), "breeze+fan".into()]),
+            phases: Some(vec![
+                "static".into(),
+                "agitated".into(),
+                "breeze+fan".into(),
+            ]),
             ..Default::default()
         };
         let s = o.apply(&ScanConfig::default());
@@ -958,9 +1029,18 @@ mod tests {
         assert_eq!(
             s.phases,
             vec![
-                PhaseConfig { name: "static".into(), fan: false },
-                PhaseConfig { name: "agitated".into(), fan: true },
-                PhaseConfig { name: "breeze".into(), fan: true },
+                PhaseConfig {
+                    name: "static".into(),
+                    fan: false
+                },
+                PhaseConfig {
+                    name: "agitated".into(),
+                    fan: true
+                },
+                PhaseConfig {
+                    name: "breeze".into(),
+                    fan: true
+                },
             ]
         );
     }

@@ -42,7 +42,10 @@ impl CaptureContext {
 
 /// A position as protobuf.
 pub fn position(p: &Position) -> v1::GantryPosition {
-    v1::GantryPosition { x_mm: p.x_mm, y_mm: p.y_mm }
+    v1::GantryPosition {
+        x_mm: p.x_mm,
+        y_mm: p.y_mm,
+    }
 }
 
 /// Signed 16-bit samples as little-endian bytes.
@@ -59,7 +62,12 @@ pub fn i16_from_le_bytes(bytes: &[u8]) -> Option<Vec<i16>> {
     if bytes.len() % 2 != 0 {
         return None;
     }
-    Some(bytes.chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]])).collect())
+    Some(
+        bytes
+            .chunks_exact(2)
+            .map(|c| i16::from_le_bytes([c[0], c[1]]))
+            .collect(),
+    )
 }
 
 /// A waveform as protobuf.
@@ -149,7 +157,11 @@ pub fn color_image(f: &DepthFrame) -> Option<foxglove::RawImage> {
 }
 
 /// Pinhole calibration (no distortion) for Foxglove.
-pub fn camera_calibration(at: Timestamp, frame_id: &str, k: &Intrinsics) -> foxglove::CameraCalibration {
+pub fn camera_calibration(
+    at: Timestamp,
+    frame_id: &str,
+    k: &Intrinsics,
+) -> foxglove::CameraCalibration {
     foxglove::CameraCalibration {
         timestamp: Some(at.to_proto()),
         frame_id: frame_id.into(),
@@ -159,7 +171,9 @@ pub fn camera_calibration(at: Timestamp, frame_id: &str, k: &Intrinsics) -> foxg
         d: vec![0.0; 5],
         k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
         r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: vec![
+            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
     }
 }
 
@@ -182,8 +196,17 @@ pub fn gantry_pose(at: Timestamp, p: &Position) -> foxglove::FrameTransform {
         timestamp: Some(at.to_proto()),
         parent_frame_id: frames::RIG.into(),
         child_frame_id: frames::VINE.into(),
-        translation: Some(foxglove::Vector3 { x: p.x_mm / 1000.0, y: p.y_mm / 1000.0, z: 0.0 }),
-        rotation: Some(foxglove::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+        translation: Some(foxglove::Vector3 {
+            x: p.x_mm / 1000.0,
+            y: p.y_mm / 1000.0,
+            z: 0.0,
+        }),
+        rotation: Some(foxglove::Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }),
     }
 }
 
@@ -198,7 +221,12 @@ pub fn env_reading(r: &EnvReading, sensor: &str) -> v1::EnvReading {
 }
 
 /// An event for the `/events` topic.
-pub fn log(at: Timestamp, level: foxglove::LogLevel, message: impl Into<String>, name: &str) -> foxglove::Log {
+pub fn log(
+    at: Timestamp,
+    level: foxglove::LogLevel,
+    message: impl Into<String>,
+    name: &str,
+) -> foxglove::Log {
     foxglove::Log {
         timestamp: Some(at.to_proto()),
         level: level as i32,
@@ -236,7 +264,12 @@ mod tests {
             scan_id: "s".into(),
             phase: "static".into(),
             phase_index: 0,
-            point: ScanPoint { index: 7, grid_x: 7, grid_y: 0, position: Position::new(610.0, 500.0) },
+            point: ScanPoint {
+                index: 7,
+                grid_x: 7,
+                grid_y: 0,
+                position: Position::new(610.0, 500.0),
+            },
             gantry_position: Position::new(610.0, 500.0),
         };
         let w = waveform(&Chirp::default().to_waveform(2, 1.0));

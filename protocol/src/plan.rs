@@ -67,12 +67,23 @@ pub struct ScanPlan {
 /// Most points a plan may have per phase (a guard against typos such as a 0.02 mm step).
 pub const MAX_POINTS_PER_PHASE: u64 = 1_000_000;
 
-fn grid_count(key_extent: &str, extent: f64, key_step: &str, step: f64) -> Result<u32, ConfigError> {
+fn grid_count(
+    key_extent: &str,
+    extent: f64,
+    key_step: &str,
+    step: f64,
+) -> Result<u32, ConfigError> {
     if !(step.is_finite() && step > 0.0) {
-        return Err(ConfigError::new(key_step, format!("must be a positive step in mm (got {step})")));
+        return Err(ConfigError::new(
+            key_step,
+            format!("must be a positive step in mm (got {step})"),
+        ));
     }
     if !(extent.is_finite() && extent >= 0.0) {
-        return Err(ConfigError::new(key_extent, format!("must be zero or positive (got {extent})")));
+        return Err(ConfigError::new(
+            key_extent,
+            format!("must be zero or positive (got {extent})"),
+        ));
     }
     let intervals = extent / step;
     let rounded = intervals.round();
@@ -84,7 +95,10 @@ fn grid_count(key_extent: &str, extent: f64, key_step: &str, step: f64) -> Resul
     }
     let n = rounded as u64 + 1;
     if n > MAX_POINTS_PER_PHASE {
-        return Err(ConfigError::new(key_step, format!("gives {n} points along one axis")));
+        return Err(ConfigError::new(
+            key_step,
+            format!("gives {n} points along one axis"),
+        ));
     }
     Ok(n as u32)
 }
@@ -94,8 +108,18 @@ impl ScanPlan {
     /// of steps, at least one recording and one phase, unique phase names, and every
     /// point inside `envelope`.
     pub fn from_config(scan: &ScanConfig, envelope: &Envelope) -> Result<Self, ConfigError> {
-        let nx = grid_count("scan.width_mm", scan.width_mm, "scan.step_x_mm", scan.step_x_mm)?;
-        let ny = grid_count("scan.height_mm", scan.height_mm, "scan.step_y_mm", scan.step_y_mm)?;
+        let nx = grid_count(
+            "scan.width_mm",
+            scan.width_mm,
+            "scan.step_x_mm",
+            scan.step_x_mm,
+        )?;
+        let ny = grid_count(
+            "scan.height_mm",
+            scan.height_mm,
+            "scan.step_y_mm",
+            scan.step_y_mm,
+        )?;
         if u64::from(nx) * u64::from(ny) > MAX_POINTS_PER_PHASE {
             return Err(ConfigError::new(
                 "scan",
@@ -109,14 +133,20 @@ impl ScanPlan {
             ));
         }
         if scan.recordings_per_point == 0 {
-            return Err(ConfigError::new("scan.recordings_per_point", "must be at least 1 (got 0)"));
+            return Err(ConfigError::new(
+                "scan.recordings_per_point",
+                "must be at least 1 (got 0)",
+            ));
         }
         if scan.phases.is_empty() {
             return Err(ConfigError::new("scan.phases", "needs at least one phase"));
         }
         for (i, p) in scan.phases.iter().enumerate() {
             if p.name.trim().is_empty() {
-                return Err(ConfigError::new(format!("scan.phases[{i}].name"), "must not be empty"));
+                return Err(ConfigError::new(
+                    format!("scan.phases[{i}].name"),
+                    "must not be empty",
+                ));
             }
             if scan.phases[..i].iter().any(|q| q.name == p.name) {
                 return Err(ConfigError::new(
@@ -125,13 +155,22 @@ impl ScanPlan {
                 ));
             }
         }
-        for (key, v) in [("scan.origin_x_mm", scan.origin_x_mm), ("scan.origin_y_mm", scan.origin_y_mm)] {
+        for (key, v) in [
+            ("scan.origin_x_mm", scan.origin_x_mm),
+            ("scan.origin_y_mm", scan.origin_y_mm),
+        ] {
             if !v.is_finite() {
-                return Err(ConfigError::new(key, format!("must be a finite number (got {v})")));
+                return Err(ConfigError::new(
+                    key,
+                    format!("must be a finite number (got {v})"),
+                ));
             }
         }
         let origin = Position::new(scan.origin_x_mm, scan.origin_y_mm);
-        let far = Position::new(scan.origin_x_mm + scan.width_mm, scan.origin_y_mm + scan.height_mm);
+        let far = Position::new(
+            scan.origin_x_mm + scan.width_mm,
+            scan.origin_y_mm + scan.height_mm,
+        );
         for (corner, p) in [("first", origin), ("last", far)] {
             if !envelope.contains(&p) {
                 return Err(ConfigError::new(
@@ -154,7 +193,14 @@ impl ScanPlan {
             settle: Duration::from_secs_f64(scan.settle_s),
             recordings_per_point: scan.recordings_per_point,
             depth_frames_per_point: scan.depth_frames_per_point,
-            phases: scan.phases.iter().map(|p| Phase { name: p.name.clone(), fan: p.fan }).collect(),
+            phases: scan
+                .phases
+                .iter()
+                .map(|p| Phase {
+                    name: p.name.clone(),
+                    fan: p.fan,
+                })
+                .collect(),
         })
     }
 
@@ -233,7 +279,10 @@ mod tests {
         assert_eq!((pts[47].grid_x, pts[47].grid_y), (0, 1));
         for w in pts.windows(2) {
             let d = w[0].position.distance_to(&w[1].position);
-            assert!((d - 20.0).abs() < 1e-9 || (d - 50.0).abs() < 1e-9, "jump {d}");
+            assert!(
+                (d - 20.0).abs() < 1e-9 || (d - 50.0).abs() < 1e-9,
+                "jump {d}"
+            );
         }
         let mut cells: Vec<_> = pts.iter().map(|q| (q.grid_x, q.grid_y)).collect();
         cells.sort();
@@ -243,7 +292,10 @@ mod tests {
 
     #[test]
     fn raster_always_runs_in_plus_x() {
-        let s = ScanConfig { order: Order::Raster, ..ScanConfig::default() };
+        let s = ScanConfig {
+            order: Order::Raster,
+            ..ScanConfig::default()
+        };
         let p = plan(&s).unwrap();
         assert_eq!(p.point(24).unwrap().grid_x, 0);
         assert_eq!(p.point(216), None);
@@ -252,14 +304,62 @@ mod tests {
     #[test]
     fn impossible_plans_name_the_key() {
         let cases: Vec<(ScanConfig, &str)> = vec![
-            (ScanConfig { step_x_mm: 0.0, ..Default::default() }, "scan.step_x_mm"),
-            (ScanConfig { step_y_mm: -5.0, ..Default::default() }, "scan.step_y_mm"),
-            (ScanConfig { recordings_per_point: 0, ..Default::default() }, "scan.recordings_per_point"),
-            (ScanConfig { width_mm: 465.0, ..Default::default() }, "scan.width_mm"),
-            (ScanConfig { origin_x_mm: 1000.0, ..Default::default() }, "scan"),
-            (ScanConfig { origin_y_mm: -1.0, ..Default::default() }, "scan"),
-            (ScanConfig { settle_s: f64::NAN, ..Default::default() }, "scan.settle_s"),
-            (ScanConfig { phases: vec![], ..Default::default() }, "scan.phases"),
+            (
+                ScanConfig {
+                    step_x_mm: 0.0,
+                    ..Default::default()
+                },
+                "scan.step_x_mm",
+            ),
+            (
+                ScanConfig {
+                    step_y_mm: -5.0,
+                    ..Default::default()
+                },
+                "scan.step_y_mm",
+            ),
+            (
+                ScanConfig {
+                    recordings_per_point: 0,
+                    ..Default::default()
+                },
+                "scan.recordings_per_point",
+            ),
+            (
+                ScanConfig {
+                    width_mm: 465.0,
+                    ..Default::default()
+                },
+                "scan.width_mm",
+            ),
+            (
+                ScanConfig {
+                    origin_x_mm: 1000.0,
+                    ..Default::default()
+                },
+                "scan",
+            ),
+            (
+                ScanConfig {
+                    origin_y_mm: -1.0,
+                    ..Default::default()
+                },
+                "scan",
+            ),
+            (
+                ScanConfig {
+                    settle_s: f64::NAN,
+                    ..Default::default()
+                },
+                "scan.settle_s",
+            ),
+            (
+                ScanConfig {
+                    phases: vec![],
+                    ..Default::default()
+                },
+                "scan.phases",
+            ),
         ];
         for (s, key) in cases {
             let e = plan(&s).unwrap_err();
@@ -269,7 +369,11 @@ mod tests {
 
     #[test]
     fn outside_envelope_message_names_the_corner() {
-        let e = plan(&ScanConfig { origin_x_mm: 1000.0, ..Default::default() }).unwrap_err();
+        let e = plan(&ScanConfig {
+            origin_x_mm: 1000.0,
+            ..Default::default()
+        })
+        .unwrap_err();
         assert!(e.reason.contains("last corner"), "{e}");
         assert!(e.reason.contains("envelope"), "{e}");
     }

@@ -7,7 +7,8 @@ use std::collections::BTreeSet;
 use std::sync::OnceLock;
 
 /// The encoded `FileDescriptorSet` of every schema (with `google/protobuf/timestamp.proto`).
-pub const DESCRIPTOR_SET_BYTES: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/descriptors.bin"));
+pub const DESCRIPTOR_SET_BYTES: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/descriptors.bin"));
 
 /// MCAP schema encoding of these schemas.
 pub const SCHEMA_ENCODING: &str = "protobuf";
@@ -39,7 +40,9 @@ pub fn message_names() -> Vec<String> {
         .iter()
         .flat_map(|f| {
             let pkg = f.package().to_owned();
-            f.message_type.iter().map(move |m| format!("{pkg}.{}", m.name()))
+            f.message_type
+                .iter()
+                .map(move |m| format!("{pkg}.{}", m.name()))
         })
         .collect()
 }

@@ -15,7 +15,7 @@ impl Timestamp {
     }
 
     /// This timestamp plus a duration (saturating).
-    pub fn add(self, d: Duration) -> Timestamp {
+    pub fn plus(self, d: Duration) -> Timestamp {
         let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
         Timestamp(self.0.saturating_add(ns))
     }
@@ -84,6 +84,9 @@ mod tests {
             "2026-12-14T16:55:17.500Z"
         );
         // leap day
-        assert_eq!(Timestamp(951_782_400 * 1_000_000_000).to_rfc3339(), "2000-02-29T00:00:00.000Z");
+        assert_eq!(
+            Timestamp(951_782_400 * 1_000_000_000).to_rfc3339(),
+            "2000-02-29T00:00:00.000Z"
+        );
     }
 }

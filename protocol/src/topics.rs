@@ -49,27 +49,71 @@ impl Stream {
 pub const PREFIX: &str = "vinescan";
 
 /// Acoustic recordings (`vinescan.v1.AcousticRecording`).
-pub const ACOUSTIC: Stream = Stream { name: "acoustic", schema: "vinescan.v1.AcousticRecording", live: LivePolicy::DropOldest };
+pub const ACOUSTIC: Stream = Stream {
+    name: "acoustic",
+    schema: "vinescan.v1.AcousticRecording",
+    live: LivePolicy::DropOldest,
+};
 /// Depth images, `16UC1` millimetres (`foxglove.RawImage`).
-pub const DEPTH_IMAGE: Stream = Stream { name: "depth/image", schema: "foxglove.RawImage", live: LivePolicy::DropOldest };
+pub const DEPTH_IMAGE: Stream = Stream {
+    name: "depth/image",
+    schema: "foxglove.RawImage",
+    live: LivePolicy::DropOldest,
+};
 /// Depth confidence, `mono8` (`foxglove.RawImage`).
-pub const DEPTH_CONFIDENCE: Stream = Stream { name: "depth/confidence", schema: "foxglove.RawImage", live: LivePolicy::DropOldest };
+pub const DEPTH_CONFIDENCE: Stream = Stream {
+    name: "depth/confidence",
+    schema: "foxglove.RawImage",
+    live: LivePolicy::DropOldest,
+};
 /// Depth camera calibration (`foxglove.CameraCalibration`).
-pub const DEPTH_CALIBRATION: Stream = Stream { name: "depth/calibration", schema: "foxglove.CameraCalibration", live: LivePolicy::DropOldest };
+pub const DEPTH_CALIBRATION: Stream = Stream {
+    name: "depth/calibration",
+    schema: "foxglove.CameraCalibration",
+    live: LivePolicy::DropOldest,
+};
 /// Colour images, `rgb8` (`foxglove.RawImage`).
-pub const COLOR_IMAGE: Stream = Stream { name: "color/image", schema: "foxglove.RawImage", live: LivePolicy::DropOldest };
+pub const COLOR_IMAGE: Stream = Stream {
+    name: "color/image",
+    schema: "foxglove.RawImage",
+    live: LivePolicy::DropOldest,
+};
 /// Colour camera calibration (`foxglove.CameraCalibration`).
-pub const COLOR_CALIBRATION: Stream = Stream { name: "color/calibration", schema: "foxglove.CameraCalibration", live: LivePolicy::DropOldest };
+pub const COLOR_CALIBRATION: Stream = Stream {
+    name: "color/calibration",
+    schema: "foxglove.CameraCalibration",
+    live: LivePolicy::DropOldest,
+};
 /// Scan context of each depth capture (`vinescan.v1.DepthCapture`).
-pub const DEPTH_CAPTURE: Stream = Stream { name: "depth/capture", schema: "vinescan.v1.DepthCapture", live: LivePolicy::DropOldest };
+pub const DEPTH_CAPTURE: Stream = Stream {
+    name: "depth/capture",
+    schema: "vinescan.v1.DepthCapture",
+    live: LivePolicy::DropOldest,
+};
 /// Gantry pose, one per point once idle there (`foxglove.FrameTransform`, `rig` → `vine`).
-pub const GANTRY_POSE: Stream = Stream { name: "gantry/pose", schema: "foxglove.FrameTransform", live: LivePolicy::Reliable };
+pub const GANTRY_POSE: Stream = Stream {
+    name: "gantry/pose",
+    schema: "foxglove.FrameTransform",
+    live: LivePolicy::Reliable,
+};
 /// Environment readings (`vinescan.v1.EnvReading`).
-pub const ENV: Stream = Stream { name: "env", schema: "vinescan.v1.EnvReading", live: LivePolicy::Reliable };
+pub const ENV: Stream = Stream {
+    name: "env",
+    schema: "vinescan.v1.EnvReading",
+    live: LivePolicy::Reliable,
+};
 /// Events and faults (`foxglove.Log`).
-pub const EVENTS: Stream = Stream { name: "events", schema: "foxglove.Log", live: LivePolicy::Reliable };
+pub const EVENTS: Stream = Stream {
+    name: "events",
+    schema: "foxglove.Log",
+    live: LivePolicy::Reliable,
+};
 /// Scan progress (`vinescan.v1.ScanStatus`).
-pub const SCAN_STATUS: Stream = Stream { name: "scan/status", schema: "vinescan.v1.ScanStatus", live: LivePolicy::Reliable };
+pub const SCAN_STATUS: Stream = Stream {
+    name: "scan/status",
+    schema: "vinescan.v1.ScanStatus",
+    live: LivePolicy::Reliable,
+};
 
 /// Every stream, in catalog order.
 pub const ALL_STREAMS: [Stream; 11] = [
@@ -161,8 +205,13 @@ pub fn validate_rig_name(rig: &str) -> Result<(), String> {
     if rig.is_empty() {
         return Err("must not be empty".into());
     }
-    if let Some(c) = rig.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_')) {
-        return Err(format!("`{rig}` contains `{c}`; use letters, digits, `-` or `_`"));
+    if let Some(c) = rig
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
+    {
+        return Err(format!(
+            "`{rig}` contains `{c}`; use letters, digits, `-` or `_`"
+        ));
     }
     Ok(())
 }

@@ -203,7 +203,10 @@ mod tests {
     #[test]
     fn instantaneous_frequency_sweeps_from_start_to_end() {
         // Count zero crossings in the first and last 0.2 ms: f ≈ crossings / (2·T).
-        let c = Chirp { window: Window::Rectangular, ..Chirp::default() };
+        let c = Chirp {
+            window: Window::Rectangular,
+            ..Chirp::default()
+        };
         let fs = 10e6;
         let crossings = |t0: f64, t1: f64| {
             let n0 = (t0 * fs) as usize;

@@ -7,7 +7,7 @@ use vinescan_protocol::capture::{DepthFrame, Intrinsics};
 /// A depth camera with per-pixel confidence and optional colour (Kinect via OpenNI2, ToF
 /// via V4L2 on the lab rig).
 #[async_trait]
-pub trait DepthCamera: Send {
+pub trait DepthCamera: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 

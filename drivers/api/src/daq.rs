@@ -42,7 +42,7 @@ impl AcquisitionSetup {
 
 /// A data-acquisition board with synchronised DAC and ADC (the DT9836 on the lab rig).
 #[async_trait]
-pub trait Daq: Send {
+pub trait Daq: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 

@@ -6,7 +6,7 @@ use vinescan_protocol::capture::EnvReading;
 
 /// An air-temperature (and possibly humidity) sensor, read for the speed of sound.
 #[async_trait]
-pub trait EnvSensor: Send {
+pub trait EnvSensor: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 

@@ -123,7 +123,11 @@ impl DeviceError {
     }
 
     /// Wraps a driver's own error, keeping its kind and message.
-    pub fn from_driver<E: DriverError>(device: impl Into<String>, action: impl Into<String>, err: E) -> Self {
+    pub fn from_driver<E: DriverError>(
+        device: impl Into<String>,
+        action: impl Into<String>,
+        err: E,
+    ) -> Self {
         Self {
             device: device.into(),
             action: action.into(),

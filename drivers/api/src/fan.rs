@@ -5,7 +5,7 @@ use async_trait::async_trait;
 
 /// The fan that agitates the foliage in `agitated` phases (thesis: 2.5 m/s at the leaves).
 #[async_trait]
-pub trait Fan: Send {
+pub trait Fan: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 

@@ -32,7 +32,7 @@ pub struct GantryStatus {
 /// own limits and alarms; the daemon also enforces its configured soft limits on every
 /// move, whatever the driver.
 #[async_trait]
-pub trait Gantry: Send {
+pub trait Gantry: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 
@@ -50,7 +50,11 @@ pub trait Gantry: Send {
     ///
     /// Cancel safety: not cancel-safe: the controller may still be moving when the future
     /// is dropped; call [`Gantry::hold`] after cancelling.
-    async fn move_to(&mut self, target: Position, feed_mm_min: f64) -> Result<Position, DeviceError>;
+    async fn move_to(
+        &mut self,
+        target: Position,
+        feed_mm_min: f64,
+    ) -> Result<Position, DeviceError>;
 
     /// Current state and position.
     ///

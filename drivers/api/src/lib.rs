@@ -22,6 +22,8 @@
 //! - Blocking calls (ioctls, libusb) go to `spawn_blocking` or a thread of their own.
 //! - Document cancel safety for every method; the daemon cancels only on shutdown and
 //!   then calls [`Gantry::hold`].
+//! - Devices are `Send + Sync` (methods take `&mut self`; wrap a non-`Sync` handle in a
+//!   mutex) so the engine can hold them across awaits on a multi-threaded runtime.
 //!
 //! ## For the daemon
 //! Every failure maps to an [`ErrorKind`], so one scan policy decides what happens: the
@@ -48,16 +50,15 @@ pub use vinescan_protocol::capture::DeviceInfo;
 mod tests {
     use super::*;
 
-    fn assert_send<T: Send + ?Sized>() {}
     fn assert_send_sync<T: Send + Sync + ?Sized>() {}
 
     #[test]
     fn handles_cross_tasks() {
-        assert_send::<Box<dyn Daq>>();
-        assert_send::<Box<dyn Gantry>>();
-        assert_send::<Box<dyn DepthCamera>>();
-        assert_send::<Box<dyn EnvSensor>>();
-        assert_send::<Box<dyn Fan>>();
+        assert_send_sync::<Box<dyn Daq>>();
+        assert_send_sync::<Box<dyn Gantry>>();
+        assert_send_sync::<Box<dyn DepthCamera>>();
+        assert_send_sync::<Box<dyn EnvSensor>>();
+        assert_send_sync::<Box<dyn Fan>>();
         assert_send_sync::<std::sync::Arc<dyn Clock>>();
         assert_send_sync::<DeviceError>();
     }

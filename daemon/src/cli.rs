@@ -1,0 +1,356 @@
+//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench`.
+
+use crate::config_file::{self, ConfigFileError, LoadedConfig};
+use crate::engine::{Command, FaultPolicy};
+use crate::rig::{Rig, StartError};
+use crate::scan_run::ScanOutcome;
+use crate::status_json::ScanSummaryJson;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+use std::sync::Arc;
+use vinescan_protocol::config::PlanOverrides;
+use vinescan_protocol::plan::Order;
+
+/// vinescan: scan vines with an ultrasonic array and a depth camera, record to MCAP,
+/// publish live over Zenoh.
+#[derive(Debug, Parser)]
+#[command(name = "vinescan", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: CliCommand,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum CliCommand {
+    /// Run one whole scan in-process and exit.
+    Scan(ScanArgs),
+    /// Run until SIGINT/SIGTERM; scans are started and steered over Zenoh.
+    Daemon(DaemonArgs),
+    /// Control a running daemon (or `vinescan scan`) over Zenoh.
+    Ctl(CtlArgs),
+    /// Validate a config and print its scan plan; moves nothing.
+    Plan(PlanArgs),
+    /// Run the scan and report throughput (MB/s to MCAP) and peak memory.
+    Bench(ScanArgs),
+}
+
+/// Flags shared by commands that read a config.
+#[derive(Debug, Args, Clone)]
+pub struct ConfigArgs {
+    /// Configuration file.
+    #[arg(long, short, default_value = "configs/sim.toml")]
+    pub config: PathBuf,
+    /// Override `sim.time_scale` (0 = as fast as possible).
+    #[arg(long)]
+    pub time_scale: Option<f64>,
+    /// Override `zenoh.listen` (repeatable), e.g. `tcp/127.0.0.1:0` for any free port.
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Record only: no Zenoh session, no live data, no control plane.
+    #[arg(long)]
+    pub no_zenoh: bool,
+}
+
+/// Overrides of the config's `[scan]` table.
+#[derive(Debug, Args, Clone, Default)]
+pub struct PlanOverrideArgs {
+    /// Grid origin x, mm.
+    #[arg(long)]
+    pub origin_x_mm: Option<f64>,
+    /// Grid origin y, mm.
+    #[arg(long)]
+    pub origin_y_mm: Option<f64>,
+    /// Raster width, mm.
+    #[arg(long)]
+    pub width_mm: Option<f64>,
+    /// Raster height, mm.
+    #[arg(long)]
+    pub height_mm: Option<f64>,
+    /// Column step, mm.
+    #[arg(long)]
+    pub step_x_mm: Option<f64>,
+    /// Row step, mm.
+    #[arg(long)]
+    pub step_y_mm: Option<f64>,
+    /// Visiting order.
+    #[arg(long, value_enum)]
+    pub order: Option<OrderArg>,
+    /// Settle time after each move, s.
+    #[arg(long)]
+    pub settle_s: Option<f64>,
+    /// Acoustic recordings per point.
+    #[arg(long)]
+    pub recordings: Option<u32>,
+    /// Depth frames per point.
+    #[arg(long)]
+    pub depth_frames: Option<u32>,
+    /// Phases, comma-separated (`static,agitated`; `name+fan` runs the fan).
+    #[arg(long, value_delimiter = ',')]
+    pub phases: Option<Vec<String>>,
+}
+
+/// `--order` values.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum OrderArg {
+    /// Reverse every other row.
+    Serpentine,
+    /// Always +x.
+    Raster,
+}
+
+impl PlanOverrideArgs {
+    /// As protocol overrides.
+    pub fn overrides(&self) -> PlanOverrides {
+        PlanOverrides {
+            origin_x_mm: self.origin_x_mm,
+            origin_y_mm: self.origin_y_mm,
+            width_mm: self.width_mm,
+            height_mm: self.height_mm,
+            step_x_mm: self.step_x_mm,
+            step_y_mm: self.step_y_mm,
+            order: self.order.map(|o| match o {
+                OrderArg::Serpentine => Order::Serpentine,
+                OrderArg::Raster => Order::Raster,
+            }),
+            settle_s: self.settle_s,
+            recordings_per_point: self.recordings,
+            depth_frames_per_point: self.depth_frames,
+            phases: self.phases.clone(),
+        }
+    }
+}
+
+/// `vinescan scan`.
+#[derive(Debug, Args, Clone)]
+pub struct ScanArgs {
+    /// Config and its overrides.
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Plan overrides.
+    #[command(flatten)]
+    pub plan: PlanOverrideArgs,
+    /// Directory for the MCAP file (default: `recording.out_dir`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// What a device fault does: suspend (wait for `vinescan ctl resume|abort`) or abort.
+    #[arg(long, value_enum, default_value = "suspend")]
+    pub on_fault: OnFault,
+}
+
+/// `--on-fault` values.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum OnFault {
+    /// Hold the gantry and wait for resume or abort.
+    Suspend,
+    /// End the scan.
+    Abort,
+}
+
+/// `vinescan daemon`.
+#[derive(Debug, Args, Clone)]
+pub struct DaemonArgs {
+    /// Config and its overrides.
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Directory for MCAP files (default: `recording.out_dir`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `vinescan ctl`.
+#[derive(Debug, Args, Clone)]
+pub struct CtlArgs {
+    /// Endpoint of the daemon (default: the config's first `zenoh.listen`).
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// Config naming the rig and its endpoint.
+    #[arg(long, short, default_value = "configs/sim.toml")]
+    pub config: PathBuf,
+    /// Rig name (default: the config's `rig.name`).
+    #[arg(long)]
+    pub rig: Option<String>,
+    /// Seconds to wait for the reply.
+    #[arg(long, default_value_t = 10.0)]
+    pub timeout_s: f64,
+    /// The verb.
+    #[command(subcommand)]
+    pub verb: CtlVerb,
+}
+
+/// `vinescan ctl` verbs.
+#[derive(Debug, Subcommand, Clone)]
+pub enum CtlVerb {
+    /// Start a scan (plan overrides as flags).
+    Start(PlanOverrideArgs),
+    /// Pause the running scan.
+    Pause,
+    /// Resume a paused or suspended scan.
+    Resume,
+    /// Abort the running scan (its file is closed validly).
+    Abort,
+    /// Print the status.
+    Status,
+}
+
+/// `vinescan plan`.
+#[derive(Debug, Args, Clone)]
+pub struct PlanArgs {
+    /// Configuration file.
+    #[arg(long, short, default_value = "configs/sim.toml")]
+    pub config: PathBuf,
+    /// Plan overrides.
+    #[command(flatten)]
+    pub plan: PlanOverrideArgs,
+    /// Print every point.
+    #[arg(long)]
+    pub points: bool,
+}
+
+/// A failure with the exit code it deserves.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Bad config or plan: exit 2.
+    #[error("{0}")]
+    Config(ConfigFileError),
+    /// Anything else: exit 1.
+    #[error("{0:#}")]
+    Other(#[from] anyhow::Error),
+}
+
+impl CliError {
+    /// Process exit code.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Config(_) => 2,
+            CliError::Other(_) => 1,
+        }
+    }
+}
+
+/// Loads the config and applies the non-plan overrides (time scale, listen, zenoh).
+pub fn load_config(args: &ConfigArgs) -> Result<LoadedConfig, CliError> {
+    let mut loaded = config_file::load(&args.config).map_err(CliError::Config)?;
+    let c = &mut loaded.config;
+    if let Some(t) = args.time_scale {
+        c.sim.time_scale = t;
+    }
+    if !args.listen.is_empty() {
+        c.zenoh.listen = args.listen.clone();
+    }
+    if args.no_zenoh {
+        c.zenoh.enabled = false;
+    }
+    c.validate().map_err(|e| {
+        let mut fe = ConfigFileError::from_validation(&args.config, e);
+        fe.path = PathBuf::from(format!(
+            "{} (with command-line overrides)",
+            args.config.display()
+        ));
+        CliError::Config(fe)
+    })?;
+    Ok(loaded)
+}
+
+/// What `run_scan` needs besides the config.
+pub struct ScanRequest {
+    /// The loaded config.
+    pub loaded: LoadedConfig,
+    /// Plan overrides.
+    pub overrides: PlanOverrides,
+    /// Output directory override.
+    pub out: Option<PathBuf>,
+    /// Fault policy.
+    pub fault_policy: FaultPolicy,
+    /// Draw progress on stderr.
+    pub progress: bool,
+}
+
+/// Runs one scan in-process: opens the rig, serves the control plane, runs the scan,
+/// and aborts it cleanly (closing the file validly) when `interrupt` resolves.
+pub async fn run_scan(
+    req: ScanRequest,
+    interrupt: impl std::future::Future<Output = ()>,
+) -> Result<ScanOutcome, CliError> {
+    // Validate the plan before opening anything, so bad input creates no file.
+    let cfg = &req.loaded.config;
+    cfg.validate_scan(&req.overrides.apply(&cfg.scan))
+        .map_err(|e| {
+            let mut fe = ConfigFileError::from_validation(&req.loaded.path, e);
+            if req.overrides != PlanOverrides::default() {
+                fe.path = PathBuf::from(format!(
+                    "{} (with command-line overrides)",
+                    req.loaded.path.display()
+                ));
+            }
+            CliError::Config(fe)
+        })?;
+    let zenoh = cfg.zenoh.enabled;
+    let rig = Rig::open(req.loaded, req.out, req.fault_policy).await?;
+    if zenoh {
+        crate::control::serve(rig.clone()).await?;
+    }
+    let handle = rig.start_scan(&req.overrides).await.map_err(|e| match e {
+        StartError::Plan(fe) => CliError::Config(fe),
+        other => CliError::Other(other.into()),
+    })?;
+    let stop = Arc::new(tokio::sync::Notify::new());
+    let bar = req
+        .progress
+        .then(|| tokio::spawn(crate::progress::show(rig.status(), stop.clone())));
+    let mut done = handle.done;
+    tokio::pin!(interrupt);
+    let outcome = tokio::select! {
+        o = &mut done => o,
+        () = &mut interrupt => {
+            let _ = rig.command(Command::Abort("interrupted (Ctrl-C)".into())).await;
+            done.await
+        }
+    };
+    stop.notify_one();
+    if let Some(b) = bar {
+        let _ = b.await;
+    }
+    let outcome = outcome.map_err(|e| anyhow::anyhow!("the scan task ended abnormally: {e}"))?;
+    rig.close().await;
+    Ok(outcome)
+}
+
+/// The `--json` object of an outcome.
+pub fn summary_json(o: &ScanOutcome) -> ScanSummaryJson {
+    ScanSummaryJson {
+        mcap: o.mcap.clone(),
+        points: o.report.points_done,
+        recordings: o.report.recordings,
+        depth_frames: o.report.depth_frames,
+        duration_s: o.report.wall.as_secs_f64(),
+        live_dropped: o.report.live_dropped,
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = ctrl_c => {},
+                    _ = term.recv() => {},
+                }
+            }
+            Err(_) => {
+                let _ = ctrl_c.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}

@@ -1,0 +1,192 @@
+//! The live path: an embedded Zenoh session that publishes every stream on
+//! `vinescan/<rig>/<stream>` and serves the schemas and the stream catalog.
+//!
+//! Each stream has a bounded drop-oldest queue drained by its own task, so a slow or
+//! absent subscriber never stalls acquisition; drops are counted and reported. Payloads
+//! are the same protobuf bytes as in the MCAP file, with the Zenoh encoding
+//! `application/protobuf;<full.Message.Name>`.
+
+use crate::drop_queue::DropOldestQueue;
+use anyhow::Context;
+use bytes::Bytes;
+use std::collections::HashMap;
+use std::sync::Arc;
+use vinescan_protocol::config::{ZenohConfig, ZenohMode};
+use vinescan_protocol::schema::{descriptor_set_for, DESCRIPTOR_SET_BYTES};
+use vinescan_protocol::topics::{self, Stream, ALL_STREAMS};
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+
+/// Opens the Zenoh session the config describes (embedded peer by default, listening on
+/// the configured endpoints, multicast scouting off unless enabled).
+pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
+    let mut zc = zenoh::Config::default();
+    let mode = match cfg.mode {
+        ZenohMode::Peer => "peer",
+        ZenohMode::Client => "client",
+    };
+    zc.insert_json5("mode", &json(mode))
+        .map_err(zerr)
+        .context("zenoh config: mode")?;
+    zc.insert_json5("listen/endpoints", &json(&cfg.listen))
+        .map_err(zerr)
+        .context("zenoh config: listen endpoints")?;
+    zc.insert_json5("connect/endpoints", &json(&cfg.connect))
+        .map_err(zerr)
+        .context("zenoh config: connect endpoints")?;
+    zc.insert_json5("scouting/multicast/enabled", &json(&cfg.multicast_scouting))
+        .map_err(zerr)
+        .context("zenoh config: multicast scouting")?;
+    zenoh::open(zc)
+        .await
+        .map_err(zerr)
+        .with_context(|| format!("opening the zenoh session (listen {:?})", cfg.listen))
+}
+
+/// A config value as JSON5 text for `insert_json5`.
+fn json<T: serde::Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_else(|_| "null".into())
+}
+
+/// Zenoh errors are boxed trait objects; give them to anyhow as text.
+pub fn zerr(e: zenoh::Error) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+/// The encoding of a stream's payloads.
+pub fn encoding_of(stream: &Stream) -> Encoding {
+    Encoding::APPLICATION_PROTOBUF.with_schema(stream.schema)
+}
+
+/// Publishes streams live.
+pub struct LivePublisher {
+    queues: HashMap<&'static str, Arc<DropOldestQueue<Bytes>>>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl LivePublisher {
+    /// Declares a publisher per stream on `session` and starts its drain task.
+    pub async fn start(
+        session: &zenoh::Session,
+        rig: &str,
+        queue_depth: usize,
+    ) -> anyhow::Result<Self> {
+        let mut queues = HashMap::new();
+        let mut tasks = Vec::new();
+        for stream in ALL_STREAMS {
+            let key = stream.key_expr(rig);
+            let publisher = session
+                .declare_publisher(key.clone())
+                .encoding(encoding_of(&stream))
+                .congestion_control(CongestionControl::Drop)
+                .await
+                .map_err(zerr)
+                .with_context(|| format!("declaring zenoh publisher {key}"))?;
+            let depth = match stream.live {
+                topics::LivePolicy::DropOldest => queue_depth,
+                topics::LivePolicy::Reliable => queue_depth.max(256),
+            };
+            let q = Arc::new(DropOldestQueue::new(depth));
+            queues.insert(stream.name, q.clone());
+            tasks.push(tokio::spawn(async move {
+                while let Some(payload) = q.pop().await {
+                    if let Err(e) = publisher.put(payload).await {
+                        tracing::debug!(key = %publisher.key_expr(), "live put failed: {e}");
+                    }
+                }
+            }));
+        }
+        Ok(Self { queues, tasks })
+    }
+
+    /// Offers a payload for live publishing; never waits.
+    pub fn offer(&self, stream: &Stream, payload: Bytes) {
+        if let Some(q) = self.queues.get(stream.name) {
+            q.push(payload);
+        }
+    }
+
+    /// Messages dropped so far, over all streams.
+    pub fn dropped(&self) -> u64 {
+        self.queues.values().map(|q| q.dropped()).sum()
+    }
+
+    /// Waits (at most `limit`) until every queue has been handed to Zenoh.
+    pub async fn drain(&self, limit: std::time::Duration) {
+        let _ = tokio::time::timeout(limit, async {
+            while self.queues.values().any(|q| !q.is_empty()) {
+                tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+            }
+        })
+        .await;
+    }
+
+    /// Stops the drain tasks once their queues are empty.
+    pub async fn close(self) {
+        for q in self.queues.values() {
+            q.close();
+        }
+        for t in self.tasks {
+            let _ = t.await;
+        }
+    }
+}
+
+/// Serves `vinescan/<rig>/schemas[/<name>]` (FileDescriptorSet bytes) and
+/// `vinescan/<rig>/catalog` (JSON) until the session closes.
+pub async fn serve_schemas(
+    session: &zenoh::Session,
+    rig: &str,
+) -> anyhow::Result<Vec<tokio::task::JoinHandle<()>>> {
+    let base = topics::schemas_key(rig);
+    let schemas = session
+        .declare_queryable(format!("{base}/**"))
+        .await
+        .map_err(zerr)
+        .with_context(|| format!("declaring zenoh queryable {base}"))?;
+    let catalog_key = topics::catalog_key(rig);
+    let catalog = session
+        .declare_queryable(catalog_key.clone())
+        .await
+        .map_err(zerr)
+        .with_context(|| format!("declaring zenoh queryable {catalog_key}"))?;
+    let catalog_json = serde_json::to_vec(&topics::catalog(rig))?;
+    let prefix = format!("{base}/");
+    let t1 = tokio::spawn(async move {
+        while let Ok(query) = schemas.recv_async().await {
+            let key = query.key_expr().as_str().to_owned();
+            let reply = match key.strip_prefix(&prefix) {
+                None => Ok(DESCRIPTOR_SET_BYTES.to_vec()),
+                Some(name) => descriptor_set_for(name).map_err(|e| e.to_string()),
+            };
+            let sent = match reply {
+                Ok(bytes) => {
+                    query
+                        .reply(key.clone(), bytes)
+                        .encoding(
+                            Encoding::APPLICATION_PROTOBUF
+                                .with_schema("google.protobuf.FileDescriptorSet"),
+                        )
+                        .await
+                }
+                Err(msg) => query.reply_err(msg).await,
+            };
+            if let Err(e) = sent {
+                tracing::debug!("schema reply on {key} failed: {e}");
+            }
+        }
+    });
+    let t2 = tokio::spawn(async move {
+        while let Ok(query) = catalog.recv_async().await {
+            let key = query.key_expr().clone();
+            if let Err(e) = query
+                .reply(key, catalog_json.clone())
+                .encoding(Encoding::APPLICATION_JSON)
+                .await
+            {
+                tracing::debug!("catalog reply failed: {e}");
+            }
+        }
+    });
+    Ok(vec![t1, t2])
+}

@@ -1,0 +1,98 @@
+//! The operator's progress bar on stderr: points, recordings/s, ETA.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use tokio::sync::watch;
+use vinescan_protocol::proto::v1::ScanStatus;
+
+/// Shows progress until the status channel closes or `stop` is notified. On a terminal it
+/// draws a bar; otherwise it prints a line at every tenth of the scan and on state changes.
+pub async fn show(
+    mut status: watch::Receiver<ScanStatus>,
+    stop: std::sync::Arc<tokio::sync::Notify>,
+) {
+    let tty = std::io::stderr().is_terminal();
+    let bar = if tty {
+        let b = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr_with_hz(5));
+        let style = ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:32.green/white} {pos}/{len} points  {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
+        b.set_style(style);
+        Some(b)
+    } else {
+        None
+    };
+    let mut last_decile = u32::MAX;
+    let mut last_state = -1;
+    loop {
+        {
+            let s = status.borrow_and_update();
+            let state = crate::status_json::state_name(s.state);
+            let eta = if s.eta_s >= 0.0 {
+                format!("ETA {}", fmt_secs(s.eta_s))
+            } else {
+                "ETA -".into()
+            };
+            let msg = format!("{:.1} rec/s  {eta}  {state}", s.recordings_per_s);
+            if let Some(b) = &bar {
+                b.set_length(u64::from(s.points_total));
+                b.set_position(u64::from(s.points_done));
+                b.set_message(msg);
+            } else {
+                let decile = (s.points_done * 10)
+                    .checked_div(s.points_total)
+                    .unwrap_or(0);
+                if decile != last_decile || s.state != last_state {
+                    eprintln!(
+                        "vinescan: {}/{} points  {msg}",
+                        s.points_done, s.points_total
+                    );
+                    last_decile = decile;
+                }
+            }
+            if s.state != last_state && !s.message.is_empty() {
+                if let Some(b) = &bar {
+                    b.println(format!("{state}: {}", s.message));
+                }
+            }
+            last_state = s.state;
+        }
+        tokio::select! {
+            changed = status.changed() => if changed.is_err() { break },
+            _ = stop.notified() => break,
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+}
+
+fn fmt_secs(s: f64) -> String {
+    let s = s.round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, (s % 3600) / 60, s % 60)
+}
+
+/// Peak resident set size of this process, MiB (Linux `VmHWM`), if known.
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn eta_format() {
+        assert_eq!(super::fmt_secs(3725.4), "1:02:05");
+    }
+
+    #[test]
+    fn peak_rss_is_read_on_linux() {
+        if cfg!(target_os = "linux") {
+            assert!(super::peak_rss_mib().unwrap() > 0.0);
+        }
+    }
+}

@@ -1,0 +1,544 @@
+//! The MCAP recorder: one file per scan, chunked and zstd-compressed, protobuf messages
+//! with their schemas embedded.
+//!
+//! Writing happens on a thread of its own, fed by a bounded queue: when the disk is slower
+//! than the scan, [`Recorder::write`] waits (the scan is back-pressured), it never drops.
+//! The recorder fails closed: after an I/O error it refuses every further message and the
+//! scan stops with that error. The file is written as `<scan>.mcap.part` and renamed to
+//! `<scan>.mcap` only once [`Recorder::finish`] has written the summary and synced it, so a
+//! `.mcap` file is always complete and valid; a `.part` left behind is the honest trace of
+//! a crash.
+
+use bytes::Bytes;
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use tokio::sync::{mpsc, oneshot};
+use vinescan_protocol::config::{Compression, RecordingConfig};
+use vinescan_protocol::schema::{descriptor_set_for, MESSAGE_ENCODING, SCHEMA_ENCODING};
+use vinescan_protocol::time::Timestamp;
+use vinescan_protocol::topics::{Stream, ALL_STREAMS};
+
+/// A recorder failure.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum RecorderError {
+    /// The file could not be created.
+    #[error("creating {path}: {message}")]
+    Create {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// Writing failed; the recorder refuses further messages.
+    #[error("writing {path}: {message} (the partial recording is kept as {path})")]
+    Write {
+        /// The `.part` file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// A stream was written that has no channel.
+    #[error("no MCAP channel for stream `{0}`")]
+    UnknownStream(String),
+}
+
+/// Something for the file: a message, a metadata record or an attachment.
+enum Item {
+    Message {
+        channel: u16,
+        log_time: u64,
+        data: Bytes,
+    },
+    Metadata {
+        name: String,
+        entries: BTreeMap<String, String>,
+    },
+    Attachment {
+        name: String,
+        media_type: String,
+        log_time: u64,
+        data: Vec<u8>,
+    },
+    Finish {
+        reply: oneshot::Sender<Result<RecordingSummary, RecorderError>>,
+    },
+}
+
+/// What a finished recording holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingSummary {
+    /// The final `.mcap` path.
+    pub path: PathBuf,
+    /// File size, bytes.
+    pub bytes: u64,
+    /// Messages written.
+    pub messages: u64,
+}
+
+/// An open recording.
+pub struct Recorder {
+    tx: mpsc::Sender<Item>,
+    channels: HashMap<&'static str, u16>,
+    part_path: PathBuf,
+    failure: Arc<Mutex<Option<RecorderError>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Recorder {
+    /// Creates `<dir>/<scan_id>.mcap.part` (and `dir`), registers a channel for every
+    /// stream, and starts the writer thread.
+    pub fn create(
+        dir: &Path,
+        scan_id: &str,
+        opts: &RecordingConfig,
+    ) -> Result<Self, RecorderError> {
+        let final_path = dir.join(format!("{scan_id}.mcap"));
+        let part_path = dir.join(format!("{scan_id}.mcap.part"));
+        let create_err = |e: &dyn std::fmt::Display| RecorderError::Create {
+            path: part_path.clone(),
+            message: e.to_string(),
+        };
+        std::fs::create_dir_all(dir).map_err(|e| create_err(&e))?;
+        if final_path.exists() {
+            return Err(create_err(&format!(
+                "{} already exists",
+                final_path.display()
+            )));
+        }
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(&part_path)
+            .map_err(|e| create_err(&e))?;
+        let compression = match opts.compression {
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::None => None,
+        };
+        let mut writer = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(opts.chunk_size_bytes))
+            .profile("")
+            .library(concat!("vinescan ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|e| create_err(&e))?;
+        let mut channels = HashMap::new();
+        let mut schema_ids: HashMap<&'static str, u16> = HashMap::new();
+        for stream in ALL_STREAMS {
+            let schema_id = match schema_ids.get(stream.schema) {
+                Some(id) => *id,
+                None => {
+                    let data = descriptor_set_for(stream.schema).map_err(|e| create_err(&e))?;
+                    let id = writer
+                        .add_schema(stream.schema, SCHEMA_ENCODING, &data)
+                        .map_err(|e| create_err(&e))?;
+                    schema_ids.insert(stream.schema, id);
+                    id
+                }
+            };
+            let id = writer
+                .add_channel(
+                    schema_id,
+                    &stream.mcap_topic(),
+                    MESSAGE_ENCODING,
+                    &BTreeMap::new(),
+                )
+                .map_err(|e| create_err(&e))?;
+            channels.insert(stream.name, id);
+        }
+        Self::start(writer, channels, part_path, final_path, opts.queue_depth)
+    }
+
+    fn start<W: Durable>(
+        writer: mcap::Writer<W>,
+        channels: HashMap<&'static str, u16>,
+        part_path: PathBuf,
+        final_path: PathBuf,
+        queue_depth: usize,
+    ) -> Result<Self, RecorderError> {
+        let (tx, rx) = mpsc::channel(queue_depth.max(1));
+        let failure = Arc::new(Mutex::new(None));
+        let thread = {
+            let failure = failure.clone();
+            let part = part_path.clone();
+            std::thread::Builder::new()
+                .name("mcap-writer".into())
+                .spawn(move || write_loop(writer, rx, part, final_path, failure))
+                .map_err(|e| RecorderError::Create {
+                    path: part_path.clone(),
+                    message: e.to_string(),
+                })?
+        };
+        Ok(Self {
+            tx,
+            channels,
+            part_path,
+            failure,
+            thread: Some(thread),
+        })
+    }
+
+    /// The `.part` path being written.
+    pub fn part_path(&self) -> &Path {
+        &self.part_path
+    }
+
+    fn failed(&self) -> RecorderError {
+        self.failure
+            .lock()
+            .ok()
+            .and_then(|f| f.clone())
+            .unwrap_or_else(|| RecorderError::Write {
+                path: self.part_path.clone(),
+                message: "the writer thread stopped".into(),
+            })
+    }
+
+    async fn send(&self, item: Item) -> Result<(), RecorderError> {
+        self.tx.send(item).await.map_err(|_| self.failed())
+    }
+
+    /// Queues a message; waits while the queue is full. `log_time` is the acquisition time.
+    pub async fn write(
+        &self,
+        stream: &Stream,
+        log_time: Timestamp,
+        data: Bytes,
+    ) -> Result<(), RecorderError> {
+        let channel = *self
+            .channels
+            .get(stream.name)
+            .ok_or_else(|| RecorderError::UnknownStream(stream.name.into()))?;
+        self.send(Item::Message {
+            channel,
+            log_time: log_time.as_nanos(),
+            data,
+        })
+        .await
+    }
+
+    /// Queues a metadata record.
+    pub async fn metadata(
+        &self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), RecorderError> {
+        self.send(Item::Metadata {
+            name: name.into(),
+            entries,
+        })
+        .await
+    }
+
+    /// Queues an attachment.
+    pub async fn attach(
+        &self,
+        name: &str,
+        media_type: &str,
+        log_time: Timestamp,
+        data: Vec<u8>,
+    ) -> Result<(), RecorderError> {
+        self.send(Item::Attachment {
+            name: name.into(),
+            media_type: media_type.into(),
+            log_time: log_time.as_nanos(),
+            data,
+        })
+        .await
+    }
+
+    /// Writes everything queued, the summary and index, syncs, and renames the file to
+    /// its final `.mcap` name.
+    pub async fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
+        let (reply, rx) = oneshot::channel();
+        self.send(Item::Finish { reply }).await?;
+        let result = rx.await.map_err(|_| self.failed())?;
+        if let Some(t) = self.thread.take() {
+            let _ = tokio::task::spawn_blocking(move || t.join()).await;
+        }
+        result
+    }
+}
+
+impl Drop for Recorder {
+    /// Backstop only: without [`Recorder::finish`] the file stays `.part`.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            tracing::warn!(path = %self.part_path.display(), "recorder dropped without finish; the recording stays partial");
+        }
+    }
+}
+
+/// An error and its sources, `outer: inner: ...` (the mcap crate puts the OS error in
+/// the source).
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(inner) = cur {
+        s.push_str(": ");
+        s.push_str(&inner.to_string());
+        cur = inner.source();
+    }
+    s
+}
+
+/// Where the MCAP bytes go: written, then made durable before the rename.
+trait Durable: Write + Seek + Send + 'static {
+    /// Flushes and syncs to stable storage.
+    fn sync(&mut self) -> std::io::Result<()>;
+}
+
+impl Durable for BufWriter<File> {
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.flush()?;
+        self.get_ref().sync_all()
+    }
+}
+
+fn write_loop<W: Durable>(
+    mut writer: mcap::Writer<W>,
+    mut rx: mpsc::Receiver<Item>,
+    part: PathBuf,
+    final_path: PathBuf,
+    failure: Arc<Mutex<Option<RecorderError>>>,
+) {
+    let fail = |message: String| {
+        let e = RecorderError::Write {
+            path: part.clone(),
+            message,
+        };
+        if let Ok(mut f) = failure.lock() {
+            *f = Some(e.clone());
+        }
+        e
+    };
+    let mut sequence: u32 = 0;
+    let mut messages: u64 = 0;
+    while let Some(item) = rx.blocking_recv() {
+        let r = match item {
+            Item::Message {
+                channel,
+                log_time,
+                data,
+            } => {
+                sequence = sequence.wrapping_add(1);
+                messages += 1;
+                writer.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: channel,
+                        sequence,
+                        log_time,
+                        publish_time: log_time,
+                    },
+                    &data,
+                )
+            }
+            Item::Metadata { name, entries } => writer.write_metadata(&mcap::records::Metadata {
+                name,
+                metadata: entries,
+            }),
+            Item::Attachment {
+                name,
+                media_type,
+                log_time,
+                data,
+            } => writer.attach(&mcap::Attachment {
+                log_time,
+                create_time: log_time,
+                name,
+                media_type,
+                data: std::borrow::Cow::Owned(data),
+            }),
+            Item::Finish { reply } => {
+                let result = finish_file(writer, &part, &final_path, messages).map_err(fail);
+                let _ = reply.send(result);
+                return;
+            }
+        };
+        if let Err(e) = r {
+            fail(error_chain(&e));
+            return; // dropping rx makes every later write fail: fail closed
+        }
+    }
+}
+
+fn finish_file<W: Durable>(
+    mut writer: mcap::Writer<W>,
+    part: &Path,
+    final_path: &Path,
+    messages: u64,
+) -> Result<RecordingSummary, String> {
+    writer.finish().map_err(|e| error_chain(&e))?;
+    writer.into_inner().sync().map_err(|e| error_chain(&e))?;
+    let bytes = std::fs::metadata(part).map_err(|e| e.to_string())?.len();
+    std::fs::rename(part, final_path)
+        .map_err(|e| format!("renaming to {}: {e}", final_path.display()))?;
+    Ok(RecordingSummary {
+        path: final_path.to_owned(),
+        bytes,
+        messages,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vinescan_protocol::topics::{ACOUSTIC, EVENTS};
+
+    fn opts() -> RecordingConfig {
+        RecordingConfig {
+            chunk_size_bytes: 1024,
+            queue_depth: 2,
+            ..RecordingConfig::default()
+        }
+    }
+
+    #[tokio::test]
+    async fn finished_file_is_renamed_and_readable() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = Recorder::create(dir.path(), "s1", &opts()).unwrap();
+        assert!(dir.path().join("s1.mcap.part").exists());
+        for i in 0..50u64 {
+            r.write(
+                &ACOUSTIC,
+                Timestamp(1000 + i),
+                Bytes::from(vec![i as u8; 300]),
+            )
+            .await
+            .unwrap();
+        }
+        r.write(&EVENTS, Timestamp(2000), Bytes::from_static(b"x"))
+            .await
+            .unwrap();
+        r.metadata("scan", BTreeMap::from([("k".to_string(), "v".to_string())]))
+            .await
+            .unwrap();
+        r.attach(
+            "config.toml",
+            "application/toml",
+            Timestamp(1),
+            b"[rig]".to_vec(),
+        )
+        .await
+        .unwrap();
+        let s = r.finish().await.unwrap();
+        assert_eq!(s.messages, 51);
+        assert_eq!(s.path, dir.path().join("s1.mcap"));
+        assert!(!dir.path().join("s1.mcap.part").exists());
+        let bytes = std::fs::read(&s.path).unwrap();
+        assert_eq!(bytes.len() as u64, s.bytes);
+        let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(msgs.len(), 51);
+        assert_eq!(msgs[0].channel.topic, "/acoustic");
+        assert_eq!(
+            msgs[0].channel.schema.as_ref().unwrap().name,
+            "vinescan.v1.AcousticRecording"
+        );
+        assert!(msgs.windows(2).all(|w| w[0].log_time <= w[1].log_time));
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert_eq!(summary.stats.unwrap().message_count, 51);
+        assert!(summary.chunk_indexes.len() > 1, "chunked");
+        assert!(summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd"));
+    }
+
+    #[tokio::test]
+    async fn refuses_to_overwrite_an_existing_recording() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("s.mcap"), b"old").unwrap();
+        let e = Recorder::create(dir.path(), "s", &opts()).err().unwrap();
+        assert!(e.to_string().contains("already exists"), "{e}");
+        assert_eq!(std::fs::read(dir.path().join("s.mcap")).unwrap(), b"old");
+    }
+
+    /// A sink that accepts `budget` bytes, then fails every write like a full disk.
+    struct FillingDisk {
+        inner: std::io::Cursor<Vec<u8>>,
+        budget: usize,
+    }
+
+    impl Write for FillingDisk {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.inner.get_ref().len() + buf.len() > self.budget {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::StorageFull,
+                    "disk full",
+                ));
+            }
+            self.inner.write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for FillingDisk {
+        fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.inner.seek(pos)
+        }
+    }
+
+    impl Durable for FillingDisk {
+        fn sync(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[tokio::test]
+    async fn fails_closed_after_a_write_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let sink = FillingDisk {
+            inner: std::io::Cursor::new(Vec::new()),
+            budget: 20_000,
+        };
+        let mut w = mcap::WriteOptions::new()
+            .chunk_size(Some(1024))
+            .create(sink)
+            .unwrap();
+        let schema = w.add_schema("x", "protobuf", b"").unwrap();
+        let ch = w
+            .add_channel(schema, "/acoustic", "protobuf", &BTreeMap::new())
+            .unwrap();
+        let part = dir.path().join("s.mcap.part");
+        std::fs::write(&part, b"").unwrap();
+        let r = Recorder::start(
+            w,
+            HashMap::from([("acoustic", ch)]),
+            part.clone(),
+            dir.path().join("s.mcap"),
+            1,
+        )
+        .unwrap();
+        let mut first_err = None;
+        let mut x: u32 = 1;
+        for i in 0..200u64 {
+            // Incompressible payloads, so the chunks really reach the sink.
+            let payload: Vec<u8> = (0..500)
+                .map(|_| {
+                    x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                    (x >> 24) as u8
+                })
+                .collect();
+            if let Err(e) = r.write(&ACOUSTIC, Timestamp(i), Bytes::from(payload)).await {
+                first_err = Some(e);
+                break;
+            }
+        }
+        let e = first_err.expect("a full disk must surface as an error");
+        assert!(e.to_string().contains("disk full"), "{e}");
+        // Every later write is refused too, and finish does not produce a .mcap.
+        assert!(r
+            .write(&ACOUSTIC, Timestamp(999), Bytes::from_static(b"x"))
+            .await
+            .is_err());
+        assert!(r.finish().await.is_err());
+        assert!(!dir.path().join("s.mcap").exists());
+    }
+}

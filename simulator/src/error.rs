@@ -1,0 +1,88 @@
+//! The simulator's error enum, mapped onto the shared [`ErrorKind`]s.
+
+use vinescan_drivers::{DriverError, ErrorKind};
+
+/// Everything a simulated device can fail with. Match on [`DriverError::kind`], not on the
+/// variants: more may be added.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    /// A `[sim]` setting the simulator cannot use, with its dotted key.
+    #[error("{key}: {reason}")]
+    Config {
+        /// Dotted config key, e.g. `sim.faults[2].kind`.
+        key: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A fault injected by `sim.faults` or a `sim_fail_next` call.
+    #[error("injected fault on {device} call #{call}: {kind}")]
+    Injected {
+        /// Device role.
+        device: &'static str,
+        /// Index of the failing call, from 0.
+        call: u64,
+        /// The kind asked for.
+        kind: ErrorKind,
+    },
+    /// A sample rate the DT9836 cannot make: its 36 MHz clock over an integer, up to the
+    /// converter's maximum.
+    #[error("{converter} rate {rate_hz} Hz: {reason}")]
+    InvalidRate {
+        /// `ADC` or `DAC`.
+        converter: &'static str,
+        /// The rate asked for, Hz.
+        rate_hz: f64,
+        /// Why it cannot be made.
+        reason: String,
+    },
+    /// More channels than the board has, or none.
+    #[error("{converter}: {requested} channels requested, the board has 1 to {max}")]
+    ChannelCount {
+        /// `ADC` or `DAC`.
+        converter: &'static str,
+        /// Channels asked for.
+        requested: usize,
+        /// Channels the board has.
+        max: usize,
+    },
+    /// Any other request the device cannot carry out as asked (bad range, shape, feed).
+    #[error("{0}")]
+    InvalidArgument(String),
+    /// `acquire` before a successful `configure`.
+    #[error("not configured: call configure() before acquire()")]
+    NotConfigured,
+    /// A gantry target outside the controller's travel.
+    #[error("target {axis} = {target_mm} mm outside travel [{min_mm}, {max_mm}] mm")]
+    OutsideTravel {
+        /// `x` or `y`.
+        axis: &'static str,
+        /// Requested coordinate, mm.
+        target_mm: f64,
+        /// Lowest reachable coordinate, mm.
+        min_mm: f64,
+        /// Highest reachable coordinate, mm.
+        max_mm: f64,
+    },
+    /// The gantry is in alarm; motion is locked until it is cleared.
+    #[error("in alarm ({reason}); home or clear the alarm first")]
+    Alarm {
+        /// Why it went into alarm.
+        reason: String,
+    },
+}
+
+impl DriverError for SimError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            SimError::Injected { kind, .. } => *kind,
+            SimError::Config { .. }
+            | SimError::InvalidRate { .. }
+            | SimError::ChannelCount { .. }
+            | SimError::InvalidArgument(_)
+            | SimError::NotConfigured => ErrorKind::InvalidArgument,
+            SimError::OutsideTravel { .. } => ErrorKind::LimitViolation,
+            SimError::Alarm { .. } => ErrorKind::Alarm,
+        }
+    }
+}

@@ -1,0 +1,226 @@
+//! Ray-casting of the scene into a depth camera's image, for [`crate::SimCamera`].
+//!
+//! Each berry (sphere) and leaf (disc) is projected to its screen bounding box and only
+//! the pixels inside are ray-cast, keeping the nearest hit per pixel (z-buffer).
+//!
+//! Camera frame: the camera sits at `world.camera_position_mm` in the rig frame looking
+//! along +z, optical x right, optical y *down* (rig y up). Depth is the optical z.
+//!
+//! Assumptions:
+//! - Depth noise: white Gaussian, 1 mm RMS (ToF-like, cf. Kinect V2 ≈ 1 mm, thesis ch. 3).
+//! - ToF-like berry bias: berries read [`BERRY_DEPTH_BIAS_MM`] (8 mm) deeper than their
+//!   surface (light scattering inside the berry, thesis ch. 3); leaves read true.
+//! - Confidence: `255·cos θ` of the angle between the surface normal and the viewing ray
+//!   (at least 8), so it falls at grazing angles and berry edges; 0 where there is no
+//!   depth. Returns beyond [`MAX_RANGE_MM`] are dropped (0), like a camera's range limit.
+//! - Colour is registered to depth (same pixels, identity extrinsics) and Lambert-shaded:
+//!   berries dark purple, leaves green, background dark grey.
+
+use crate::geometry::{self, Vec3};
+use crate::world::Snapshot;
+use rand::rngs::SmallRng;
+use rand_distr::{Distribution, StandardNormal};
+use vinescan_protocol::capture::Intrinsics;
+
+/// Depth bias of berries, mm (ToF/LiDAR on grapes, thesis ch. 3).
+pub const BERRY_DEPTH_BIAS_MM: f64 = 8.0;
+/// Farthest depth the camera reports, mm.
+pub const MAX_RANGE_MM: f64 = 3000.0;
+/// RMS depth noise, mm.
+pub const DEPTH_NOISE_MM: f64 = 1.0;
+/// Closest a surface may be to be rendered, mm.
+const NEAR_MM: f64 = 100.0;
+
+const BERRY_RGB: [f64; 3] = [70.0, 25.0, 85.0];
+const LEAF_RGB: [f64; 3] = [45.0, 125.0, 35.0];
+const BACKGROUND_RGB: [u8; 3] = [40, 40, 40];
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Material {
+    None,
+    Berry,
+    Leaf,
+}
+
+/// One rendered frame.
+pub(crate) struct Rendered {
+    pub(crate) depth: Vec<u16>,
+    pub(crate) confidence: Vec<u8>,
+    pub(crate) rgb: Option<Vec<u8>>,
+}
+
+struct Buffers {
+    w: usize,
+    h: usize,
+    z: Vec<f32>,
+    cos: Vec<f32>,
+    material: Vec<Material>,
+}
+
+/// Pixel bounding box `(u0, u1, v0, v1)` (inclusive) of a sphere of radius `r` centred at
+/// camera-frame `c`, or `None` if it is behind the near plane or off the image.
+fn bbox(k: &Intrinsics, c: Vec3, r: f64) -> Option<(usize, usize, usize, usize)> {
+    if c[2] - r < NEAR_MM {
+        return None;
+    }
+    let span = |x: f64| -> (f64, f64) {
+        let cands = [
+            (x - r) / (c[2] - r),
+            (x - r) / (c[2] + r),
+            (x + r) / (c[2] - r),
+            (x + r) / (c[2] + r),
+        ];
+        let lo = cands.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = cands.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
+    let (xl, xh) = span(c[0]);
+    let (yl, yh) = span(c[1]);
+    let (u0, u1) = ((k.cx + k.fx * xl).floor(), (k.cx + k.fx * xh).ceil());
+    let (v0, v1) = ((k.cy + k.fy * yl).floor(), (k.cy + k.fy * yh).ceil());
+    let (w, h) = (f64::from(k.width), f64::from(k.height));
+    if u1 < 0.0 || v1 < 0.0 || u0 >= w || v0 >= h {
+        return None;
+    }
+    Some((
+        u0.max(0.0) as usize,
+        u1.min(w - 1.0) as usize,
+        v0.max(0.0) as usize,
+        v1.min(h - 1.0) as usize,
+    ))
+}
+
+impl Buffers {
+    fn ray(k: &Intrinsics, u: usize, v: usize) -> Vec3 {
+        [(u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0]
+    }
+
+    fn put(&mut self, i: usize, z: f64, cos: f64, m: Material) {
+        if (z as f32) < self.z[i] {
+            self.z[i] = z as f32;
+            self.cos[i] = cos as f32;
+            self.material[i] = m;
+        }
+    }
+
+    fn sphere(&mut self, k: &Intrinsics, c: Vec3, r: f64) {
+        let Some((u0, u1, v0, v1)) = bbox(k, c, r) else {
+            return;
+        };
+        let cc = geometry::dot(c, c) - r * r;
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                let d = Self::ray(k, u, v);
+                let a = geometry::dot(d, d);
+                let b = geometry::dot(d, c);
+                let disc = b * b - a * cc;
+                if disc < 0.0 {
+                    continue;
+                }
+                let t = (b - disc.sqrt()) / a;
+                if t <= 0.0 {
+                    continue;
+                }
+                let n = geometry::scale(geometry::sub(geometry::scale(d, t), c), 1.0 / r);
+                let cos = (-geometry::dot(n, d) / a.sqrt()).clamp(0.0, 1.0);
+                self.put(v * self.w + u, t, cos, Material::Berry);
+            }
+        }
+    }
+
+    fn disc(&mut self, k: &Intrinsics, c: Vec3, normal: Vec3, r: f64) {
+        let Some((u0, u1, v0, v1)) = bbox(k, c, r) else {
+            return;
+        };
+        let nc = geometry::dot(normal, c);
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                let d = Self::ray(k, u, v);
+                let denom = geometry::dot(normal, d);
+                if denom.abs() < 1e-9 {
+                    continue;
+                }
+                let t = nc / denom;
+                if t <= 0.0 {
+                    continue;
+                }
+                let p = geometry::scale(d, t);
+                let off = geometry::sub(p, c);
+                if geometry::dot(off, off) > r * r {
+                    continue;
+                }
+                let cos = denom.abs() / geometry::norm(d);
+                self.put(v * self.w + u, t, cos, Material::Leaf);
+            }
+        }
+    }
+}
+
+/// Rig frame to camera optical frame.
+fn to_camera(p: Vec3, cam: Vec3) -> Vec3 {
+    [p[0] - cam[0], -(p[1] - cam[1]), p[2] - cam[2]]
+}
+
+/// Renders `snap` seen from `camera_mm` (rig frame) through `k`.
+pub(crate) fn render(
+    snap: &Snapshot,
+    k: &Intrinsics,
+    camera_mm: Vec3,
+    color: bool,
+    rng: &mut SmallRng,
+) -> Rendered {
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut b = Buffers {
+        w,
+        h,
+        z: vec![f32::INFINITY; w * h],
+        cos: vec![0.0; w * h],
+        material: vec![Material::None; w * h],
+    };
+    for berry in &snap.scene.berries {
+        b.sphere(
+            k,
+            to_camera(snap.to_rig(berry.centre_mm), camera_mm),
+            berry.radius_mm,
+        );
+    }
+    for (leaf, centre) in snap.scene.leaves.iter().zip(&snap.leaf_centres_mm) {
+        let n = [leaf.normal[0], -leaf.normal[1], leaf.normal[2]];
+        b.disc(k, to_camera(*centre, camera_mm), n, leaf.radius_mm);
+    }
+    let mut depth = vec![0u16; w * h];
+    let mut confidence = vec![0u8; w * h];
+    let mut rgb = color.then(|| vec![0u8; 3 * w * h]);
+    for i in 0..b.w * b.h {
+        let m = b.material[i];
+        let mut shade_rgb = BACKGROUND_RGB;
+        if m != Material::None {
+            let bias = if m == Material::Berry {
+                BERRY_DEPTH_BIAS_MM
+            } else {
+                0.0
+            };
+            let noise: f64 = StandardNormal.sample(rng);
+            let z = f64::from(b.z[i]) + bias + DEPTH_NOISE_MM * noise;
+            if z > 0.0 && z <= MAX_RANGE_MM {
+                depth[i] = z.round() as u16;
+                confidence[i] = (255.0 * f64::from(b.cos[i])).round().clamp(8.0, 255.0) as u8;
+            }
+            let base = if m == Material::Berry {
+                BERRY_RGB
+            } else {
+                LEAF_RGB
+            };
+            let s = 0.35 + 0.65 * f64::from(b.cos[i]);
+            shade_rgb = base.map(|c| (c * s).round().clamp(0.0, 255.0) as u8);
+        }
+        if let Some(rgb) = rgb.as_mut() {
+            rgb[3 * i..3 * i + 3].copy_from_slice(&shade_rgb);
+        }
+    }
+    Rendered {
+        depth,
+        confidence,
+        rgb,
+    }
+}

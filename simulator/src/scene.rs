@@ -1,0 +1,250 @@
+//! The simulated scene: one grape bunch and its leaves, generated deterministically from
+//! `sim.seed` and `[sim.world]`.
+//!
+//! Coordinates are in the *vine frame*: x right, y up, as in the rig frame, relative to
+//! the vine's reference point, and z the absolute distance from the array plane (the
+//! vine hangs at `world.vine_distance_mm`). [`crate::World`] shifts x/y with the gantry.
+//!
+//! Assumptions (the thesis describes the real bunch only by its volume, 580 mL):
+//! - The bunch is a solid of revolution about a vertical axis through the reference
+//!   point: radius `R_top·((y − y_tip)/H)^0.7` from the tip (`y = −H/2`) to the top
+//!   (`y = +H/2`), `H = 3·R_top`, sized so the berries fill about 35 % of it (defaults:
+//!   120 berries of 8 mm give `R_top` ≈ 62 mm). Berries (radius ±10 %) are placed by
+//!   random sequential addition without overlapping by more than 10 % of their radii;
+//!   if the cluster is full, fewer than `world.berries` are placed.
+//! - Leaves are flat discs (radius ±20 %), tilted up to 35° from facing the array, with
+//!   centres in an annulus 0.9–3.5 × `R_top` around the bunch axis (biased upwards) and
+//!   150 mm in front of to 50 mm behind the reference plane: some hang in front of the
+//!   bunch's edges, none hides all of it.
+//! - Each leaf sways rigidly (no rotation) along a smooth random path: per axis the sum
+//!   of three sines of 0.8–3.5 Hz with random phases, normalised to unit RMS, scaled by
+//!   the sway amplitude. The bunch does not sway.
+
+use crate::geometry::{self, Vec3};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+use vinescan_protocol::config::WorldConfig;
+
+/// One berry: a sphere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Berry {
+    /// Centre in the vine frame, mm.
+    pub centre_mm: Vec3,
+    /// Radius, mm.
+    pub radius_mm: f64,
+}
+
+/// One leaf: a flat disc that sways.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Leaf {
+    /// Rest centre in the vine frame, mm.
+    pub centre_mm: Vec3,
+    /// Unit normal, pointing towards the array (negative z).
+    pub normal: Vec3,
+    /// Radius, mm.
+    pub radius_mm: f64,
+    sway: Sway,
+}
+
+/// A smooth random unit-RMS path per axis: `Σ_k w_k·sin(2π f_k t + φ_k)`.
+#[derive(Debug, Clone, PartialEq)]
+struct Sway {
+    freq_hz: [[f64; 3]; 3],
+    phase: [[f64; 3]; 3],
+    weight: [[f64; 3]; 3],
+}
+
+impl Sway {
+    fn random(rng: &mut SmallRng) -> Self {
+        let mut s = Sway {
+            freq_hz: [[0.0; 3]; 3],
+            phase: [[0.0; 3]; 3],
+            weight: [[0.0; 3]; 3],
+        };
+        for axis in 0..3 {
+            let mut w2 = 0.0;
+            for k in 0..3 {
+                s.freq_hz[axis][k] = rng.random_range(0.8..3.5);
+                s.phase[axis][k] = rng.random_range(0.0..std::f64::consts::TAU);
+                s.weight[axis][k] = rng.random_range(0.3..1.0);
+                w2 += s.weight[axis][k] * s.weight[axis][k];
+            }
+            // RMS of a sum of sines of distinct frequencies is √(Σw²/2).
+            let norm = (w2 / 2.0).sqrt();
+            s.weight[axis].iter_mut().for_each(|w| *w /= norm);
+        }
+        s
+    }
+
+    fn offset(&self, t_s: f64, amplitude_mm: f64) -> Vec3 {
+        let mut o = [0.0; 3];
+        for (axis, v) in o.iter_mut().enumerate() {
+            *v = amplitude_mm
+                * (0..3)
+                    .map(|k| {
+                        self.weight[axis][k]
+                            * (std::f64::consts::TAU * self.freq_hz[axis][k] * t_s
+                                + self.phase[axis][k])
+                                .sin()
+                    })
+                    .sum::<f64>();
+        }
+        o
+    }
+}
+
+impl Leaf {
+    /// Displacement of the leaf from its rest position at `t_s` seconds of simulated
+    /// time, for a sway amplitude (RMS per axis) of `amplitude_mm`.
+    pub fn sway_offset_mm(&self, t_s: f64, amplitude_mm: f64) -> Vec3 {
+        self.sway.offset(t_s, amplitude_mm)
+    }
+
+    /// Two unit vectors spanning the leaf's plane.
+    pub fn plane_basis(&self) -> (Vec3, Vec3) {
+        let helper = if self.normal[0].abs() < 0.9 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 1.0, 0.0]
+        };
+        let u = geometry::normalize(geometry::cross(self.normal, helper));
+        let v = geometry::cross(self.normal, u);
+        (u, v)
+    }
+}
+
+/// The whole scene, in the vine frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// The berries of the bunch.
+    pub berries: Vec<Berry>,
+    /// The leaves.
+    pub leaves: Vec<Leaf>,
+    /// Radius of the bunch envelope at its top, mm.
+    pub bunch_radius_mm: f64,
+    /// Height of the bunch envelope, mm.
+    pub bunch_height_mm: f64,
+}
+
+/// Fraction of the bunch envelope the berries fill (assumption).
+const PACKING: f64 = 0.35;
+/// Placement attempts per berry before the bunch counts as full.
+const ATTEMPTS: usize = 400;
+
+impl Scene {
+    /// Generates the scene for `world` from `seed`; the same inputs give the same scene.
+    pub fn generate(world: &WorldConfig, seed: u64) -> Scene {
+        let mut rng = SmallRng::seed_from_u64(seed ^ 0x5ce9_e000_0000_0001);
+        let r0 = world.berry_radius_mm;
+        let berry_volume = 4.0 / 3.0 * std::f64::consts::PI * r0.powi(3);
+        // Volume of the 0.7-power solid: ∫ π R_top² s^1.4 H ds = π R_top² H / 2.4, H = 3 R_top.
+        let envelope_volume = f64::from(world.berries.max(1)) * berry_volume / PACKING;
+        let r_top = (envelope_volume * 2.4 / (3.0 * std::f64::consts::PI)).cbrt();
+        let height = 3.0 * r_top;
+        let z0 = world.vine_distance_mm;
+        let mut berries: Vec<Berry> = Vec::with_capacity(world.berries as usize);
+        for _ in 0..world.berries {
+            let r = r0 * rng.random_range(0.9..1.1);
+            for _ in 0..ATTEMPTS {
+                let s: f64 = rng.random_range(0.0..1.0);
+                let y = -height / 2.0 + s * height;
+                let rad = (r_top * s.powf(0.7) - 0.5 * r).max(0.0);
+                let rho = rad * rng.random_range(0.0f64..1.0).sqrt();
+                let phi = rng.random_range(0.0..std::f64::consts::TAU);
+                let c = [rho * phi.cos(), y, z0 + rho * phi.sin()];
+                let free = berries.iter().all(|b| {
+                    geometry::norm(geometry::sub(b.centre_mm, c)) >= 0.9 * (b.radius_mm + r)
+                });
+                if free {
+                    berries.push(Berry {
+                        centre_mm: c,
+                        radius_mm: r,
+                    });
+                    break;
+                }
+            }
+        }
+        let leaves = (0..world.leaves)
+            .map(|_| {
+                let rho = r_top * rng.random_range(0.9..3.5);
+                let phi = rng.random_range(0.0..std::f64::consts::TAU);
+                let centre = [
+                    rho * phi.cos(),
+                    0.8 * rho * phi.sin() + 0.25 * rho,
+                    z0 + rng.random_range(-150.0..50.0),
+                ];
+                let tilt = rng.random_range(0.0f64..35.0).to_radians();
+                let az = rng.random_range(0.0..std::f64::consts::TAU);
+                let normal = [tilt.sin() * az.cos(), tilt.sin() * az.sin(), -tilt.cos()];
+                Leaf {
+                    centre_mm: centre,
+                    normal,
+                    radius_mm: world.leaf_radius_mm * rng.random_range(0.8..1.2),
+                    sway: Sway::random(&mut rng),
+                }
+            })
+            .collect();
+        Scene {
+            berries,
+            leaves,
+            bunch_radius_mm: r_top,
+            bunch_height_mm: height,
+        }
+    }
+
+    /// Smallest distance from the array plane to a berry surface, mm (vine frame z), or
+    /// `None` without berries.
+    pub fn bunch_nearest_surface_mm(&self) -> Option<f64> {
+        self.berries
+            .iter()
+            .map(|b| b.centre_mm[2] - b.radius_mm)
+            .min_by(f64::total_cmp)
+    }
+
+    /// Mean z of the berry centres, mm, or `None` without berries.
+    pub fn bunch_mean_distance_mm(&self) -> Option<f64> {
+        if self.berries.is_empty() {
+            return None;
+        }
+        Some(self.berries.iter().map(|b| b.centre_mm[2]).sum::<f64>() / self.berries.len() as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_scene_and_berries_do_not_overlap() {
+        let w = WorldConfig::default();
+        let a = Scene::generate(&w, 7);
+        assert_eq!(a, Scene::generate(&w, 7));
+        assert_ne!(a, Scene::generate(&w, 8));
+        assert!(a.berries.len() >= 110, "placed {}", a.berries.len());
+        assert_eq!(a.leaves.len(), 14);
+        for (i, p) in a.berries.iter().enumerate() {
+            for q in &a.berries[i + 1..] {
+                let d = geometry::norm(geometry::sub(p.centre_mm, q.centre_mm));
+                assert!(d >= 0.9 * (p.radius_mm + q.radius_mm) - 1e-9);
+            }
+        }
+        let near = a.bunch_nearest_surface_mm().expect("berries");
+        assert!(near > 1000.0 && near < 1100.0, "{near}");
+    }
+
+    #[test]
+    fn sway_is_smooth_and_scaled() {
+        let s = Scene::generate(&WorldConfig::default(), 1);
+        let l = &s.leaves[0];
+        let a = l.sway_offset_mm(10.0, 15.0);
+        let b = l.sway_offset_mm(10.001, 15.0);
+        assert!(geometry::norm(geometry::sub(a, b)) < 1.0);
+        assert_eq!(l.sway_offset_mm(3.0, 0.0), [0.0; 3]);
+        let rms = ((0..10_000)
+            .map(|i| l.sway_offset_mm(i as f64 * 0.01, 1.0)[0].powi(2))
+            .sum::<f64>()
+            / 1e4)
+            .sqrt();
+        assert!((rms - 1.0).abs() < 0.2, "{rms}");
+    }
+}

@@ -1,0 +1,155 @@
+#!/usr/bin/env python3
+"""Independent live client of a vinescan daemon, with the Python `eclipse-zenoh` package.
+
+Connects to the daemon's endpoint (client mode, no multicast), fetches the schemas from
+the `vinescan/<rig>/schemas` queryable and builds message classes from them with
+`google.protobuf` (no generated code from this repository), subscribes to the acoustic
+recordings and the scan status, starts a scan through `vinescan/<rig>/control/start`,
+and decodes what arrives until the status says the scan ended. Prints one JSON object of
+findings; exit 0 when the checks hold.
+
+usage: zenoh_client.py ENDPOINT RIG [--start JSON] [--timeout S]
+"""
+
+import argparse
+import json
+import sys
+import threading
+import time
+
+import zenoh
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+ENDED = {"SCAN_STATE_FINISHED", "SCAN_STATE_ABORTED", "SCAN_STATE_FAILED"}
+
+
+def query(session, key, payload=None, timeout=10.0):
+    replies = session.get(key, payload=payload, timeout=timeout)
+    out = []
+    for r in replies:
+        if r.ok is not None:
+            out.append(r.ok)
+        else:
+            raise RuntimeError(f"{key}: error reply {r.err.payload.to_string()}")
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("endpoint")
+    ap.add_argument("rig")
+    ap.add_argument("--start", default="{}", help="JSON plan overrides for control/start")
+    ap.add_argument("--timeout", type=float, default=120.0)
+    a = ap.parse_args()
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([a.endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    failures = []
+    prefix = f"vinescan/{a.rig}"
+
+    # Schemas from the queryable, then message classes from them.
+    fds_samples = query(session, f"{prefix}/schemas")
+    if len(fds_samples) != 1:
+        print(json.dumps({"ok": False, "failures": [f"{len(fds_samples)} schema replies"]}))
+        return 1
+    fds = descriptor_pb2.FileDescriptorSet.FromString(fds_samples[0].payload.to_bytes())
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    Recording = message_factory.GetMessageClass(pool.FindMessageTypeByName("vinescan.v1.AcousticRecording"))
+    Status = message_factory.GetMessageClass(pool.FindMessageTypeByName("vinescan.v1.ScanStatus"))
+    state_enum = pool.FindEnumTypeByName("vinescan.v1.ScanState")
+
+    # A per-message schema, as a client that wants only one type would ask for it.
+    one = query(session, f"{prefix}/schemas/vinescan.v1.ScanStatus")
+    one_set = descriptor_pb2.FileDescriptorSet.FromString(one[0].payload.to_bytes())
+    if not any(f.name == "vinescan/v1/scan.proto" for f in one_set.file):
+        failures.append("per-message schema query did not return scan.proto")
+
+    catalog = json.loads(query(session, f"{prefix}/catalog")[0].payload.to_bytes())
+    keys = {row["stream"]: row["key_expr"] for row in catalog}
+
+    lock = threading.Lock()
+    got = {"recordings": 0, "bad_recordings": 0, "status": 0, "states": [], "encodings": set(),
+           "points": set(), "last_status": None}
+    ended = threading.Event()
+
+    def on_recording(sample):
+        with lock:
+            got["encodings"].add(str(sample.encoding))
+            try:
+                m = Recording.FromString(sample.payload.to_bytes())
+                if len(m.samples) != 2 * m.channel_count * m.samples_per_channel or m.channel_count == 0:
+                    got["bad_recordings"] += 1
+                got["points"].add((m.context.phase_index, m.context.point_index))
+                got["recordings"] += 1
+            except Exception:
+                got["bad_recordings"] += 1
+
+    def on_status(sample):
+        with lock:
+            got["encodings"].add(str(sample.encoding))
+            m = Status.FromString(sample.payload.to_bytes())
+            name = state_enum.values_by_number[m.state].name
+            got["status"] += 1
+            if not got["states"] or got["states"][-1] != name:
+                got["states"].append(name)
+            got["last_status"] = {"state": name, "points_done": m.points_done, "points_total": m.points_total,
+                                  "recordings_done": m.recordings_done, "live_dropped": m.live_dropped,
+                                  "message": m.message}
+            if name in ENDED:
+                ended.set()
+
+    subs = [
+        session.declare_subscriber(keys["acoustic"], on_recording),
+        session.declare_subscriber(keys["scan/status"], on_status),
+    ]
+    time.sleep(0.5)  # let the subscriptions propagate before the scan starts
+
+    start = query(session, f"{prefix}/control/start", payload=a.start)
+    reply = json.loads(start[0].payload.to_bytes())
+    if not reply.get("ok"):
+        failures.append(f"control/start refused: {reply}")
+    elif not ended.wait(a.timeout):
+        failures.append(f"scan did not end within {a.timeout} s")
+
+    status_reply = json.loads(query(session, f"{prefix}/control/status")[0].payload.to_bytes())
+    time.sleep(0.3)
+    for s in subs:
+        s.undeclare()
+    session.close()
+
+    with lock:
+        if got["recordings"] == 0:
+            failures.append("no acoustic recording arrived live")
+        if got["bad_recordings"]:
+            failures.append(f"{got['bad_recordings']} live recordings did not decode or had the wrong shape")
+        if got["status"] == 0:
+            failures.append("no status arrived live")
+        if "SCAN_STATE_RUNNING" not in got["states"]:
+            failures.append(f"status never said running: {got['states']}")
+        if got["states"] and got["states"][-1] != "SCAN_STATE_FINISHED":
+            failures.append(f"last live state {got['states'][-1]}")
+        want = {"application/protobuf;vinescan.v1.AcousticRecording", "application/protobuf;vinescan.v1.ScanStatus"}
+        if got["encodings"] != want:
+            failures.append(f"encodings {sorted(got['encodings'])}, expected {sorted(want)}")
+        result = {
+            "ok": not failures,
+            "failures": failures,
+            "scan_id": reply.get("scan_id"),
+            "recordings_received": got["recordings"],
+            "points_seen": len(got["points"]),
+            "status_received": got["status"],
+            "states": got["states"],
+            "last_status": got["last_status"],
+            "control_status": status_reply.get("status", {}).get("state"),
+        }
+    print(json.dumps(result))
+    return 0 if not failures else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

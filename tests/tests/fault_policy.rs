@@ -1,0 +1,227 @@
+//! The one scan policy: a device fault suspends the scan with the gantry held and the
+//! fault published; resume retries the failed step, so no point is skipped. Ctrl-C and
+//! unattended faults close the file validly and say where the scan stopped.
+
+#![allow(clippy::unwrap_used)]
+
+use prost::Message;
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::time::Duration;
+use vinescan::cli::{run_scan, ScanRequest};
+use vinescan::engine::{Command, FaultPolicy};
+use vinescan::rig::Rig;
+use vinescan_protocol::config::{PlanOverrides, SimFault};
+use vinescan_protocol::proto::{foxglove, v1};
+use vinescan_system_tests::sim_config;
+
+fn small_plan() -> PlanOverrides {
+    PlanOverrides {
+        width_mm: Some(60.0),
+        height_mm: Some(50.0),
+        recordings_per_point: Some(4),
+        ..Default::default()
+    }
+}
+
+struct Read {
+    recordings: BTreeSet<(u32, u32)>,
+    acoustic: usize,
+    events: Vec<String>,
+    outcome: std::collections::BTreeMap<String, String>,
+}
+
+fn read(path: &Path) -> Read {
+    let bytes = std::fs::read(path).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a closed file has a summary");
+    assert!(summary.stats.is_some());
+    let mut r = Read {
+        recordings: BTreeSet::new(),
+        acoustic: 0,
+        events: vec![],
+        outcome: Default::default(),
+    };
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/acoustic" => {
+                let a = v1::AcousticRecording::decode(&m.data[..]).unwrap();
+                r.recordings
+                    .insert((a.context.unwrap().point_index, a.recording_index));
+                r.acoustic += 1;
+            }
+            "/events" => r
+                .events
+                .push(foxglove::Log::decode(&m.data[..]).unwrap().message),
+            _ => {}
+        }
+    }
+    for idx in &summary.metadata_indexes {
+        if idx.name == "scan_outcome" {
+            r.outcome = mcap::read::metadata(&bytes, idx).unwrap().metadata;
+        }
+    }
+    r
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daq_timeout_suspends_and_resume_retries_without_skipping() {
+    let out = tempfile::tempdir().unwrap();
+    let mut loaded = sim_config(None);
+    loaded.config.sim.faults = vec![SimFault {
+        device: "daq".into(),
+        nth: 9,
+        kind: "timeout".into(),
+    }];
+    let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Suspend)
+        .await
+        .unwrap();
+    let mut status = rig.status();
+    let handle = rig.start_scan(&small_plan()).await.unwrap();
+    let suspended = tokio::time::timeout(Duration::from_secs(60), async {
+        loop {
+            {
+                let s = status.borrow_and_update();
+                if s.state == v1::ScanState::Suspended as i32 {
+                    return s.clone();
+                }
+            }
+            status.changed().await.unwrap();
+        }
+    })
+    .await
+    .expect("the scan suspends on the injected fault");
+    assert_eq!(suspended.fault_kind, "timeout");
+    assert!(
+        suspended.fault_device.starts_with("daq"),
+        "{}",
+        suspended.fault_device
+    );
+    assert!(
+        suspended.message.contains("gantry held"),
+        "{}",
+        suspended.message
+    );
+    // 9 recordings done: the 10th (point 3, recording 2) failed.
+    assert_eq!(suspended.recordings_done, 9);
+    // Still suspended a moment later: nothing moves on without the operator.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(rig.status().borrow().state, v1::ScanState::Suspended as i32);
+    rig.command(Command::Resume).await.unwrap();
+    let outcome = tokio::time::timeout(Duration::from_secs(60), handle.done)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    let r = read(&outcome.mcap);
+    assert_eq!(r.acoustic, 4 * 2 * 4, "every recording exactly once");
+    assert_eq!(r.recordings.len(), 4 * 2 * 4);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.contains("fault while acquiring recording 2")),
+        "{:?}",
+        r.events
+    );
+    assert!(
+        r.events.iter().any(|e| e.contains("resumed; retrying")),
+        "{:?}",
+        r.events
+    );
+    assert_eq!(r.outcome["state"], "finished");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unattended_gantry_fault_fails_the_scan_and_closes_the_file() {
+    let out = tempfile::tempdir().unwrap();
+    let mut loaded = sim_config(None);
+    loaded.config.sim.faults = vec![SimFault {
+        device: "gantry".into(),
+        nth: 3,
+        kind: "disconnected".into(),
+    }];
+    let req = ScanRequest {
+        loaded,
+        overrides: small_plan(),
+        out: Some(out.path().to_owned()),
+        fault_policy: FaultPolicy::Abort,
+        progress: false,
+    };
+    let outcome = tokio::time::timeout(
+        Duration::from_secs(60),
+        run_scan(req, std::future::pending()),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(!outcome.finished());
+    assert_eq!(outcome.report.state, v1::ScanState::Failed);
+    assert!(
+        outcome.report.message.contains("disconnected"),
+        "{}",
+        outcome.report.message
+    );
+    assert!(
+        outcome.file_complete,
+        "the file is closed validly even on failure"
+    );
+    let r = read(&outcome.mcap);
+    assert_eq!(r.outcome["state"], "failed");
+    assert!(r.outcome["message"].contains("gantry"), "{:?}", r.outcome);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn interrupt_closes_the_file_validly_and_says_where_it_stopped() {
+    let out = tempfile::tempdir().unwrap();
+    let loaded = sim_config(None);
+    let req = ScanRequest {
+        loaded,
+        overrides: PlanOverrides::default(),
+        out: Some(out.path().to_owned()),
+        fault_policy: FaultPolicy::Suspend,
+        progress: false,
+    };
+    // "Ctrl-C" once the scan is under way: when the recording has passed 2 MB on disk.
+    let dir = out.path().to_owned();
+    let interrupt = async move {
+        loop {
+            let big = std::fs::read_dir(&dir)
+                .map(|rd| {
+                    rd.flatten()
+                        .any(|e| e.metadata().map(|m| m.len() > 2_000_000).unwrap_or(false))
+                })
+                .unwrap_or(false);
+            if big {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    };
+    let outcome = tokio::time::timeout(Duration::from_secs(120), run_scan(req, interrupt))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        outcome.report.state,
+        v1::ScanState::Aborted,
+        "{}",
+        outcome.report.message
+    );
+    assert!(outcome.file_complete);
+    assert!(
+        outcome.report.message.contains("interrupted (Ctrl-C)"),
+        "{}",
+        outcome.report.message
+    );
+    assert!(
+        outcome.report.message.contains("phase `static` point"),
+        "{}",
+        outcome.report.message
+    );
+    let r = read(&outcome.mcap);
+    assert_eq!(r.outcome["state"], "aborted");
+    assert_eq!(r.acoustic as u64, outcome.report.recordings);
+    assert!(outcome.report.recordings < 216 * 20);
+}

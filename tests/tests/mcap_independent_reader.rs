@@ -1,0 +1,55 @@
+//! The default scan (216 points × 20 recordings, one depth frame per point, time scale 0),
+//! read back by the Python `mcap` + `mcap-protobuf-support` packages.
+
+#![allow(clippy::unwrap_used)]
+
+use std::time::Duration;
+use vinescan::cli::{run_scan, ScanRequest};
+use vinescan::engine::FaultPolicy;
+use vinescan_protocol::config::PlanOverrides;
+use vinescan_system_tests::{free_endpoint, run_python, sim_config};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn default_scan_reads_back_with_the_python_mcap_reader() {
+    let out = tempfile::tempdir().unwrap();
+    let req = ScanRequest {
+        loaded: sim_config(Some(free_endpoint())),
+        overrides: PlanOverrides::default(),
+        out: Some(out.path().to_owned()),
+        fault_policy: FaultPolicy::Abort,
+        progress: false,
+    };
+    let outcome = tokio::time::timeout(
+        Duration::from_secs(600),
+        run_scan(req, std::future::pending()),
+    )
+    .await
+    .expect("the default scan finishes")
+    .expect("the scan runs");
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    assert_eq!(outcome.report.points_done, 216);
+    assert_eq!(outcome.report.recordings, 216 * 20);
+    assert_eq!(outcome.report.depth_frames, 216);
+    assert!(outcome.mcap.extension().is_some_and(|e| e == "mcap"));
+    let file = outcome.mcap.display().to_string();
+    let (ok, json, log) = tokio::task::spawn_blocking(move || {
+        run_python(
+            "read_mcap.py",
+            &[
+                file,
+                "--points".into(),
+                "216".into(),
+                "--recordings".into(),
+                "20".into(),
+            ],
+            Duration::from_secs(600),
+        )
+    })
+    .await
+    .unwrap();
+    assert!(ok, "independent reader failed: {log}");
+    assert_eq!(json["ok"], true, "{log}");
+    assert_eq!(json["topics"]["/acoustic"], 216 * 20, "{log}");
+    assert_eq!(json["topics"]["/gantry/pose"], 216, "{log}");
+    assert_eq!(json["compression"], serde_json::json!(["zstd"]), "{log}");
+}
