@@ -166,16 +166,16 @@ pub struct DaemonArgs {
 #[derive(Debug, Args, Clone)]
 pub struct CtlArgs {
     /// Endpoint of the daemon (default: the config's first `zenoh.listen`).
-    #[arg(long)]
+    #[arg(long, global = true)]
     pub connect: Option<String>,
     /// Config naming the rig and its endpoint.
-    #[arg(long, short, default_value = "configs/sim.toml")]
+    #[arg(long, short, global = true, default_value = "configs/sim.toml")]
     pub config: PathBuf,
     /// Rig name (default: the config's `rig.name`).
-    #[arg(long)]
+    #[arg(long, global = true)]
     pub rig: Option<String>,
     /// Seconds to wait for the reply.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, global = true, default_value_t = 10.0)]
     pub timeout_s: f64,
     /// The verb.
     #[command(subcommand)]

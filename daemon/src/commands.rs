@@ -205,9 +205,9 @@ pub async fn ctl(args: CtlArgs) -> Result<ExitCode, CliError> {
         multicast_scouting: false,
         live_queue_depth: 1,
     };
-    let session = crate::live::open_session(&client)
-        .await
-        .with_context(|| format!("connecting to {endpoint}"))?;
+    let session = crate::live::open_session(&client).await.with_context(|| {
+        format!("no vinescan daemon or scan reachable at {endpoint} for rig `{rig}`")
+    })?;
     let (verb, body) = match &args.verb {
         CtlVerb::Start(p) => (
             ControlVerb::Start,

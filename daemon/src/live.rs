@@ -2,7 +2,10 @@
 //! `vinescan/<rig>/<stream>` and serves the schemas and the stream catalog.
 //!
 //! Each stream has a bounded drop-oldest queue drained by its own task, so a slow or
-//! absent subscriber never stalls acquisition; drops are counted and reported. Payloads
+//! absent subscriber never stalls acquisition; drops are counted and reported. The drain
+//! tasks put with Zenoh's blocking congestion control, so when a subscriber cannot keep
+//! up the wait happens in the drain task and the loss happens (and is counted) in our
+//! queue, not silently inside the transport. Payloads
 //! are the same protobuf bytes as in the MCAP file, with the Zenoh encoding
 //! `application/protobuf;<full.Message.Name>`.
 
@@ -37,10 +40,12 @@ pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
     zc.insert_json5("scouting/multicast/enabled", &json(&cfg.multicast_scouting))
         .map_err(zerr)
         .context("zenoh config: multicast scouting")?;
-    zenoh::open(zc)
-        .await
-        .map_err(zerr)
-        .with_context(|| format!("opening the zenoh session (listen {:?})", cfg.listen))
+    zenoh::open(zc).await.map_err(zerr).with_context(|| {
+        format!(
+            "opening the zenoh {mode} session (listen {:?}, connect {:?})",
+            cfg.listen, cfg.connect
+        )
+    })
 }
 
 /// A config value as JSON5 text for `insert_json5`.
@@ -78,7 +83,7 @@ impl LivePublisher {
             let publisher = session
                 .declare_publisher(key.clone())
                 .encoding(encoding_of(&stream))
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(CongestionControl::Block)
                 .await
                 .map_err(zerr)
                 .with_context(|| format!("declaring zenoh publisher {key}"))?;

@@ -10,8 +10,11 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("VINESCAN_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,vinescan=warn")),
+            tracing_subscriber::EnvFilter::try_from_env("VINESCAN_LOG").unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new(
+                    "warn,zenoh=error,zenoh_link_commons=error,zenoh_transport=error",
+                )
+            }),
         )
         .init();
     let runtime = match tokio::runtime::Builder::new_multi_thread()
