@@ -58,6 +58,22 @@ pub struct Config {
     pub zenoh: ZenohConfig,
 }
 
+impl Config {
+    /// Every default, for a rig named `rig`: the thesis's scan on simulated devices.
+    /// Note `sim.time_scale` defaults to 1 (real time); tests set it to 0.
+    pub fn with_rig(rig: impl Into<String>) -> Self {
+        Self {
+            rig: RigConfig { name: rig.into() },
+            devices: DevicesConfig::default(),
+            acquisition: AcquisitionConfig::default(),
+            scan: ScanConfig::default(),
+            sim: SimConfig::default(),
+            recording: RecordingConfig::default(),
+            zenoh: ZenohConfig::default(),
+        }
+    }
+}
+
 /// `[rig]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -968,15 +984,7 @@ mod tests {
     use super::*;
 
     fn base() -> Config {
-        Config {
-            rig: RigConfig { name: "sim".into() },
-            devices: DevicesConfig::default(),
-            acquisition: AcquisitionConfig::default(),
-            scan: ScanConfig::default(),
-            sim: SimConfig::default(),
-            recording: RecordingConfig::default(),
-            zenoh: ZenohConfig::default(),
-        }
+        Config::with_rig("sim")
     }
 
     #[test]

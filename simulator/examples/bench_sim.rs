@@ -15,20 +15,8 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let n_acq: u32 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(2000);
     let n_cap: u32 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(200);
-    let cfg = Config {
-        rig: RigConfig {
-            name: "bench".into(),
-        },
-        devices: DevicesConfig::default(),
-        acquisition: AcquisitionConfig::default(),
-        scan: ScanConfig::default(),
-        sim: SimConfig {
-            time_scale: 0.0,
-            ..SimConfig::default()
-        },
-        recording: RecordingConfig::default(),
-        zenoh: ZenohConfig::default(),
-    };
+    let mut cfg = Config::with_rig("bench");
+    cfg.sim.time_scale = 0.0;
     let mut rig = SimRig::from_config(&cfg)?;
     rig.daq
         .configure(&AcquisitionSetup::from_config(&cfg.acquisition))

@@ -22,18 +22,11 @@
 //! ```
 //! use vinescan_drivers::{AcquisitionSetup, Daq, Gantry};
 //! use vinescan_protocol::capture::Position;
-//! use vinescan_protocol::config::*;
+//! use vinescan_protocol::config::Config;
 //! use vinescan_simulator::SimRig;
 //!
-//! let cfg = Config {
-//!     rig: RigConfig { name: "sim".into() },
-//!     devices: DevicesConfig::default(),
-//!     acquisition: AcquisitionConfig::default(),
-//!     scan: ScanConfig::default(),
-//!     sim: SimConfig { time_scale: 0.0, ..SimConfig::default() },
-//!     recording: RecordingConfig::default(),
-//!     zenoh: ZenohConfig::default(),
-//! };
+//! let mut cfg = Config::with_rig("sim");
+//! cfg.sim.time_scale = 0.0;
 //! let mut rig = SimRig::from_config(&cfg)?;
 //! let rt = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
 //! let frame = rt.block_on(async {

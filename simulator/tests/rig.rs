@@ -19,18 +19,9 @@ use vinescan_simulator::{
 const CENTRE: Position = Position::new(700.0, 700.0);
 
 fn config() -> Config {
-    Config {
-        rig: RigConfig { name: "sim".into() },
-        devices: DevicesConfig::default(),
-        acquisition: AcquisitionConfig::default(),
-        scan: ScanConfig::default(),
-        sim: SimConfig {
-            time_scale: 0.0,
-            ..SimConfig::default()
-        },
-        recording: RecordingConfig::default(),
-        zenoh: ZenohConfig::default(),
-    }
+    let mut cfg = Config::with_rig("sim");
+    cfg.sim.time_scale = 0.0;
+    cfg
 }
 
 /// Every await in these tests is bounded: a hang fails instead of blocking CI.
