@@ -126,6 +126,7 @@ pub async fn run(
         depth_frames: 0,
         state: ScanState::Starting,
         fault: None,
+        deferred: std::collections::VecDeque::new(),
     };
     e.dropped_at_start = e.out.live.map_or(0, |l| l.dropped());
     let result = e.scan().await;
@@ -146,14 +147,36 @@ struct Engine<'a, 'o> {
     depth_frames: u64,
     state: ScanState,
     fault: Option<(String, String)>,
+    /// Commands heard during an interruptible wait, handled at the next step.
+    deferred: std::collections::VecDeque<Command>,
+}
+
+/// Awaits `$fut` while still hearing commands: `abort` ends the wait at once (the future
+/// is dropped; the engine then holds the gantry), `pause`/`resume` are kept for the next
+/// step. Long waits (moves, settling, homing) use this so Ctrl-C is prompt in real time.
+macro_rules! interruptible {
+    ($self:ident, $fut:expr) => {{
+        let fut = $fut;
+        tokio::pin!(fut);
+        loop {
+            tokio::select! {
+                out = &mut fut => break out,
+                cmd = $self.commands.recv() => match cmd {
+                    Some(Command::Abort(why)) => return Err(Stop::Aborted(why)),
+                    None => return Err(Stop::Aborted("control channel closed".into())),
+                    Some(other) => $self.deferred.push_back(other),
+                },
+            }
+        }
+    }};
 }
 
 /// Runs a device operation under the fault policy: on error, suspend and retry after
-/// resume, or stop.
+/// resume, or stop. The operation is interruptible by `abort`.
 macro_rules! retrying {
     ($self:ident, $what:expr, $op:expr) => {
         loop {
-            match $op.await {
+            match interruptible!($self, $op) {
                 Ok(v) => break v,
                 Err(err) => $self.on_fault(err, $what).await?,
             }
@@ -187,11 +210,9 @@ impl Engine<'_, '_> {
     }
 
     async fn event(&self, level: LogLevel, text: String) -> Result<(), Stop> {
-        match level {
-            LogLevel::Error | LogLevel::Fatal => tracing::error!("{text}"),
-            LogLevel::Warning => tracing::warn!("{text}"),
-            _ => tracing::info!("{text}"),
-        }
+        // Operators see events through the status (progress display, `ctl status`); the
+        // log carries them at debug level for `VINESCAN_LOG=debug`.
+        tracing::debug!(level = ?level, "{text}");
         let at = self.now();
         self.emit(
             &topics::EVENTS,
@@ -325,7 +346,11 @@ impl Engine<'_, '_> {
     /// Waits for `resume` (Ok) or `abort` (Err); `pause` changes nothing here.
     async fn wait_for_resume(&mut self) -> Result<(), Stop> {
         loop {
-            match self.commands.recv().await {
+            let next = match self.deferred.pop_front() {
+                Some(cmd) => Some(cmd),
+                None => self.commands.recv().await,
+            };
+            match next {
                 Some(Command::Resume) => return Ok(()),
                 Some(Command::Pause) => continue,
                 Some(Command::Abort(why)) => return Err(Stop::Aborted(why)),
@@ -337,6 +362,9 @@ impl Engine<'_, '_> {
     /// Handles commands that arrived; waits while paused.
     async fn poll_commands(&mut self) -> Result<(), Stop> {
         while let Ok(cmd) = self.commands.try_recv() {
+            self.deferred.push_back(cmd);
+        }
+        while let Some(cmd) = self.deferred.pop_front() {
             match cmd {
                 Command::Abort(why) => return Err(Stop::Aborted(why)),
                 Command::Resume => {}
@@ -429,7 +457,7 @@ impl Engine<'_, '_> {
             let Some(fan) = self.devices.fan.as_mut() else {
                 return Ok(());
             };
-            match fan.set_running(on).await {
+            match interruptible!(self, fan.set_running(on)) {
                 Ok(()) => return Ok(()),
                 Err(err) => self.on_fault(err, what).await?,
             }
@@ -476,7 +504,7 @@ impl Engine<'_, '_> {
             &convert::gantry_pose(at, &reached),
         )
         .await?;
-        self.devices.clock.sleep(plan.settle).await;
+        interruptible!(self, self.devices.clock.sleep(plan.settle));
         let reading = retrying!(self, "reading the temperature", self.devices.env.read());
         let sensor = self.devices.env.info().model;
         self.emit(

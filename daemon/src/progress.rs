@@ -20,6 +20,7 @@ pub async fn show(
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> ");
         b.set_style(style);
+        b.enable_steady_tick(std::time::Duration::from_millis(200));
         Some(b)
     } else {
         None
@@ -52,9 +53,13 @@ pub async fn show(
                     last_decile = decile;
                 }
             }
-            if s.state != last_state && !s.message.is_empty() {
-                if let Some(b) = &bar {
-                    b.println(format!("{state}: {}", s.message));
+            // State changes with a message (suspended, paused...) are printed in full; the
+            // end of the scan is reported by the command itself.
+            let ended = matches!(state, "finished" | "aborted" | "failed");
+            if s.state != last_state && !s.message.is_empty() && !ended {
+                match &bar {
+                    Some(b) => b.println(format!("{state}: {}", s.message)),
+                    None => eprintln!("vinescan: {state}: {}", s.message),
                 }
             }
             last_state = s.state;

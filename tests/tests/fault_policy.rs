@@ -225,3 +225,77 @@ async fn interrupt_closes_the_file_validly_and_says_where_it_stopped() {
     assert_eq!(r.acoustic as u64, outcome.report.recordings);
     assert!(outcome.report.recordings < 216 * 20);
 }
+
+async fn wait_state(rig: &Rig, state: v1::ScanState, limit: Duration) -> v1::ScanStatus {
+    let mut status = rig.status();
+    tokio::time::timeout(limit, async {
+        loop {
+            {
+                let s = status.borrow_and_update();
+                if s.state == state as i32 {
+                    return s.clone();
+                }
+            }
+            status.changed().await.unwrap();
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("never reached {state:?}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pause_holds_the_scan_until_resume_and_nothing_is_lost() {
+    let out = tempfile::tempdir().unwrap();
+    let rig = Rig::open(
+        sim_config(None),
+        Some(out.path().to_owned()),
+        FaultPolicy::Suspend,
+    )
+    .await
+    .unwrap();
+    let handle = rig.start_scan(&small_plan()).await.unwrap();
+    rig.command(Command::Pause).await.unwrap();
+    let paused = wait_state(&rig, v1::ScanState::Paused, Duration::from_secs(30)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let still = rig.status().borrow().clone();
+    assert_eq!(still.state, v1::ScanState::Paused as i32);
+    assert_eq!(
+        still.recordings_done, paused.recordings_done,
+        "nothing is acquired while paused"
+    );
+    rig.command(Command::Resume).await.unwrap();
+    let outcome = tokio::time::timeout(Duration::from_secs(60), handle.done)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    let r = read(&outcome.mcap);
+    assert_eq!(r.recordings.len(), 4 * 2 * 4);
+    assert!(
+        r.events.iter().any(|e| e.starts_with("paused at")),
+        "{:?}",
+        r.events
+    );
+}
+
+/// In real time the first move takes ≈ 14 s (0,0 → 470,500 mm at 50 mm/s); an abort
+/// must not wait for it to end.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn abort_interrupts_a_real_time_move() {
+    let out = tempfile::tempdir().unwrap();
+    let mut loaded = sim_config(None);
+    loaded.config.sim.time_scale = 1.0;
+    let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Suspend)
+        .await
+        .unwrap();
+    let handle = rig.start_scan(&small_plan()).await.unwrap();
+    wait_state(&rig, v1::ScanState::Running, Duration::from_secs(10)).await;
+    rig.command(Command::Abort("test".into())).await.unwrap();
+    let outcome = tokio::time::timeout(Duration::from_secs(8), handle.done)
+        .await
+        .expect("abort ends the scan without waiting for the move")
+        .unwrap();
+    assert_eq!(outcome.report.state, v1::ScanState::Aborted);
+    assert_eq!(outcome.report.points_done, 0);
+    assert!(outcome.file_complete);
+}
