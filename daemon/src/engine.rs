@@ -608,6 +608,9 @@ impl Engine<'_, '_> {
                 .await?;
             self.recordings += 1;
             self.touch_status();
+            // Let the live drain tasks run: a simulated DAQ computes without awaiting I/O,
+            // and tasks it wakes would otherwise wait for the engine to yield.
+            tokio::task::yield_now().await;
         }
         Ok(())
     }

@@ -2,10 +2,12 @@
 //! `vinescan/<rig>/<stream>` and serves the schemas and the stream catalog.
 //!
 //! Each stream has a bounded drop-oldest queue drained by its own task, so a slow or
-//! absent subscriber never stalls acquisition; drops are counted and reported. The drain
-//! tasks put with Zenoh's blocking congestion control, so when a subscriber cannot keep
-//! up the wait happens in the drain task and the loss happens (and is counted) in our
-//! queue, not silently inside the transport. Payloads
+//! absent subscriber never stalls acquisition; drops are counted and reported. Each
+//! queue is drained by a thread of its own that puts with Zenoh's blocking congestion
+//! control: when a subscriber cannot keep up, the wait happens in that thread (Zenoh's
+//! blocking put blocks the calling thread, so it must never run on the runtime that
+//! drives acquisition) and the loss happens, and is counted, in our queue rather than
+//! silently inside the transport. Payloads
 //! are the same protobuf bytes as in the MCAP file, with the Zenoh encoding
 //! `application/protobuf;<full.Message.Name>`.
 
@@ -66,7 +68,30 @@ pub fn encoding_of(stream: &Stream) -> Encoding {
 /// Publishes streams live.
 pub struct LivePublisher {
     queues: HashMap<&'static str, Arc<DropOldestQueue<Bytes>>>,
-    tasks: Vec<tokio::task::JoinHandle<()>>,
+    tasks: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>,
+}
+
+/// Hands a stream's queued payloads to Zenoh until the queue is closed.
+fn drain(
+    runtime: tokio::runtime::Handle,
+    q: Arc<DropOldestQueue<Bytes>>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+) {
+    use zenoh::Wait;
+    while let Some(payload) = runtime.block_on(q.pop()) {
+        // With nobody subscribed there is nothing to deliver and nothing lost.
+        let matching = publisher
+            .matching_status()
+            .wait()
+            .map(|m| m.matching())
+            .unwrap_or(true);
+        if !matching {
+            continue;
+        }
+        if let Err(e) = publisher.put(payload).wait() {
+            tracing::debug!(key = %publisher.key_expr(), "live put failed: {e}");
+        }
+    }
 }
 
 impl LivePublisher {
@@ -93,15 +118,17 @@ impl LivePublisher {
             };
             let q = Arc::new(DropOldestQueue::new(depth));
             queues.insert(stream.name, q.clone());
-            tasks.push(tokio::spawn(async move {
-                while let Some(payload) = q.pop().await {
-                    if let Err(e) = publisher.put(payload).await {
-                        tracing::debug!(key = %publisher.key_expr(), "live put failed: {e}");
-                    }
-                }
-            }));
+            let runtime = tokio::runtime::Handle::current();
+            let thread = std::thread::Builder::new()
+                .name(format!("live {}", stream.name))
+                .spawn(move || drain(runtime, q, publisher))
+                .with_context(|| format!("starting the live thread for {key}"))?;
+            tasks.push(thread);
         }
-        Ok(Self { queues, tasks })
+        Ok(Self {
+            queues,
+            tasks: std::sync::Mutex::new(tasks),
+        })
     }
 
     /// Offers a payload for live publishing; never waits.
@@ -126,13 +153,29 @@ impl LivePublisher {
         .await;
     }
 
-    /// Stops the drain tasks once their queues are empty.
-    pub async fn close(self) {
+    /// Stops the drain threads once their queues are empty, and waits for them (at most
+    /// 5 s: a put blocked on a stuck subscriber ends only when Zenoh drops that link).
+    pub async fn close(&self) {
         for q in self.queues.values() {
             q.close();
         }
-        for t in self.tasks {
-            let _ = t.await;
+        let tasks = self
+            .tasks
+            .lock()
+            .map(|mut t| std::mem::take(&mut *t))
+            .unwrap_or_default();
+        let joined = tokio::task::spawn_blocking(move || {
+            for t in tasks {
+                let _ = t.join();
+            }
+        });
+        if tokio::time::timeout(std::time::Duration::from_secs(5), joined)
+            .await
+            .is_err()
+        {
+            tracing::warn!(
+                "live publishing threads still blocked on a slow subscriber at shutdown"
+            );
         }
     }
 }

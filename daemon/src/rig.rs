@@ -225,8 +225,11 @@ impl Rig {
         }
     }
 
-    /// Closes the live session.
+    /// Stops live publishing and closes the session.
     pub async fn close(self: Arc<Self>) {
+        if let Some(live) = &self.live {
+            live.close().await;
+        }
         if let Some(s) = &self.session {
             if let Err(e) = s.close().await {
                 tracing::debug!("closing zenoh session: {e}");

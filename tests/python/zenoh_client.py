@@ -8,7 +8,7 @@ recordings and the scan status, starts a scan through `vinescan/<rig>/control/st
 and decodes what arrives until the status says the scan ended. Prints one JSON object of
 findings; exit 0 when the checks hold.
 
-usage: zenoh_client.py ENDPOINT RIG [--start JSON] [--timeout S]
+usage: zenoh_client.py ENDPOINT RIG [--start JSON] [--timeout S] [--slow-ms MS]
 """
 
 import argparse
@@ -40,6 +40,8 @@ def main() -> int:
     ap.add_argument("rig")
     ap.add_argument("--start", default="{}", help="JSON plan overrides for control/start")
     ap.add_argument("--timeout", type=float, default=120.0)
+    ap.add_argument("--slow-ms", type=float, default=0.0,
+                    help="sleep this long in every recording callback (a slow subscriber)")
     a = ap.parse_args()
 
     conf = zenoh.Config()
@@ -103,10 +105,26 @@ def main() -> int:
             if name in ENDED:
                 ended.set()
 
-    subs = [
-        session.declare_subscriber(keys["acoustic"], on_recording),
-        session.declare_subscriber(keys["scan/status"], on_status),
-    ]
+    stop = threading.Event()
+    if a.slow_ms > 0:
+        # A slow subscriber at the transport level: a 4-deep FIFO that blocks zenoh's
+        # receive path when full, drained by a consumer taking slow_ms per recording.
+        acoustic_sub = session.declare_subscriber(keys["acoustic"], zenoh.handlers.FifoChannel(4))
+
+        def consume():
+            while not stop.is_set():
+                sample = acoustic_sub.try_recv()
+                if sample is None:
+                    time.sleep(0.001)
+                    continue
+                time.sleep(a.slow_ms / 1000.0)
+                on_recording(sample)
+
+        consumer = threading.Thread(target=consume, daemon=True)
+        consumer.start()
+    else:
+        acoustic_sub = session.declare_subscriber(keys["acoustic"], on_recording)
+    subs = [acoustic_sub, session.declare_subscriber(keys["scan/status"], on_status)]
     time.sleep(0.5)  # let the subscriptions propagate before the scan starts
 
     start = query(session, f"{prefix}/control/start", payload=a.start)
@@ -118,6 +136,7 @@ def main() -> int:
 
     status_reply = json.loads(query(session, f"{prefix}/control/status")[0].payload.to_bytes())
     time.sleep(0.3)
+    stop.set()
     for s in subs:
         s.undeclare()
     session.close()

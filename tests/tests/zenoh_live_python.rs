@@ -63,3 +63,68 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
         .await
         .unwrap();
 }
+
+/// A subscriber that takes 20 ms per recording cannot keep up with the scan: live
+/// messages are dropped and counted, the scan is not slowed to its pace, and the MCAP
+/// file still holds every recording.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
+    let out = tempfile::tempdir().unwrap();
+    let endpoint = free_endpoint();
+    let rig = Rig::open(
+        sim_config(Some(endpoint.clone())),
+        Some(out.path().to_owned()),
+        FaultPolicy::Abort,
+    )
+    .await
+    .unwrap();
+    vinescan::control::serve(rig.clone()).await.unwrap();
+    // 6 × 3 points × 20 recordings = 360 recordings.
+    let start = r#"{"width_mm": 100, "height_mm": 100}"#.to_string();
+    let args = vec![
+        endpoint,
+        "sim".into(),
+        "--start".into(),
+        start,
+        "--timeout".into(),
+        "120".into(),
+        "--slow-ms".into(),
+        "20".into(),
+    ];
+    let (ok, json, log) = tokio::task::spawn_blocking(move || {
+        run_python("zenoh_client.py", &args, Duration::from_secs(180))
+    })
+    .await
+    .unwrap();
+    assert!(ok, "python zenoh client failed: {log}");
+    let received = json["recordings_received"].as_u64().unwrap();
+    let dropped = json["last_status"]["live_dropped"].as_u64().unwrap();
+    assert_eq!(json["last_status"]["recordings_done"], 360, "{log}");
+    assert!(
+        received < 360,
+        "a 20 ms/message subscriber cannot see all 360: {log}"
+    );
+    assert!(dropped > 0, "drops are counted: {log}");
+    // The file has everything.
+    let mut mcap = None;
+    for _ in 0..300 {
+        mcap = std::fs::read_dir(out.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .find(|p| p.extension().is_some_and(|e| e == "mcap"));
+        if mcap.is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let bytes = std::fs::read(mcap.expect("the recording is closed")).unwrap();
+    let acoustic = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .filter(|m| m.as_ref().unwrap().channel.topic == "/acoustic")
+        .count();
+    assert_eq!(acoustic, 360);
+    tokio::time::timeout(Duration::from_secs(10), rig.close())
+        .await
+        .unwrap();
+}
