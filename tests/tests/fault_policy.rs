@@ -24,6 +24,17 @@ fn small_plan() -> PlanOverrides {
     }
 }
 
+/// `configs/sim.toml` without Zenoh, with one injected fault.
+fn with_fault(device: &str, nth: u64, kind: &str) -> vinescan::config_file::LoadedConfig {
+    let mut loaded = sim_config(None);
+    loaded.config.sim.faults = vec![SimFault {
+        device: device.into(),
+        nth,
+        kind: kind.into(),
+    }];
+    loaded
+}
+
 struct Read {
     recordings: BTreeSet<(u32, u32)>,
     acoustic: usize,
@@ -69,12 +80,7 @@ fn read(path: &Path) -> Read {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daq_timeout_suspends_and_resume_retries_without_skipping() {
     let out = tempfile::tempdir().unwrap();
-    let mut loaded = sim_config(None);
-    loaded.config.sim.faults = vec![SimFault {
-        device: "daq".into(),
-        nth: 9,
-        kind: "timeout".into(),
-    }];
+    let loaded = with_fault("daq", 9, "timeout");
     let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Suspend)
         .await
         .unwrap();
@@ -136,12 +142,7 @@ async fn daq_timeout_suspends_and_resume_retries_without_skipping() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unattended_gantry_fault_fails_the_scan_and_closes_the_file() {
     let out = tempfile::tempdir().unwrap();
-    let mut loaded = sim_config(None);
-    loaded.config.sim.faults = vec![SimFault {
-        device: "gantry".into(),
-        nth: 3,
-        kind: "disconnected".into(),
-    }];
+    let loaded = with_fault("gantry", 3, "disconnected");
     let req = ScanRequest {
         loaded,
         overrides: small_plan(),

@@ -3,62 +3,93 @@
 
 #![allow(clippy::unwrap_used)]
 
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 use vinescan::engine::FaultPolicy;
 use vinescan::rig::Rig;
 use vinescan_system_tests::{free_endpoint, run_python, sim_config};
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn python_subscriber_decodes_live_recordings_and_status() {
-    let out = tempfile::tempdir().unwrap();
+/// A rig serving the control plane on a fresh loopback endpoint.
+async fn serving_rig(out: &Path) -> (Arc<Rig>, String) {
     let endpoint = free_endpoint();
-    let loaded = sim_config(Some(endpoint.clone()));
-    let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Abort)
-        .await
-        .unwrap();
+    let rig = Rig::open(
+        sim_config(Some(endpoint.clone())),
+        Some(out.to_owned()),
+        FaultPolicy::Abort,
+    )
+    .await
+    .unwrap();
     vinescan::control::serve(rig.clone()).await.unwrap();
-    // A smaller plan than the default keeps the test short: 6 × 3 points × 5 recordings.
-    let start = r#"{"width_mm": 100, "height_mm": 100, "recordings_per_point": 5}"#.to_string();
-    let args = vec![
+    (rig, endpoint)
+}
+
+/// Runs `tests/python/zenoh_client.py` against `endpoint`, starting a scan with `start`.
+async fn python_client(
+    endpoint: String,
+    start: &str,
+    extra: &[&str],
+) -> (serde_json::Value, String) {
+    let mut args = vec![
         endpoint,
         "sim".into(),
         "--start".into(),
-        start,
+        start.into(),
         "--timeout".into(),
         "120".into(),
     ];
+    args.extend(extra.iter().map(|s| s.to_string()));
     let (ok, json, log) = tokio::task::spawn_blocking(move || {
         run_python("zenoh_client.py", &args, Duration::from_secs(180))
     })
     .await
     .unwrap();
     assert!(ok, "python zenoh client failed: {log}");
-    assert!(json["recordings_received"].as_u64().unwrap() > 0, "{log}");
-    assert_eq!(json["last_status"]["points_done"], 18, "{log}");
-    assert_eq!(json["last_status"]["recordings_done"], 90, "{log}");
-    // Live may drop, the file never does. The status says finished just before the
-    // recorder closes the file, so give the rename a moment.
-    let mut files = Vec::new();
+    (json, log)
+}
+
+/// The one closed `.mcap` in `dir`. The status says finished just before the recorder
+/// closes the file, so give the rename a moment.
+async fn closed_recording(dir: &Path) -> PathBuf {
     for _ in 0..300 {
-        files = std::fs::read_dir(out.path())
+        let files: Vec<_> = std::fs::read_dir(dir)
             .unwrap()
-            .map(|e| e.unwrap().path())
-            .collect::<Vec<_>>();
-        if files.len() == 1 && files[0].extension().is_some_and(|e| e == "mcap") {
-            break;
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        if let [only] = files.as_slice() {
+            if only.extension().is_some_and(|e| e == "mcap") {
+                return only.clone();
+            }
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    let _ = &files;
-    let files: Vec<_> = std::fs::read_dir(out.path())
+    panic!("no closed recording in {}", dir.display());
+}
+
+fn acoustic_messages(path: &Path) -> usize {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
         .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    assert_eq!(files.len(), 1, "{files:?}");
-    assert!(
-        files[0].extension().is_some_and(|e| e == "mcap"),
-        "{files:?}"
-    );
+        .filter(|m| m.as_ref().unwrap().channel.topic == "/acoustic")
+        .count()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_subscriber_decodes_live_recordings_and_status() {
+    let out = tempfile::tempdir().unwrap();
+    let (rig, endpoint) = serving_rig(out.path()).await;
+    // A smaller plan than the default keeps the test short: 6 × 3 points × 5 recordings.
+    let (json, log) = python_client(
+        endpoint,
+        r#"{"width_mm": 100, "height_mm": 100, "recordings_per_point": 5}"#,
+        &[],
+    )
+    .await;
+    assert!(json["recordings_received"].as_u64().unwrap() > 0, "{log}");
+    assert_eq!(json["last_status"]["points_done"], 18, "{log}");
+    assert_eq!(json["last_status"]["recordings_done"], 90, "{log}");
+    assert_eq!(acoustic_messages(&closed_recording(out.path()).await), 90);
     tokio::time::timeout(Duration::from_secs(10), rig.close())
         .await
         .unwrap();
@@ -70,33 +101,14 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
     let out = tempfile::tempdir().unwrap();
-    let endpoint = free_endpoint();
-    let rig = Rig::open(
-        sim_config(Some(endpoint.clone())),
-        Some(out.path().to_owned()),
-        FaultPolicy::Abort,
-    )
-    .await
-    .unwrap();
-    vinescan::control::serve(rig.clone()).await.unwrap();
+    let (rig, endpoint) = serving_rig(out.path()).await;
     // 6 × 3 points × 20 recordings = 360 recordings.
-    let start = r#"{"width_mm": 100, "height_mm": 100}"#.to_string();
-    let args = vec![
+    let (json, log) = python_client(
         endpoint,
-        "sim".into(),
-        "--start".into(),
-        start,
-        "--timeout".into(),
-        "120".into(),
-        "--slow-ms".into(),
-        "20".into(),
-    ];
-    let (ok, json, log) = tokio::task::spawn_blocking(move || {
-        run_python("zenoh_client.py", &args, Duration::from_secs(180))
-    })
-    .await
-    .unwrap();
-    assert!(ok, "python zenoh client failed: {log}");
+        r#"{"width_mm": 100, "height_mm": 100}"#,
+        &["--slow-ms", "20"],
+    )
+    .await;
     let received = json["recordings_received"].as_u64().unwrap();
     let dropped = json["last_status"]["live_dropped"].as_u64().unwrap();
     assert_eq!(json["last_status"]["recordings_done"], 360, "{log}");
@@ -105,25 +117,7 @@ async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
         "a 20 ms/message subscriber cannot see all 360: {log}"
     );
     assert!(dropped > 0, "drops are counted: {log}");
-    // The file has everything.
-    let mut mcap = None;
-    for _ in 0..300 {
-        mcap = std::fs::read_dir(out.path())
-            .unwrap()
-            .flatten()
-            .map(|e| e.path())
-            .find(|p| p.extension().is_some_and(|e| e == "mcap"));
-        if mcap.is_some() {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let bytes = std::fs::read(mcap.expect("the recording is closed")).unwrap();
-    let acoustic = mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .filter(|m| m.as_ref().unwrap().channel.topic == "/acoustic")
-        .count();
-    assert_eq!(acoustic, 360);
+    assert_eq!(acoustic_messages(&closed_recording(out.path()).await), 360);
     tokio::time::timeout(Duration::from_secs(10), rig.close())
         .await
         .unwrap();
