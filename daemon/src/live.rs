@@ -20,7 +20,7 @@ use vinescan_protocol::config::{ZenohConfig, ZenohMode};
 use vinescan_protocol::schema::{descriptor_set_for, DESCRIPTOR_SET_BYTES};
 use vinescan_protocol::topics::{self, Stream, ALL_STREAMS};
 use zenoh::bytes::Encoding;
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 
 /// Opens the Zenoh session the config describes (embedded peer by default, listening on
 /// the configured endpoints, multicast scouting off unless enabled).
@@ -105,17 +105,20 @@ impl LivePublisher {
         let mut tasks = Vec::new();
         for stream in ALL_STREAMS {
             let key = stream.key_expr(rig);
+            // Status and events are small and rare: they go ahead of bulk data on a
+            // congested link, so a slow subscriber still sees progress promptly.
+            let (depth, priority) = match stream.live {
+                topics::LivePolicy::DropOldest => (queue_depth, Priority::Data),
+                topics::LivePolicy::Reliable => (queue_depth.max(256), Priority::DataHigh),
+            };
             let publisher = session
                 .declare_publisher(key.clone())
                 .encoding(encoding_of(&stream))
                 .congestion_control(CongestionControl::Block)
+                .priority(priority)
                 .await
                 .map_err(zerr)
                 .with_context(|| format!("declaring zenoh publisher {key}"))?;
-            let depth = match stream.live {
-                topics::LivePolicy::DropOldest => queue_depth,
-                topics::LivePolicy::Reliable => queue_depth.max(256),
-            };
             let q = Arc::new(DropOldestQueue::new(depth));
             queues.insert(stream.name, q.clone());
             let runtime = tokio::runtime::Handle::current();
