@@ -15,6 +15,7 @@ use crate::drop_queue::DropOldestQueue;
 use anyhow::Context;
 use bytes::Bytes;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use vinescan_protocol::config::{ZenohConfig, ZenohMode};
 use vinescan_protocol::schema::{descriptor_set_for, DESCRIPTOR_SET_BYTES};
@@ -67,8 +68,14 @@ pub fn encoding_of(stream: &Stream) -> Encoding {
 
 /// Publishes streams live.
 pub struct LivePublisher {
-    queues: HashMap<&'static str, Arc<DropOldestQueue<Bytes>>>,
+    queues: HashMap<&'static str, Lane>,
     tasks: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>,
+}
+
+/// One stream's live path.
+struct Lane {
+    queue: Arc<DropOldestQueue<Bytes>>,
+    subscribed: Arc<AtomicBool>,
 }
 
 /// Hands a stream's queued payloads to Zenoh until the queue is closed.
@@ -119,8 +126,28 @@ impl LivePublisher {
                 .await
                 .map_err(zerr)
                 .with_context(|| format!("declaring zenoh publisher {key}"))?;
+            // With nobody subscribed there is nothing to deliver and nothing lost: such
+            // streams are not queued at all (a matching listener keeps the flag current).
+            let subscribed = Arc::new(AtomicBool::new(false));
+            let flag = subscribed.clone();
+            publisher
+                .matching_listener()
+                .callback(move |m| flag.store(m.matching(), Ordering::Relaxed))
+                .background()
+                .await
+                .map_err(zerr)
+                .with_context(|| format!("watching subscribers of {key}"))?;
+            if let Ok(m) = publisher.matching_status().await {
+                subscribed.fetch_or(m.matching(), Ordering::Relaxed);
+            }
             let q = Arc::new(DropOldestQueue::new(depth));
-            queues.insert(stream.name, q.clone());
+            queues.insert(
+                stream.name,
+                Lane {
+                    queue: q.clone(),
+                    subscribed,
+                },
+            );
             let runtime = tokio::runtime::Handle::current();
             let thread = std::thread::Builder::new()
                 .name(format!("live {}", stream.name))
@@ -136,20 +163,22 @@ impl LivePublisher {
 
     /// Offers a payload for live publishing; never waits.
     pub fn offer(&self, stream: &Stream, payload: Bytes) {
-        if let Some(q) = self.queues.get(stream.name) {
-            q.push(payload);
+        if let Some(lane) = self.queues.get(stream.name) {
+            if lane.subscribed.load(Ordering::Relaxed) {
+                lane.queue.push(payload);
+            }
         }
     }
 
     /// Messages dropped so far, over all streams.
     pub fn dropped(&self) -> u64 {
-        self.queues.values().map(|q| q.dropped()).sum()
+        self.queues.values().map(|l| l.queue.dropped()).sum()
     }
 
     /// Waits (at most `limit`) until every queue has been handed to Zenoh.
     pub async fn drain(&self, limit: std::time::Duration) {
         let _ = tokio::time::timeout(limit, async {
-            while self.queues.values().any(|q| !q.is_empty()) {
+            while self.queues.values().any(|l| !l.queue.is_empty()) {
                 tokio::time::sleep(std::time::Duration::from_millis(5)).await;
             }
         })
@@ -159,8 +188,8 @@ impl LivePublisher {
     /// Stops the drain threads once their queues are empty, and waits for them (at most
     /// 5 s: a put blocked on a stuck subscriber ends only when Zenoh drops that link).
     pub async fn close(&self) {
-        for q in self.queues.values() {
-            q.close();
+        for l in self.queues.values() {
+            l.queue.close();
         }
         let tasks = self
             .tasks
