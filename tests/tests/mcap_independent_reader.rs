@@ -53,3 +53,51 @@ async fn default_scan_reads_back_with_the_python_mcap_reader() {
     assert_eq!(json["topics"]["/gantry/pose"], 216, "{log}");
     assert_eq!(json["compression"], serde_json::json!(["zstd"]), "{log}");
 }
+
+/// Two phases (`static`, then `agitated` with the fan on) record the raster twice; the
+/// independent reader sees every (phase, point) with all its recordings.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_phase_scan_records_each_phase_in_full() {
+    let out = tempfile::tempdir().unwrap();
+    let req = ScanRequest {
+        loaded: sim_config(None),
+        overrides: PlanOverrides {
+            width_mm: Some(100.0),
+            height_mm: Some(50.0),
+            recordings_per_point: Some(3),
+            phases: Some(vec!["static".into(), "agitated".into()]),
+            ..Default::default()
+        },
+        out: Some(out.path().to_owned()),
+        fault_policy: FaultPolicy::Abort,
+        progress: false,
+    };
+    let outcome = tokio::time::timeout(
+        Duration::from_secs(120),
+        run_scan(req, std::future::pending()),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    assert_eq!(outcome.report.points_done, 2 * 12);
+    let file = outcome.mcap.display().to_string();
+    let (ok, json, log) = tokio::task::spawn_blocking(move || {
+        run_python(
+            "read_mcap.py",
+            &[
+                file,
+                "--points".into(),
+                "24".into(),
+                "--recordings".into(),
+                "3".into(),
+            ],
+            Duration::from_secs(120),
+        )
+    })
+    .await
+    .unwrap();
+    assert!(ok, "independent reader failed: {log}");
+    assert_eq!(json["points_with_recordings"], 24, "{log}");
+    assert_eq!(json["topics"]["/acoustic"], 72, "{log}");
+}
