@@ -84,21 +84,8 @@ async fn daq_timeout_suspends_and_resume_retries_without_skipping() {
     let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Suspend)
         .await
         .unwrap();
-    let mut status = rig.status();
     let handle = rig.start_scan(&small_plan()).await.unwrap();
-    let suspended = tokio::time::timeout(Duration::from_secs(60), async {
-        loop {
-            {
-                let s = status.borrow_and_update();
-                if s.state == v1::ScanState::Suspended as i32 {
-                    return s.clone();
-                }
-            }
-            status.changed().await.unwrap();
-        }
-    })
-    .await
-    .expect("the scan suspends on the injected fault");
+    let suspended = wait_state(&rig, v1::ScanState::Suspended, Duration::from_secs(60)).await;
     assert_eq!(suspended.fault_kind, "timeout");
     assert!(
         suspended.fault_device.starts_with("daq"),
@@ -115,12 +102,7 @@ async fn daq_timeout_suspends_and_resume_retries_without_skipping() {
     // Still suspended a moment later: nothing moves on without the operator.
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert_eq!(rig.status().borrow().state, v1::ScanState::Suspended as i32);
-    rig.command(Command::Resume).await.unwrap();
-    let outcome = tokio::time::timeout(Duration::from_secs(60), handle.done)
-        .await
-        .unwrap()
-        .unwrap();
-    assert!(outcome.finished(), "{}", outcome.report.message);
+    let outcome = resume_to_the_end(&rig, handle).await;
     let r = read(&outcome.mcap);
     assert_eq!(r.acoustic, 4 * 2 * 4, "every recording exactly once");
     assert_eq!(r.recordings.len(), 4 * 2 * 4);
@@ -227,6 +209,20 @@ async fn interrupt_closes_the_file_validly_and_says_where_it_stopped() {
     assert!(outcome.report.recordings < 216 * 20);
 }
 
+/// Resumes the scan and waits for it to finish with its file closed.
+async fn resume_to_the_end(
+    rig: &Rig,
+    handle: vinescan::rig::ScanHandle,
+) -> vinescan::scan_run::ScanOutcome {
+    rig.command(Command::Resume).await.unwrap();
+    let outcome = tokio::time::timeout(Duration::from_secs(60), handle.done)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    outcome
+}
+
 async fn wait_state(rig: &Rig, state: v1::ScanState, limit: Duration) -> v1::ScanStatus {
     let mut status = rig.status();
     tokio::time::timeout(limit, async {
@@ -264,12 +260,7 @@ async fn pause_holds_the_scan_until_resume_and_nothing_is_lost() {
         still.recordings_done, paused.recordings_done,
         "nothing is acquired while paused"
     );
-    rig.command(Command::Resume).await.unwrap();
-    let outcome = tokio::time::timeout(Duration::from_secs(60), handle.done)
-        .await
-        .unwrap()
-        .unwrap();
-    assert!(outcome.finished(), "{}", outcome.report.message);
+    let outcome = resume_to_the_end(&rig, handle).await;
     let r = read(&outcome.mcap);
     assert_eq!(r.recordings.len(), 4 * 2 * 4);
     assert!(

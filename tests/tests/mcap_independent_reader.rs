@@ -3,11 +3,30 @@
 
 #![allow(clippy::unwrap_used)]
 
+use std::path::Path;
 use std::time::Duration;
 use vinescan::cli::{run_scan, ScanRequest};
 use vinescan::engine::FaultPolicy;
 use vinescan_protocol::config::PlanOverrides;
 use vinescan_system_tests::{free_endpoint, run_python, sim_config};
+
+/// Runs `tests/python/read_mcap.py` on `file`; asserts it succeeded.
+async fn read_back(file: &Path, points: u32, recordings: u32) -> (serde_json::Value, String) {
+    let args = vec![
+        file.display().to_string(),
+        "--points".into(),
+        points.to_string(),
+        "--recordings".into(),
+        recordings.to_string(),
+    ];
+    let (ok, json, log) = tokio::task::spawn_blocking(move || {
+        run_python("read_mcap.py", &args, Duration::from_secs(600))
+    })
+    .await
+    .unwrap();
+    assert!(ok, "independent reader failed: {log}");
+    (json, log)
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn default_scan_reads_back_with_the_python_mcap_reader() {
@@ -31,23 +50,7 @@ async fn default_scan_reads_back_with_the_python_mcap_reader() {
     assert_eq!(outcome.report.recordings, 216 * 20);
     assert_eq!(outcome.report.depth_frames, 216);
     assert!(outcome.mcap.extension().is_some_and(|e| e == "mcap"));
-    let file = outcome.mcap.display().to_string();
-    let (ok, json, log) = tokio::task::spawn_blocking(move || {
-        run_python(
-            "read_mcap.py",
-            &[
-                file,
-                "--points".into(),
-                "216".into(),
-                "--recordings".into(),
-                "20".into(),
-            ],
-            Duration::from_secs(600),
-        )
-    })
-    .await
-    .unwrap();
-    assert!(ok, "independent reader failed: {log}");
+    let (json, log) = read_back(&outcome.mcap, 216, 20).await;
     assert_eq!(json["ok"], true, "{log}");
     assert_eq!(json["topics"]["/acoustic"], 216 * 20, "{log}");
     assert_eq!(json["topics"]["/gantry/pose"], 216, "{log}");
@@ -81,23 +84,7 @@ async fn two_phase_scan_records_each_phase_in_full() {
     .unwrap();
     assert!(outcome.finished(), "{}", outcome.report.message);
     assert_eq!(outcome.report.points_done, 2 * 12);
-    let file = outcome.mcap.display().to_string();
-    let (ok, json, log) = tokio::task::spawn_blocking(move || {
-        run_python(
-            "read_mcap.py",
-            &[
-                file,
-                "--points".into(),
-                "24".into(),
-                "--recordings".into(),
-                "3".into(),
-            ],
-            Duration::from_secs(120),
-        )
-    })
-    .await
-    .unwrap();
-    assert!(ok, "independent reader failed: {log}");
+    let (json, log) = read_back(&outcome.mcap, 24, 3).await;
     assert_eq!(json["points_with_recordings"], 24, "{log}");
     assert_eq!(json["topics"]["/acoustic"], 72, "{log}");
 }
