@@ -22,6 +22,8 @@
 //! - Blocking calls (ioctls, libusb) go to `spawn_blocking` or a thread of their own.
 //! - Document cancel safety for every method; the daemon cancels only on shutdown and
 //!   then calls [`Gantry::hold`].
+//! - Run [`conformance`] in your tests against your device emulator (the simulator runs
+//!   it in `simulator/tests/conformance.rs`).
 //! - Devices are `Send + Sync` (methods take `&mut self`; wrap a non-`Sync` handle in a
 //!   mutex) so the engine can hold them across awaits on a multi-threaded runtime.
 //!
@@ -31,6 +33,7 @@
 
 mod camera;
 mod clock;
+pub mod conformance;
 mod daq;
 mod env;
 mod error;

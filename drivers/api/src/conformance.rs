@@ -1,0 +1,364 @@
+//! A conformance suite for driver authors: behaviour every implementation of these traits
+//! must show, checked through the traits alone. The simulator runs it in its tests; each
+//! real driver runs it against its device emulator (and against hardware when hardware
+//! tests are enabled), so the daemon can rely on the same contract whatever the `kind`.
+//!
+//! Each check returns a [`Nonconformance`] naming the rule that failed instead of
+//! panicking, so a driver's test can report it with its own context.
+
+use crate::{AcquisitionSetup, Daq, DepthCamera, EnvSensor, ErrorKind, Fan, Gantry, GantryState};
+use std::time::Duration;
+use vinescan_protocol::capture::Position;
+use vinescan_protocol::waveform::{frame_has_shape, Waveform};
+
+/// A rule of the trait contract that an implementation broke.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{device} does not conform: {rule}")]
+pub struct Nonconformance {
+    /// The device (from its `info()`).
+    pub device: String,
+    /// The rule, in words, with what was seen.
+    pub rule: String,
+}
+
+fn fail<T>(device: &str, rule: impl Into<String>) -> Result<T, Nonconformance> {
+    Err(Nonconformance {
+        device: device.to_owned(),
+        rule: rule.into(),
+    })
+}
+
+/// Gantry contract: homing ends idle; a move inside the travel returns only once idle at
+/// the target (within `tolerance_mm`) and `status` agrees; a target outside the travel
+/// is refused with `limit_violation` without moving; `hold` is idempotent.
+pub async fn check_gantry(
+    g: &mut dyn Gantry,
+    feed_mm_min: f64,
+    tolerance_mm: f64,
+) -> Result<(), Nonconformance> {
+    let name = format!("gantry ({})", g.info().kind);
+    let t = g.travel();
+    if !(t.x_min_mm < t.x_max_mm && t.y_min_mm < t.y_max_mm) {
+        return fail(&name, format!("travel must be a non-empty box, got {t:?}"));
+    }
+    let home = g.home().await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("home failed: {e}"),
+    })?;
+    let s = g.status().await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("status failed: {e}"),
+    })?;
+    if s.state != GantryState::Idle {
+        return fail(
+            &name,
+            format!("after homing the state must be idle, got {:?}", s.state),
+        );
+    }
+    if s.position.distance_to(&home) > tolerance_mm {
+        return fail(
+            &name,
+            format!("home returned {home} but status reports {}", s.position),
+        );
+    }
+    let target = Position::new(
+        t.x_min_mm + 0.37 * (t.x_max_mm - t.x_min_mm),
+        t.y_min_mm + 0.61 * (t.y_max_mm - t.y_min_mm),
+    );
+    let reached = g
+        .move_to(target, feed_mm_min)
+        .await
+        .map_err(|e| Nonconformance {
+            device: name.clone(),
+            rule: format!("a move inside the travel failed: {e}"),
+        })?;
+    if reached.distance_to(&target) > tolerance_mm {
+        return fail(
+            &name,
+            format!("move_to({target}) returned {reached}, not the target"),
+        );
+    }
+    let s = g.status().await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("status failed: {e}"),
+    })?;
+    if s.state != GantryState::Idle || s.position.distance_to(&target) > tolerance_mm {
+        return fail(
+            &name,
+            format!("after move_to returned, status must be idle at the target, got {s:?}"),
+        );
+    }
+    let outside = Position::new(t.x_max_mm + 10.0, target.y_mm);
+    match g.move_to(outside, feed_mm_min).await {
+        Ok(p) => {
+            return fail(
+                &name,
+                format!("a target outside the travel must be refused, moved to {p}"),
+            )
+        }
+        Err(e) if e.kind != ErrorKind::LimitViolation => {
+            return fail(
+                &name,
+                format!(
+                    "a target outside the travel must be limit_violation, got {}",
+                    e.kind
+                ),
+            )
+        }
+        Err(_) => {}
+    }
+    let s = g.status().await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("status failed: {e}"),
+    })?;
+    if s.position.distance_to(&target) > tolerance_mm {
+        return fail(
+            &name,
+            format!(
+                "a refused move must not move the carriage, now at {}",
+                s.position
+            ),
+        );
+    }
+    for _ in 0..2 {
+        g.hold().await.map_err(|e| Nonconformance {
+            device: name.clone(),
+            rule: format!("hold must be idempotent: {e}"),
+        })?;
+    }
+    Ok(())
+}
+
+/// DAQ contract: a setup the board cannot make is `invalid_argument`; after a valid
+/// `configure`, every acquisition has the configured shape, rate and a positive scale,
+/// and successive acquisitions are stamped at least one record duration apart.
+pub async fn check_daq(
+    d: &mut dyn Daq,
+    setup: &AcquisitionSetup,
+    impossible: &AcquisitionSetup,
+    waveform: &Waveform,
+) -> Result<(), Nonconformance> {
+    let name = format!("daq ({})", d.info().kind);
+    match d.configure(impossible).await {
+        Ok(()) => {
+            return fail(
+                &name,
+                format!("configure must refuse an impossible setup {impossible:?}"),
+            )
+        }
+        Err(e) if e.kind != ErrorKind::InvalidArgument => {
+            return fail(
+                &name,
+                format!(
+                    "an impossible setup must be invalid_argument, got {}",
+                    e.kind
+                ),
+            )
+        }
+        Err(_) => {}
+    }
+    d.configure(setup).await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("configure({setup:?}) failed: {e}"),
+    })?;
+    let record =
+        Duration::from_secs_f64(setup.samples_per_channel as f64 / setup.adc_sample_rate_hz);
+    let mut last = None;
+    for i in 0..3 {
+        let f = d.acquire(waveform).await.map_err(|e| Nonconformance {
+            device: name.clone(),
+            rule: format!("acquisition {i} failed: {e}"),
+        })?;
+        if !frame_has_shape(&f, setup.adc_channels, setup.samples_per_channel) {
+            return fail(
+                &name,
+                format!(
+                    "a record must be {} × {}, got {} × {} ({} values)",
+                    setup.adc_channels,
+                    setup.samples_per_channel,
+                    f.channel_count,
+                    f.samples_per_channel,
+                    f.samples.len()
+                ),
+            );
+        }
+        if (f.sample_rate_hz - setup.adc_sample_rate_hz).abs() > 1e-6 * setup.adc_sample_rate_hz {
+            return fail(
+                &name,
+                format!(
+                    "records must carry the configured rate, got {} Hz",
+                    f.sample_rate_hz
+                ),
+            );
+        }
+        if !(f.volts_per_count.is_finite() && f.volts_per_count > 0.0) {
+            return fail(
+                &name,
+                format!(
+                    "volts_per_count must be positive, got {}",
+                    f.volts_per_count
+                ),
+            );
+        }
+        if let Some(prev) = last {
+            if f.acquired_at.since(prev) < record {
+                return fail(
+                    &name,
+                    format!(
+                        "acquisitions must be at least one record ({record:?}) apart on the clock"
+                    ),
+                );
+            }
+        }
+        last = Some(f.acquired_at);
+    }
+    Ok(())
+}
+
+/// Camera contract: a capture has the advertised intrinsics and complete depth,
+/// confidence and (if present) colour planes; no depth where confidence is 0 is allowed,
+/// depth without confidence is not.
+pub async fn check_camera(c: &mut dyn DepthCamera) -> Result<(), Nonconformance> {
+    let name = format!("camera ({})", c.info().kind);
+    let k = c.intrinsics();
+    let f = c.capture().await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("capture failed: {e}"),
+    })?;
+    let n = k.width as usize * k.height as usize;
+    if f.intrinsics != k {
+        return fail(&name, "a frame must carry the camera's intrinsics");
+    }
+    if f.depth.len() != n || f.confidence.len() != n {
+        return fail(
+            &name,
+            format!(
+                "depth and confidence must be {n} pixels, got {} and {}",
+                f.depth.len(),
+                f.confidence.len()
+            ),
+        );
+    }
+    if !(f.depth_unit_mm.is_finite() && f.depth_unit_mm > 0.0) {
+        return fail(
+            &name,
+            format!("depth_unit_mm must be positive, got {}", f.depth_unit_mm),
+        );
+    }
+    if f.depth
+        .iter()
+        .zip(&f.confidence)
+        .any(|(d, c)| *d != 0 && *c == 0)
+    {
+        return fail(&name, "a pixel with depth must have non-zero confidence");
+    }
+    if let Some(col) = &f.color {
+        let m = col.intrinsics.width as usize * col.intrinsics.height as usize * 3;
+        if col.rgb.len() != m {
+            return fail(
+                &name,
+                format!("colour must be {m} bytes, got {}", col.rgb.len()),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Environment-sensor contract: a reading is a finite air temperature in −40…85 °C and,
+/// if present, a humidity in 0…100 %.
+pub async fn check_env(e: &mut dyn EnvSensor) -> Result<(), Nonconformance> {
+    let name = format!("env ({})", e.info().kind);
+    let r = e.read().await.map_err(|err| Nonconformance {
+        device: name.clone(),
+        rule: format!("read failed: {err}"),
+    })?;
+    if !(r.temperature_c.is_finite() && (-40.0..=85.0).contains(&r.temperature_c)) {
+        return fail(
+            &name,
+            format!(
+                "temperature must be a plausible air temperature, got {} °C",
+                r.temperature_c
+            ),
+        );
+    }
+    if let Some(h) = r.relative_humidity_pct {
+        if !(0.0..=100.0).contains(&h) {
+            return fail(&name, format!("humidity must be 0..100 %, got {h}"));
+        }
+    }
+    Ok(())
+}
+
+/// Fan contract: switching on and off succeeds, and switching to the current state is a
+/// no-op that also succeeds.
+pub async fn check_fan(f: &mut dyn Fan) -> Result<(), Nonconformance> {
+    let name = format!("fan ({})", f.info().kind);
+    for on in [true, true, false, false] {
+        f.set_running(on).await.map_err(|e| Nonconformance {
+            device: name.clone(),
+            rule: format!("set_running({on}) failed: {e}"),
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{DeviceError, DeviceInfo, GantryStatus};
+    use async_trait::async_trait;
+    use vinescan_protocol::capture::Envelope;
+
+    /// A gantry that goes wherever it is told: the suite must catch it.
+    struct Reckless {
+        pos: Position,
+    }
+
+    #[async_trait]
+    impl Gantry for Reckless {
+        fn info(&self) -> DeviceInfo {
+            DeviceInfo {
+                role: "gantry".into(),
+                kind: "reckless".into(),
+                model: "m".into(),
+                serial: None,
+                firmware: None,
+            }
+        }
+        fn travel(&self) -> Envelope {
+            Envelope::default()
+        }
+        async fn home(&mut self) -> Result<Position, DeviceError> {
+            self.pos = Position::default();
+            Ok(self.pos)
+        }
+        async fn move_to(&mut self, t: Position, _f: f64) -> Result<Position, DeviceError> {
+            self.pos = t;
+            Ok(t)
+        }
+        async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
+            Ok(GantryStatus {
+                state: GantryState::Idle,
+                position: self.pos,
+            })
+        }
+        async fn hold(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+    }
+
+    #[tokio::test]
+    async fn a_gantry_ignoring_its_travel_does_not_conform() {
+        let e = check_gantry(
+            &mut Reckless {
+                pos: Position::default(),
+            },
+            1000.0,
+            0.1,
+        )
+        .await
+        .unwrap_err();
+        assert_eq!(e.device, "gantry (reckless)");
+        assert!(e.rule.contains("outside the travel must be refused"), "{e}");
+    }
+}

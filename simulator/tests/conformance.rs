@@ -1,0 +1,39 @@
+//! The simulator passes the drivers' conformance suite: the same rules every real
+//! driver's tests will run against its device emulator.
+
+#![allow(clippy::unwrap_used)]
+
+use vinescan_drivers::conformance;
+use vinescan_drivers::AcquisitionSetup;
+use vinescan_protocol::config::Config;
+use vinescan_simulator::SimRig;
+
+fn rig() -> (SimRig, Config) {
+    let mut cfg = Config::with_rig("sim");
+    cfg.sim.time_scale = 0.0;
+    (SimRig::from_config(&cfg).unwrap(), cfg)
+}
+
+#[tokio::test]
+async fn sim_devices_conform_to_the_driver_traits() {
+    let (mut rig, cfg) = rig();
+    conformance::check_gantry(&mut rig.gantry, cfg.devices.gantry.feed_rate_mm_min, 0.1)
+        .await
+        .unwrap();
+    let setup = AcquisitionSetup::from_config(&cfg.acquisition);
+    // 36 MHz / 225 kHz = 160; 36 MHz / 220 kHz is not an integer.
+    let impossible = AcquisitionSetup {
+        adc_sample_rate_hz: 220_000.0,
+        ..setup.clone()
+    };
+    let waveform = cfg.acquisition.chirp.to_waveform(
+        cfg.acquisition.dac_channels,
+        cfg.acquisition.dac_volts_per_count(),
+    );
+    conformance::check_daq(&mut rig.daq, &setup, &impossible, &waveform)
+        .await
+        .unwrap();
+    conformance::check_camera(&mut rig.camera).await.unwrap();
+    conformance::check_env(&mut rig.env).await.unwrap();
+    conformance::check_fan(&mut rig.fan).await.unwrap();
+}
