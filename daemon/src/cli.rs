@@ -277,18 +277,11 @@ pub async fn run_scan(
     interrupt: impl std::future::Future<Output = ()>,
 ) -> Result<ScanOutcome, CliError> {
     // Validate the plan before opening anything, so bad input creates no file.
+    // (start_scan checks again, against the same config: it also serves `control/start`.)
+    req.loaded
+        .plan_with(&req.overrides)
+        .map_err(CliError::Config)?;
     let cfg = &req.loaded.config;
-    cfg.validate_scan(&req.overrides.apply(&cfg.scan))
-        .map_err(|e| {
-            let mut fe = ConfigFileError::from_validation(&req.loaded.path, e);
-            if req.overrides != PlanOverrides::default() {
-                fe.path = PathBuf::from(format!(
-                    "{} (with command-line overrides)",
-                    req.loaded.path.display()
-                ));
-            }
-            CliError::Config(fe)
-        })?;
     let zenoh = cfg.zenoh.enabled;
     let rig = Rig::open(req.loaded, req.out, req.fault_policy).await?;
     if zenoh {

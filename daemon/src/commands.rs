@@ -133,8 +133,7 @@ pub async fn daemon(args: DaemonArgs) -> Result<ExitCode, CliError> {
         let mut status = rig.status();
         let _ = tokio::time::timeout(Duration::from_secs(30), async {
             loop {
-                let s = crate::status_json::state_name(status.borrow().state);
-                if matches!(s, "finished" | "aborted" | "failed") {
+                if crate::status_json::is_terminal(status.borrow().state) {
                     break;
                 }
                 if status.changed().await.is_err() {
@@ -152,16 +151,9 @@ pub async fn daemon(args: DaemonArgs) -> Result<ExitCode, CliError> {
 /// `vinescan plan`.
 pub fn plan(args: PlanArgs) -> Result<ExitCode, CliError> {
     let loaded = crate::config_file::load(&args.config).map_err(CliError::Config)?;
-    let cfg = &loaded.config;
-    let overrides = args.plan.overrides();
-    let plan = cfg
-        .validate_scan(&overrides.apply(&cfg.scan))
-        .map_err(|e| {
-            CliError::Config(crate::config_file::ConfigFileError::from_validation(
-                &args.config,
-                e,
-            ))
-        })?;
+    let plan = loaded
+        .plan_with(&args.plan.overrides())
+        .map_err(CliError::Config)?;
     println!(
         "{} × {} = {} points per phase, phases {:?}, {} recordings and {} depth frames per point, {} recordings in all",
         plan.nx,

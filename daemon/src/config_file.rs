@@ -55,6 +55,24 @@ pub struct LoadedConfig {
     pub config: Config,
 }
 
+impl LoadedConfig {
+    /// The config's `[scan]` with `overrides` applied, validated against the devices.
+    /// An error names the file, marked `(with overrides)` when any were given.
+    pub fn plan_with(
+        &self,
+        overrides: &vinescan_protocol::config::PlanOverrides,
+    ) -> Result<vinescan_protocol::plan::ScanPlan, ConfigFileError> {
+        let cfg = &self.config;
+        cfg.validate_scan(&overrides.apply(&cfg.scan)).map_err(|e| {
+            let mut fe = ConfigFileError::from_validation(&self.path, e);
+            if *overrides != vinescan_protocol::config::PlanOverrides::default() {
+                fe.path = PathBuf::from(format!("{} (with overrides)", self.path.display()));
+            }
+            fe
+        })
+    }
+}
+
 /// Reads, parses and validates a configuration file.
 pub fn load(path: &Path) -> Result<LoadedConfig, ConfigFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| ConfigFileError {

@@ -55,8 +55,10 @@ pub async fn show(
             }
             // State changes with a message (suspended, paused...) are printed in full; the
             // end of the scan is reported by the command itself.
-            let ended = matches!(state, "finished" | "aborted" | "failed");
-            if s.state != last_state && !s.message.is_empty() && !ended {
+            if s.state != last_state
+                && !s.message.is_empty()
+                && !crate::status_json::is_terminal(s.state)
+            {
                 match &bar {
                     Some(b) => b.println(format!("{state}: {}", s.message)),
                     None => eprintln!("vinescan: {state}: {}", s.message),

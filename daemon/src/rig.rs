@@ -114,14 +114,7 @@ impl Rig {
         overrides: &PlanOverrides,
     ) -> Result<ScanHandle, StartError> {
         let cfg = &self.loaded.config;
-        let scan_cfg = overrides.apply(&cfg.scan);
-        let plan = cfg.validate_scan(&scan_cfg).map_err(|e| {
-            let mut fe = ConfigFileError::from_validation(&self.loaded.path, e);
-            if overrides != &PlanOverrides::default() {
-                fe.path = PathBuf::from(format!("{} (with overrides)", self.loaded.path.display()));
-            }
-            StartError::Plan(fe)
-        })?;
+        let plan = self.loaded.plan_with(overrides).map_err(StartError::Plan)?;
         let mut devices = {
             let mut slot = self.devices.lock().await;
             match slot.take() {

@@ -21,6 +21,14 @@ pub fn state_name(state: i32) -> &'static str {
     }
 }
 
+/// Whether a scan in `state` has ended (finished, aborted or failed).
+pub fn is_terminal(state: i32) -> bool {
+    matches!(
+        ScanState::try_from(state),
+        Ok(ScanState::Finished | ScanState::Aborted | ScanState::Failed)
+    )
+}
+
 /// A status as JSON.
 pub fn status(s: &ScanStatus) -> Value {
     let ctx = s.context.as_ref().map(|c| {
@@ -95,6 +103,12 @@ mod tests {
                 "recordings"
             ]
         );
+    }
+
+    #[test]
+    fn only_ended_states_are_terminal() {
+        assert!(is_terminal(ScanState::Aborted as i32));
+        assert!(!is_terminal(ScanState::Suspended as i32));
     }
 
     #[test]
