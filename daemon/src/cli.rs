@@ -1,7 +1,7 @@
 //! Command-line interface: `vinescan scan | daemon | ctl | plan | bench`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
-use crate::engine::{Command, FaultPolicy};
+use crate::engine::FaultPolicy;
 use crate::rig::{Rig, StartError};
 use crate::scan_run::ScanOutcome;
 use crate::status_json::ScanSummaryJson;
@@ -168,14 +168,15 @@ pub struct CtlArgs {
     /// Endpoint of the daemon (default: the config's first `zenoh.listen`).
     #[arg(long, global = true)]
     pub connect: Option<String>,
-    /// Config naming the rig and its endpoint.
-    #[arg(long, short, global = true, default_value = "configs/sim.toml")]
-    pub config: PathBuf,
+    /// Config naming the rig and its endpoint (default `configs/sim.toml`; not read when
+    /// both `--connect` and `--rig` are given).
+    #[arg(long, short, global = true)]
+    pub config: Option<PathBuf>,
     /// Rig name (default: the config's `rig.name`).
     #[arg(long, global = true)]
     pub rig: Option<String>,
-    /// Seconds to wait for the reply.
-    #[arg(long, global = true, default_value_t = 10.0)]
+    /// Seconds to wait for the reply (0.1 to 300).
+    #[arg(long, global = true, default_value_t = 10.0, value_parser = parse_reply_timeout)]
     pub timeout_s: f64,
     /// The verb.
     #[command(subcommand)]
@@ -211,12 +212,27 @@ pub struct PlanArgs {
     pub points: bool,
 }
 
+/// `--timeout-s`: a finite number of seconds, 0.1 to 300.
+fn parse_reply_timeout(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    if (0.1..=300.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be 0.1 to 300 seconds (got {s})"))
+    }
+}
+
 /// A failure with the exit code it deserves.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
     /// Bad config or plan: exit 2.
     #[error("{0}")]
     Config(ConfigFileError),
+    /// Other bad input (an output directory, a port in use): exit 2.
+    #[error("{0}")]
+    Input(String),
     /// Anything else: exit 1.
     #[error("{0:#}")]
     Other(#[from] anyhow::Error),
@@ -226,7 +242,7 @@ impl CliError {
     /// Process exit code.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Config(_) => 2,
+            CliError::Config(_) | CliError::Input(_) => 2,
             CliError::Other(_) => 1,
         }
     }
@@ -270,11 +286,39 @@ pub struct ScanRequest {
     pub progress: bool,
 }
 
+/// A start failure as the command line reports it: bad input exits 2 with one message.
+pub fn start_error(e: StartError) -> CliError {
+    match e {
+        StartError::Plan(fe) => CliError::Config(fe),
+        StartError::Output(why) => CliError::Input(why),
+        StartError::Recorder(r) => CliError::Input(r.to_string()),
+        other => CliError::Other(anyhow::anyhow!("{other}")),
+    }
+}
+
 /// Runs one scan in-process: opens the rig, serves the control plane, runs the scan,
-/// and aborts it cleanly (closing the file validly) when `interrupt` resolves.
+/// and aborts it cleanly (closing the file validly) when `interrupt` resolves, with the
+/// reason it gives.
 pub async fn run_scan(
     req: ScanRequest,
-    interrupt: impl std::future::Future<Output = ()>,
+    interrupt: impl std::future::Future<Output = String>,
+) -> Result<ScanOutcome, CliError> {
+    run_scan_watching(req, Arc::default(), interrupt).await
+}
+
+/// Where a running scan writes and its status, for a handler that must report without
+/// waiting for the scan (a second Ctrl-C).
+pub type ScanWatch = Arc<std::sync::Mutex<Option<(PathBuf, ScanStatusRx)>>>;
+
+/// A receiver of status updates.
+pub type ScanStatusRx = tokio::sync::watch::Receiver<vinescan_protocol::proto::v1::ScanStatus>;
+
+/// [`run_scan`], filling `watch` with the `.part` path and the status once the scan has
+/// started.
+pub async fn run_scan_watching(
+    req: ScanRequest,
+    watch: ScanWatch,
+    interrupt: impl std::future::Future<Output = String>,
 ) -> Result<ScanOutcome, CliError> {
     // Validate the plan before opening anything, so bad input creates no file.
     // (start_scan checks again, against the same config: it also serves `control/start`.)
@@ -283,14 +327,23 @@ pub async fn run_scan(
         .map_err(CliError::Config)?;
     let cfg = &req.loaded.config;
     let zenoh = cfg.zenoh.enabled;
+    if zenoh {
+        check_listen_ports(&cfg.zenoh.listen)?;
+    }
     let rig = Rig::open(req.loaded, req.out, req.fault_policy).await?;
     if zenoh {
-        crate::control::serve(rig.clone()).await?;
+        crate::control::serve(rig.clone())?;
     }
-    let handle = rig.start_scan(&req.overrides).await.map_err(|e| match e {
-        StartError::Plan(fe) => CliError::Config(fe),
-        other => CliError::Other(other.into()),
-    })?;
+    let handle = match rig.start_scan(&req.overrides).await {
+        Ok(h) => h,
+        Err(e) => {
+            rig.close().await;
+            return Err(start_error(e));
+        }
+    };
+    if let Ok(mut w) = watch.lock() {
+        *w = Some((handle.part_path.clone(), rig.status()));
+    }
     let stop = Arc::new(tokio::sync::Notify::new());
     let bar = req
         .progress
@@ -299,8 +352,8 @@ pub async fn run_scan(
     tokio::pin!(interrupt);
     let outcome = tokio::select! {
         o = &mut done => o,
-        () = &mut interrupt => {
-            let _ = rig.command(Command::Abort("interrupted (Ctrl-C)".into())).await;
+        why = &mut interrupt => {
+            let _ = rig.abort(why);
             done.await
         }
     };
@@ -325,25 +378,75 @@ pub fn summary_json(o: &ScanOutcome) -> ScanSummaryJson {
     }
 }
 
-/// Resolves on SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
+/// Refuses `listen` endpoints whose port another program holds, before anything is
+/// opened: one clear line instead of the Zenoh library's error.
+pub fn check_listen_ports(listen: &[String]) -> Result<(), CliError> {
+    for (i, e) in listen.iter().enumerate() {
+        let Some(addr) = e.strip_prefix("tcp/") else {
+            continue;
+        };
+        let addr = addr.split(['?', '#']).next().unwrap_or(addr);
+        if addr.ends_with(":0") {
+            continue;
+        }
+        if let Err(err) = std::net::TcpListener::bind(addr) {
+            let why = match err.kind() {
+                std::io::ErrorKind::AddrInUse => {
+                    "the port is in use (is another vinescan running? pass --listen tcp/127.0.0.1:0 for any free port)".to_owned()
+                }
+                std::io::ErrorKind::AddrNotAvailable => {
+                    "this machine has no such address".to_owned()
+                }
+                _ => err.to_string(),
+            };
+            return Err(CliError::Input(format!(
+                "zenoh.listen[{i}]: cannot listen on {e}: {why}"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Which signal asked the process to stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Signal {
+    /// SIGINT (Ctrl-C).
+    Interrupt,
+    /// SIGTERM.
+    Terminate,
+}
+
+impl Signal {
+    /// Why the scan stopped, in the words the status and the file's outcome carry.
+    pub fn reason(self) -> &'static str {
+        match self {
+            Signal::Interrupt => "interrupted (Ctrl-C)",
+            Signal::Terminate => "terminated (SIGTERM)",
+        }
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM, saying which.
+pub async fn shutdown_signal() -> Signal {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
         match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
             Ok(mut term) => {
                 tokio::select! {
-                    _ = ctrl_c => {},
-                    _ = term.recv() => {},
+                    _ = ctrl_c => Signal::Interrupt,
+                    _ = term.recv() => Signal::Terminate,
                 }
             }
             Err(_) => {
                 let _ = ctrl_c.await;
+                Signal::Interrupt
             }
         }
     }
     #[cfg(not(unix))]
     {
         let _ = ctrl_c.await;
+        Signal::Interrupt
     }
 }

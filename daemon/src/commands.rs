@@ -2,6 +2,7 @@
 
 use crate::cli::{
     summary_json, CliError, CtlArgs, CtlVerb, DaemonArgs, OnFault, PlanArgs, ScanArgs, ScanRequest,
+    Signal,
 };
 use crate::engine::FaultPolicy;
 use crate::live::zerr;
@@ -14,8 +15,8 @@ use vinescan_protocol::config::ZenohMode;
 use vinescan_protocol::proto::v1::ScanState;
 use vinescan_protocol::topics::ControlVerb;
 
-/// `vinescan scan`: exit 0 when every point was recorded, 130 when interrupted, 1 when
-/// the scan failed or was aborted, 2 for bad input.
+/// `vinescan scan`: exit 0 when every point was recorded, 130 when interrupted by
+/// Ctrl-C (143 by SIGTERM), 1 when the scan failed or was aborted, 2 for bad input.
 pub async fn scan(args: ScanArgs) -> Result<ExitCode, CliError> {
     let loaded = crate::cli::load_config(&args.config)?;
     let req = ScanRequest {
@@ -28,16 +29,50 @@ pub async fn scan(args: ScanArgs) -> Result<ExitCode, CliError> {
         },
         progress: true,
     };
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let flag = interrupted.clone();
-    let outcome = crate::cli::run_scan(req, async move {
-        crate::cli::shutdown_signal().await;
-        flag.store(true, std::sync::atomic::Ordering::SeqCst);
-        eprintln!("vinescan: interrupted; closing the recording (Ctrl-C again to quit at once)");
-        tokio::spawn(async {
-            crate::cli::shutdown_signal().await;
-            std::process::exit(130);
+    let stopped_by: std::sync::Arc<std::sync::Mutex<Option<Signal>>> = Default::default();
+    let flag = stopped_by.clone();
+    let json = args.json;
+    let status: crate::cli::ScanWatch = Default::default();
+    let status_slot = status.clone();
+    let outcome = crate::cli::run_scan_watching(req, status_slot, async move {
+        let signal = crate::cli::shutdown_signal().await;
+        if let Ok(mut f) = flag.lock() {
+            *f = Some(signal);
+        }
+        eprintln!(
+            "vinescan: {}; closing the recording (Ctrl-C again to quit at once, leaving the .part file)",
+            signal.reason()
+        );
+        tokio::spawn(async move {
+            let again = crate::cli::shutdown_signal().await;
+            // Quit at once, but still say what is on disk so far.
+            let snapshot = status.lock().ok().and_then(|s| s.clone());
+            if let Some((part, rx)) = snapshot {
+                let st = rx.borrow().clone();
+                let summary = crate::status_json::ScanSummaryJson {
+                    mcap: part,
+                    points: u64::from(st.points_done),
+                    recordings: st.recordings_done,
+                    depth_frames: st.depth_frames_done,
+                    duration_s: 0.0,
+                    live_dropped: st.live_dropped,
+                };
+                if json {
+                    if let Ok(text) = serde_json::to_string(&summary) {
+                        println!("{text}");
+                    }
+                }
+                eprintln!(
+                    "vinescan: {} again; quitting at once: {} is left partial ({} points, {} recordings)",
+                    again.reason(),
+                    summary.mcap.display(),
+                    summary.points,
+                    summary.recordings
+                );
+            }
+            std::process::exit(exit_code_for(again).into());
         });
+        signal.reason().to_owned()
     })
     .await?;
     let summary = summary_json(&outcome);
@@ -57,14 +92,21 @@ pub async fn scan(args: ScanArgs) -> Result<ExitCode, CliError> {
         summary.duration_s,
         summary.live_dropped
     );
+    let signal = stopped_by.lock().ok().and_then(|s| *s);
     if outcome.finished() {
         Ok(ExitCode::SUCCESS)
-    } else if interrupted.load(std::sync::atomic::Ordering::SeqCst)
-        && outcome.report.state == ScanState::Aborted
-    {
-        Ok(ExitCode::from(130))
+    } else if let (Some(sig), ScanState::Aborted) = (signal, outcome.report.state) {
+        Ok(ExitCode::from(exit_code_for(sig)))
     } else {
         Ok(ExitCode::FAILURE)
+    }
+}
+
+/// 128 + the signal number, as shells report it.
+fn exit_code_for(signal: Signal) -> u8 {
+    match signal {
+        Signal::Interrupt => 130,
+        Signal::Terminate => 143,
     }
 }
 
@@ -81,7 +123,10 @@ pub async fn bench(mut args: ScanArgs) -> Result<ExitCode, CliError> {
         fault_policy: FaultPolicy::Abort,
         progress: false,
     };
-    let outcome = crate::cli::run_scan(req, crate::cli::shutdown_signal()).await?;
+    let outcome = crate::cli::run_scan(req, async {
+        crate::cli::shutdown_signal().await.reason().to_owned()
+    })
+    .await?;
     let s = summary_json(&outcome);
     let mb = outcome.bytes as f64 / 1e6;
     let rss = crate::progress::peak_rss_mib().map_or("unknown".into(), |m| format!("{m:.0} MiB"));
@@ -111,38 +156,38 @@ pub async fn bench(mut args: ScanArgs) -> Result<ExitCode, CliError> {
 /// `vinescan daemon`.
 pub async fn daemon(args: DaemonArgs) -> Result<ExitCode, CliError> {
     let loaded = crate::cli::load_config(&args.config)?;
+    let path = loaded.path.clone();
     if !loaded.config.zenoh.enabled {
-        return Err(CliError::Other(anyhow::anyhow!(
+        return Err(CliError::Input(format!(
             "{}: zenoh.enabled is false, but the daemon is steered over Zenoh",
-            args.config.config.display()
+            path.display()
         )));
     }
+    crate::cli::check_listen_ports(&loaded.config.zenoh.listen)?;
     let rig_name = loaded.config.rig.name.clone();
+    let open = loaded.config.zenoh.non_loopback_listen().join(", ");
     let rig = Rig::open(loaded, args.out.clone(), FaultPolicy::Suspend).await?;
-    crate::control::serve(rig.clone()).await?;
+    crate::control::serve(rig.clone())?;
     let listen = rig.loaded().config.zenoh.listen.clone();
     eprintln!("vinescan daemon: rig `{rig_name}` listening on {listen:?}; control on vinescan/{rig_name}/control/*");
-    crate::cli::shutdown_signal().await;
-    eprintln!("vinescan daemon: shutting down");
-    if rig
-        .command(crate::engine::Command::Abort("daemon shutting down".into()))
-        .await
-        .is_ok()
-    {
-        // Wait for the scan to close its file: the devices come back when it has.
-        let mut status = rig.status();
-        let _ = tokio::time::timeout(Duration::from_secs(30), async {
-            loop {
-                if crate::status_json::is_terminal(status.borrow().state) {
-                    break;
-                }
-                if status.changed().await.is_err() {
-                    break;
-                }
-            }
-        })
-        .await;
-        tokio::time::sleep(Duration::from_millis(200)).await;
+    if !open.is_empty() {
+        eprintln!(
+            "vinescan daemon: WARNING: listening beyond this machine ({open}); the control plane is not authenticated, so anyone who can reach it can start, pause and abort scans"
+        );
+    }
+    let signal = crate::cli::shutdown_signal().await;
+    eprintln!(
+        "vinescan daemon: {}; shutting down (closing any recording first)",
+        signal.reason()
+    );
+    // Abort the running scan, if any, and wait until its file is closed and renamed.
+    let reason = format!("daemon shutting down: {}", signal.reason());
+    tokio::select! {
+        () = rig.shutdown(&reason) => {}
+        again = crate::cli::shutdown_signal() => {
+            eprintln!("vinescan daemon: {} again; quitting at once", again.reason());
+            return Ok(ExitCode::from(exit_code_for(again)));
+        }
     }
     rig.close().await;
     Ok(ExitCode::SUCCESS)
@@ -164,6 +209,12 @@ pub fn plan(args: PlanArgs) -> Result<ExitCode, CliError> {
         plan.depth_frames_per_point,
         plan.total_recordings()
     );
+    let pre = vinescan_protocol::preflight::Preflight::estimate(&loaded.config, &plan);
+    let mins = pre.rig_time.as_secs_f64() / 60.0;
+    println!(
+        "at least {mins:.1} min of rig time; the recording takes at most {:.2} GB",
+        pre.max_bytes as f64 / 1e9
+    );
     if args.points {
         for p in plan.points() {
             println!(
@@ -177,18 +228,31 @@ pub fn plan(args: PlanArgs) -> Result<ExitCode, CliError> {
 
 /// `vinescan ctl`.
 pub async fn ctl(args: CtlArgs) -> Result<ExitCode, CliError> {
-    let loaded = crate::config_file::load(&args.config).map_err(CliError::Config)?;
-    let cfg = &loaded.config;
-    let rig = args.rig.clone().unwrap_or_else(|| cfg.rig.name.clone());
-    let endpoint = match &args.connect {
-        Some(e) => e.clone(),
-        None => cfg
-            .zenoh
-            .listen
-            .first()
-            .cloned()
-            .context("the config has no zenoh.listen endpoint; pass --connect")?,
+    let (rig, endpoint) = match (&args.rig, &args.connect, &args.config) {
+        (Some(rig), Some(endpoint), None) => (rig.clone(), endpoint.clone()),
+        (rig, endpoint, config) => {
+            let path = config
+                .clone()
+                .unwrap_or_else(|| std::path::PathBuf::from("configs/sim.toml"));
+            let loaded = crate::config_file::load(&path).map_err(CliError::Config)?;
+            let cfg = &loaded.config;
+            let rig = rig.clone().unwrap_or_else(|| cfg.rig.name.clone());
+            let endpoint = match endpoint {
+                Some(e) => e.clone(),
+                None => cfg.zenoh.listen.first().cloned().ok_or_else(|| {
+                    CliError::Input(format!(
+                        "{}: zenoh.listen is empty; pass --connect tcp/HOST:PORT",
+                        path.display()
+                    ))
+                })?,
+            };
+            (rig, endpoint)
+        }
     };
+    vinescan_protocol::topics::validate_rig_name(&rig)
+        .map_err(|r| CliError::Input(format!("--rig: {r}")))?;
+    vinescan_protocol::config::zenoh::check_endpoint(&endpoint)
+        .map_err(|r| CliError::Input(format!("--connect: {r}")))?;
     let client = vinescan_protocol::config::ZenohConfig {
         enabled: true,
         mode: ZenohMode::Client,

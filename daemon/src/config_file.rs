@@ -63,9 +63,9 @@ impl LoadedConfig {
         overrides: &vinescan_protocol::config::PlanOverrides,
     ) -> Result<vinescan_protocol::plan::ScanPlan, ConfigFileError> {
         let cfg = &self.config;
-        cfg.validate_scan(&overrides.apply(&cfg.scan)).map_err(|e| {
+        cfg.plan_for(&overrides.apply(&cfg.scan)).map_err(|e| {
             let mut fe = ConfigFileError::from_validation(&self.path, e);
-            if *overrides != vinescan_protocol::config::PlanOverrides::default() {
+            if !overrides.is_empty() {
                 fe.path = PathBuf::from(format!("{} (with overrides)", self.path.display()));
             }
             fe
@@ -102,8 +102,17 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigFileError> {
             reason,
         }
     };
-    let de = toml::Deserializer::parse(text)
-        .map_err(|e| fail(None, e.span(), e.message().trim().to_owned()))?;
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        let mut reason = e.message().trim().to_owned();
+        // Name the key a duplicate-key error points at.
+        if let Some(span) = e.span() {
+            let key = text.get(span.clone()).unwrap_or("").trim();
+            if reason.contains("duplicate") && !key.is_empty() && !reason.contains(key) {
+                reason = format!("{reason} `{key}`");
+            }
+        }
+        fail(None, e.span(), reason)
+    })?;
     serde_path_to_error::deserialize::<_, Config>(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.inner();
@@ -164,7 +173,7 @@ mod tests {
         let e = err("[rig]\nname = \"a\"\n[scan]\nstep_x_mm = 0\n");
         assert_eq!(
             e.to_string(),
-            "x.toml: scan.step_x_mm: must be a positive step in mm (got 0)"
+            "x.toml: scan.step_x_mm: must be 0.025 to 20000 mm (got 0)"
         );
     }
 
@@ -172,6 +181,14 @@ mod tests {
     fn missing_rig_is_reported() {
         let e = err("[scan]\n");
         assert!(e.to_string().contains("rig"), "{e}");
+    }
+
+    #[test]
+    fn duplicate_keys_are_named() {
+        let e = err("[rig]\nname = \"a\"\n[scan]\nsettle_s = 1.0\nsettle_s = 2.0\n");
+        let s = e.to_string();
+        assert!(s.contains("settle_s"), "{s}");
+        assert_eq!(e.location.map(|l| l.0), Some(5), "{s}");
     }
 
     #[test]

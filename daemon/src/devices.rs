@@ -1,12 +1,64 @@
-//! The rig's devices as trait objects, chosen by `kind` in the config.
+//! The rig's devices as trait objects, chosen by `kind` in the config, with the
+//! deadline of every call.
 
 use crate::motion::SafeGantry;
 use anyhow::Context;
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{Clock, Daq, DepthCamera, DeviceInfo, EnvSensor, Fan};
+use vinescan_drivers::{
+    AcquisitionSetup, Clock, Daq, DepthCamera, DeviceError, DeviceInfo, EnvSensor, ErrorKind, Fan,
+};
 use vinescan_protocol::config::{CameraKind, Config, DaqKind, EnvKind, FanKind, GantryKind};
+use vinescan_protocol::waveform::Waveform;
 use vinescan_simulator::SimRig;
+
+/// A device's role in the rig.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The DAQ.
+    Daq,
+    /// The gantry.
+    Gantry,
+    /// The depth camera.
+    Camera,
+    /// The environment sensor.
+    Env,
+    /// The fan.
+    Fan,
+}
+
+/// The real-time deadline of every device call (config seconds, times the simulator's
+/// time scale when it is above 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Deadlines {
+    /// One acquisition.
+    pub acquire: Duration,
+    /// Opening, configuring and loading the DAQ.
+    pub daq_setup: Duration,
+    /// One depth capture.
+    pub camera: Duration,
+    /// One temperature reading.
+    pub env: Duration,
+    /// Switching the fan.
+    pub fan: Duration,
+}
+
+impl Deadlines {
+    /// The deadlines `cfg` sets. Every value is in range (validated), so the
+    /// conversions cannot fail.
+    pub fn from_config(cfg: &Config) -> Self {
+        let scale = cfg.sim.time_scale.max(1.0);
+        let d = |s: f64| Duration::try_from_secs_f64(s * scale).unwrap_or(Duration::MAX);
+        let dev = &cfg.devices;
+        Self {
+            acquire: d(dev.daq.timeout_s),
+            daq_setup: d(dev.daq.setup_timeout_s),
+            camera: d(dev.camera.timeout_s),
+            env: d(dev.env.timeout_s),
+            fan: d(dev.fan.timeout_s),
+        }
+    }
+}
 
 /// Every device of the rig, and the clock they all stamp with.
 pub struct Devices {
@@ -22,12 +74,37 @@ pub struct Devices {
     pub fan: Option<Box<dyn Fan>>,
     /// The one clock.
     pub clock: Arc<dyn Clock>,
+    /// The deadline of every call.
+    pub deadlines: Deadlines,
+}
+
+/// Awaits a device call for at most `limit`; past it, a `timeout` error naming the
+/// device and the action.
+pub async fn within<T>(
+    device: String,
+    action: &str,
+    limit: Duration,
+    fut: impl std::future::Future<Output = Result<T, DeviceError>>,
+) -> Result<T, DeviceError> {
+    match tokio::time::timeout(limit, fut).await {
+        Ok(r) => r,
+        Err(_) => Err(DeviceError::new(
+            device,
+            action,
+            ErrorKind::Timeout,
+            format!("no answer within {limit:?}"),
+        )),
+    }
+}
+
+fn name(info: &DeviceInfo) -> String {
+    format!("{} ({})", info.role, info.kind)
 }
 
 impl Devices {
-    /// Opens the devices the config names. Every `kind = "sim"` device shares one
-    /// simulated world.
-    pub fn open(cfg: &Config) -> anyhow::Result<Self> {
+    /// Builds the devices the config names (every `kind = "sim"` device shares one
+    /// simulated world) and opens each one under its deadline.
+    pub async fn open(cfg: &Config) -> anyhow::Result<Self> {
         let d = &cfg.devices;
         // Every kind is `sim` today; real drivers add match arms here and share the
         // system clock.
@@ -36,10 +113,13 @@ impl Devices {
         let EnvKind::Sim = d.env.kind;
         let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
         let clock: Arc<dyn Clock> = sim.clock.clone();
+        let deadlines = Deadlines::from_config(cfg);
+        let scale = cfg.sim.time_scale.max(1.0);
         let gantry = SafeGantry::new(
             Box::new(sim.gantry),
             d.gantry.envelope,
-            Duration::from_secs_f64(d.gantry.move_timeout_s),
+            Duration::from_secs_f64(d.gantry.move_timeout_s * scale),
+            Duration::from_secs_f64(d.gantry.command_timeout_s * scale),
         );
         let camera: Option<Box<dyn DepthCamera>> = match d.camera.kind {
             CameraKind::Sim => Some(Box::new(sim.camera)),
@@ -49,14 +129,83 @@ impl Devices {
             FanKind::Sim => Some(Box::new(sim.fan)),
             FanKind::None => None,
         };
-        Ok(Self {
+        let mut devices = Self {
             daq: Box::new(sim.daq),
             gantry,
             camera,
             env: Box::new(sim.env),
             fan,
             clock,
-        })
+            deadlines,
+        };
+        for role in [Role::Daq, Role::Gantry, Role::Camera, Role::Env, Role::Fan] {
+            devices
+                .reopen(role)
+                .await
+                .with_context(|| format!("opening the {role:?} device").to_lowercase())?;
+        }
+        Ok(devices)
+    }
+
+    /// Opens (or re-opens after a disconnect) the device of `role`, under its deadline.
+    /// A DAQ comes back unconfigured: call [`Devices::prepare_daq`] after it.
+    pub async fn reopen(&mut self, role: Role) -> Result<(), DeviceError> {
+        let dl = self.deadlines;
+        match role {
+            Role::Daq => {
+                within(
+                    name(&self.daq.info()),
+                    "opening",
+                    dl.daq_setup,
+                    self.daq.open(),
+                )
+                .await
+            }
+            Role::Gantry => self.gantry.open().await,
+            Role::Camera => match self.camera.as_mut() {
+                Some(c) => within(name(&c.info()), "opening", dl.camera, c.open()).await,
+                None => Ok(()),
+            },
+            Role::Env => within(name(&self.env.info()), "opening", dl.env, self.env.open()).await,
+            Role::Fan => match self.fan.as_mut() {
+                Some(f) => within(name(&f.info()), "opening", dl.fan, f.open()).await,
+                None => Ok(()),
+            },
+        }
+    }
+
+    /// Configures the DAQ and loads the waveform, under the setup deadline. A setup the
+    /// board cannot make is refused before the board is asked, naming the
+    /// `[acquisition]` key.
+    pub async fn prepare_daq(
+        &mut self,
+        setup: &AcquisitionSetup,
+        waveform: &Waveform,
+    ) -> Result<(), DeviceError> {
+        let device = name(&self.daq.info());
+        if let Err((key, reason)) = self.daq.capabilities().check(setup) {
+            return Err(DeviceError::new(
+                device,
+                "checking the acquisition setup",
+                ErrorKind::InvalidArgument,
+                format!("{key}: {reason}"),
+            ));
+        }
+        let limit = self.deadlines.daq_setup;
+        within(
+            device.clone(),
+            "configuring",
+            limit,
+            self.daq.configure(setup),
+        )
+        .await?;
+        within(
+            device,
+            "loading the waveform",
+            limit,
+            self.daq.load_waveform(waveform),
+        )
+        .await
     }
 
     /// What every device says about itself.

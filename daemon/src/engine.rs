@@ -1,18 +1,27 @@
 //! The scan engine: walks the plan, drives the devices, and emits every capture to the
 //! recorder (which never drops) and the live publisher (which may).
 //!
-//! One policy for every device fault: the scan suspends with the gantry held, the fault
-//! is recorded and published as an event and in the status, and the engine waits for an
-//! operator's `resume` (which retries the failed step, so no point is ever skipped) or
-//! `abort`. Unattended runs may choose [`FaultPolicy::Abort`] instead.
+//! One policy for every device fault ([`crate::fault_policy`]): the scan suspends with
+//! the gantry held, the fault is recorded and published as an event and in the status,
+//! and the engine waits for an operator's `resume` (which re-opens a disconnected device,
+//! re-homes a gantry that lost its position, and retries the failed step, so no point is
+//! ever skipped) or `abort`. Unattended runs may choose [`FaultPolicy::Abort`] instead.
+//!
+//! Every device call has a deadline, and every wait hears operator requests as they
+//! come: each request is answered for the state the scan is in when it arrives (a
+//! `resume` while running is refused, not kept for later). `abort` comes on a channel
+//! of its own that is never full, so it never waits behind other requests.
 
-use crate::devices::Devices;
+use crate::devices::{within, Devices, Role};
+use crate::fault_policy::{self, Response};
 use crate::live::LivePublisher;
 use crate::recorder::{Recorder, RecorderError};
 use bytes::Bytes;
 use prost::Message;
+use std::future::Future;
+use std::pin::Pin;
 use std::time::{Duration, Instant};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use vinescan_drivers::{AcquisitionSetup, DeviceError, ErrorKind};
 use vinescan_protocol::capture::DepthFrame;
 use vinescan_protocol::config::AcquisitionConfig;
@@ -22,16 +31,33 @@ use vinescan_protocol::proto::foxglove::LogLevel;
 use vinescan_protocol::proto::v1::{ScanState, ScanStatus};
 use vinescan_protocol::time::Timestamp;
 use vinescan_protocol::topics::{self, frames, Stream};
+use vinescan_protocol::waveform::Waveform;
 
-/// An operator's command to a running scan.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// An operator's request to a running scan (abort has a channel of its own).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Command {
     /// Pause after the current step; the gantry is held.
     Pause,
     /// Resume a paused scan, or retry the failed step of a suspended one.
     Resume,
-    /// End the scan; the recording is closed validly.
-    Abort(String),
+}
+
+/// A request with the channel its answer goes back on: `Ok` with what happened, or
+/// `Err` with why it does not apply in the scan's state.
+#[derive(Debug)]
+pub struct Request {
+    /// The command.
+    pub command: Command,
+    /// Where the answer goes.
+    pub reply: oneshot::Sender<Result<String, String>>,
+}
+
+/// The engine's side of the control channels.
+pub struct Controls {
+    /// Pause and resume requests.
+    pub requests: mpsc::Receiver<Request>,
+    /// Set once (to the reason) when the scan must end.
+    pub abort: watch::Receiver<Option<String>>,
 }
 
 /// What the engine does on a device fault.
@@ -57,8 +83,6 @@ pub struct ScanJob {
     pub feed_rate_mm_min: f64,
     /// Home before the first move.
     pub home_before_scan: bool,
-    /// Bound on one acquisition (real time).
-    pub daq_timeout: Duration,
     /// Fault policy.
     pub fault_policy: FaultPolicy,
 }
@@ -96,6 +120,9 @@ enum Stop {
     Recorder(RecorderError),
 }
 
+/// A device call borrowing the devices, boxed so that one retry loop serves them all.
+type DeviceCall<'d, T> = Pin<Box<dyn Future<Output = Result<T, DeviceError>> + Send + 'd>>;
+
 /// Where the engine is, for status and for "stopped at" messages.
 #[derive(Debug, Clone, Default)]
 struct Cursor {
@@ -109,35 +136,44 @@ pub async fn run(
     devices: &mut Devices,
     job: &ScanJob,
     out: Outputs<'_>,
-    commands: &mut mpsc::Receiver<Command>,
+    controls: &mut Controls,
     status: &watch::Sender<ScanStatus>,
 ) -> ScanReport {
+    let dropped_at_start = out.live.map_or(0, |l| l.dropped());
     let mut e = Engine {
         devices,
-        job,
-        out,
-        commands,
-        status,
-        started: Instant::now(),
-        dropped_at_start: 0,
-        cursor: Cursor::default(),
-        points_done: 0,
-        recordings: 0,
-        depth_frames: 0,
-        state: ScanState::Starting,
-        fault: None,
-        deferred: std::collections::VecDeque::new(),
+        s: State {
+            job,
+            out,
+            controls,
+            status,
+            started: Instant::now(),
+            dropped_at_start,
+            cursor: Cursor::default(),
+            points_done: 0,
+            recordings: 0,
+            depth_frames: 0,
+            state: ScanState::Starting,
+            fault: None,
+            pause_requested: false,
+            clock: None,
+        },
     };
-    e.dropped_at_start = e.out.live.map_or(0, |l| l.dropped());
+    e.s.clock = Some(e.devices.clock.clone());
     let result = e.scan().await;
     e.finish(result).await
 }
 
 struct Engine<'a, 'o> {
     devices: &'a mut Devices,
+    s: State<'a, 'o>,
+}
+
+/// Everything but the devices, so that it can be used while a device call borrows them.
+struct State<'a, 'o> {
     job: &'a ScanJob,
     out: Outputs<'o>,
-    commands: &'a mut mpsc::Receiver<Command>,
+    controls: &'a mut Controls,
     status: &'a watch::Sender<ScanStatus>,
     started: Instant,
     dropped_at_start: u64,
@@ -147,46 +183,17 @@ struct Engine<'a, 'o> {
     depth_frames: u64,
     state: ScanState,
     fault: Option<(String, String)>,
-    /// Commands heard during an interruptible wait, handled at the next step.
-    deferred: std::collections::VecDeque<Command>,
+    pause_requested: bool,
+    clock: Option<std::sync::Arc<dyn vinescan_drivers::Clock>>,
 }
 
-/// Awaits `$fut` while still hearing commands: `abort` ends the wait at once (the future
-/// is dropped; the engine then holds the gantry), `pause`/`resume` are kept for the next
-/// step. Long waits (moves, settling, homing) use this so Ctrl-C is prompt in real time.
-macro_rules! interruptible {
-    ($self:ident, $fut:expr) => {{
-        let fut = $fut;
-        tokio::pin!(fut);
-        loop {
-            tokio::select! {
-                out = &mut fut => break out,
-                cmd = $self.commands.recv() => match cmd {
-                    Some(Command::Abort(why)) => return Err(Stop::Aborted(why)),
-                    None => return Err(Stop::Aborted("control channel closed".into())),
-                    Some(other) => $self.deferred.push_back(other),
-                },
-            }
-        }
-    }};
-}
-
-/// Runs a device operation under the fault policy: on error, suspend and retry after
-/// resume, or stop. The operation is interruptible by `abort`.
-macro_rules! retrying {
-    ($self:ident, $what:expr, $op:expr) => {
-        loop {
-            match interruptible!($self, $op) {
-                Ok(v) => break v,
-                Err(err) => $self.on_fault(err, $what).await?,
-            }
-        }
-    };
-}
-
-impl Engine<'_, '_> {
+impl State<'_, '_> {
     fn now(&self) -> Timestamp {
-        self.devices.clock.now()
+        self.clock.as_ref().map_or(Timestamp(0), |c| c.now())
+    }
+
+    fn aborted(&self) -> Option<String> {
+        self.controls.abort.borrow().clone()
     }
 
     fn live_dropped(&self) -> u64 {
@@ -223,9 +230,8 @@ impl Engine<'_, '_> {
     }
 
     fn where_(&self) -> String {
-        let phase = self
-            .job
-            .plan
+        let plan = &self.job.plan;
+        let phase = plan
             .phases
             .get(self.cursor.phase_index)
             .map_or("-", |p| p.name.as_str());
@@ -233,15 +239,12 @@ impl Engine<'_, '_> {
             Some(p) => format!(
                 "phase `{phase}` point {} of {} (grid {}, {}) at {}, recording {} of {}",
                 p.index + 1,
-                self.job.plan.points_per_phase(),
+                plan.points_per_phase(),
                 p.grid_x,
                 p.grid_y,
                 p.position,
-                self.cursor
-                    .recording
-                    .min(self.job.plan.recordings_per_point - 1)
-                    + 1,
-                self.job.plan.recordings_per_point
+                self.cursor.recording.min(plan.recordings_per_point - 1) + 1,
+                plan.recordings_per_point
             ),
             None => format!("phase `{phase}`, before the first point"),
         }
@@ -262,8 +265,8 @@ impl Engine<'_, '_> {
             timestamp: Some(self.now().to_proto()),
             scan_id: self.job.scan_id.clone(),
             state: self.state as i32,
-            points_done: self.points_done as u32,
-            points_total: plan.total_points() as u32,
+            points_done: u32::try_from(self.points_done).unwrap_or(u32::MAX),
+            points_total: u32::try_from(plan.total_points()).unwrap_or(u32::MAX),
             recordings_done: self.recordings,
             recordings_total: plan.total_recordings(),
             depth_frames_done: self.depth_frames,
@@ -307,139 +310,317 @@ impl Engine<'_, '_> {
         self.publish_status(message).await
     }
 
-    /// The fault policy. Ok(()) means "retry the step".
-    async fn on_fault(&mut self, err: DeviceError, what: impl Into<String>) -> Result<(), Stop> {
-        let what = what.into();
-        let mut err = err;
-        loop {
-            if let Err(h) = self.devices.gantry.hold().await {
-                tracing::error!("holding the gantry after a fault also failed: {h}");
+    /// Answers a request that arrived while the scan is running (moving, settling,
+    /// acquiring): a pause is noted for the end of the current step; there is nothing to
+    /// resume.
+    fn answer_while_running(&mut self, req: Request) {
+        let answer = match req.command {
+            Command::Pause if self.pause_requested => {
+                Err("a pause is already requested; the scan pauses after the current step".into())
             }
-            self.fault = Some((err.kind.name().to_owned(), err.device.clone()));
-            let text = format!("fault while {what} at {}: {err}", self.where_());
-            self.event(LogLevel::Error, text.clone()).await?;
-            if self.job.fault_policy == FaultPolicy::Abort || !err.kind.is_resumable() {
-                self.state = ScanState::Failed;
-                return Err(Stop::Fault(err));
+            Command::Pause => {
+                self.pause_requested = true;
+                self.touch_status();
+                Ok("pausing after the current step".into())
             }
-            self.set_state(
-                ScanState::Suspended,
-                format!("{text}; gantry held; resume to retry, abort to end"),
-            )
-            .await?;
-            self.wait_for_resume().await?;
-            if err.kind == ErrorKind::Alarm {
-                // An alarm loses the machine position: re-home before retrying.
-                if let Err(e) = self.devices.gantry.home().await {
-                    err = e;
-                    continue;
-                }
+            Command::Resume if self.pause_requested => {
+                self.pause_requested = false;
+                Ok("the requested pause is cancelled; the scan goes on".into())
             }
-            break;
-        }
-        self.fault = None;
-        self.event(LogLevel::Info, format!("resumed; retrying {what}"))
-            .await?;
-        self.set_state(ScanState::Running, String::new()).await
+            Command::Resume => Err(format!(
+                "the scan is {}: there is nothing to resume",
+                crate::status_json::state_name(self.state as i32)
+            )),
+        };
+        let _ = req.reply.send(answer);
     }
 
-    /// Waits for `resume` (Ok) or `abort` (Err); `pause` changes nothing here.
-    async fn wait_for_resume(&mut self) -> Result<(), Stop> {
-        loop {
-            let next = match self.deferred.pop_front() {
-                Some(cmd) => Some(cmd),
-                None => self.commands.recv().await,
-            };
-            match next {
-                Some(Command::Resume) => return Ok(()),
-                Some(Command::Pause) => continue,
-                Some(Command::Abort(why)) => return Err(Stop::Aborted(why)),
-                None => return Err(Stop::Aborted("control channel closed".into())),
+    /// Awaits a device call while hearing requests: `abort` ends the wait at once (the
+    /// call is dropped; the engine then holds the gantry), other requests are answered
+    /// as they come. `limit` bounds the call (None: the call bounds itself).
+    async fn wait<T>(
+        &mut self,
+        device: &str,
+        what: &str,
+        limit: Option<Duration>,
+        call: impl Future<Output = Result<T, DeviceError>>,
+    ) -> Result<Result<T, DeviceError>, Stop> {
+        let call = async {
+            match limit {
+                Some(l) => within(device.to_owned(), what, l, call).await,
+                None => call.await,
             }
-        }
-    }
-
-    /// Handles commands that arrived; waits while paused.
-    async fn poll_commands(&mut self) -> Result<(), Stop> {
-        while let Ok(cmd) = self.commands.try_recv() {
-            self.deferred.push_back(cmd);
-        }
-        while let Some(cmd) = self.deferred.pop_front() {
-            match cmd {
-                Command::Abort(why) => return Err(Stop::Aborted(why)),
-                Command::Resume => {}
-                Command::Pause => {
-                    if let Err(e) = self.devices.gantry.hold().await {
-                        self.on_fault(e, "holding the gantry for a pause").await?;
+        };
+        tokio::pin!(call);
+        loop {
+            if let Some(why) = self.aborted() {
+                return Err(Stop::Aborted(why));
+            }
+            tokio::select! {
+                out = &mut call => return Ok(out),
+                _ = self.controls.abort.changed() => {
+                    // Checked at the top of the loop; a closed channel means the rig
+                    // went away.
+                    if self.controls.abort.has_changed().is_err() && self.aborted().is_none() {
+                        return Err(Stop::Aborted("the control channel closed".into()));
                     }
-                    self.event(LogLevel::Info, format!("paused at {}", self.where_()))
-                        .await?;
-                    self.set_state(ScanState::Paused, "paused by operator; gantry held".into())
-                        .await?;
-                    self.wait_for_resume().await?;
-                    self.event(LogLevel::Info, "resumed".into()).await?;
-                    self.set_state(ScanState::Running, String::new()).await?;
                 }
+                req = self.controls.requests.recv() => match req {
+                    Some(req) => self.answer_while_running(req),
+                    None => return Err(Stop::Aborted("the control channel closed".into())),
+                },
+            }
+        }
+    }
+
+    /// Waits for `resume` (Ok) or `abort` (Err) while paused or suspended, answering
+    /// every other request for that state.
+    async fn wait_for_resume(&mut self, resumed: &str) -> Result<(), Stop> {
+        loop {
+            if let Some(why) = self.aborted() {
+                return Err(Stop::Aborted(why));
+            }
+            tokio::select! {
+                _ = self.controls.abort.changed() => {
+                    if self.controls.abort.has_changed().is_err() && self.aborted().is_none() {
+                        return Err(Stop::Aborted("the control channel closed".into()));
+                    }
+                }
+                req = self.controls.requests.recv() => match req {
+                    Some(Request { command: Command::Resume, reply }) => {
+                        let _ = reply.send(Ok(resumed.to_owned()));
+                        return Ok(());
+                    }
+                    Some(Request { command: Command::Pause, reply }) => {
+                        let state = crate::status_json::state_name(self.state as i32);
+                        let _ = reply.send(Err(format!(
+                            "the scan is already {state}; resume or abort it"
+                        )));
+                    }
+                    None => return Err(Stop::Aborted("the control channel closed".into())),
+                },
+            }
+        }
+    }
+
+    /// Answers the requests that arrived since the last step.
+    fn drain_requests(&mut self) {
+        while let Ok(req) = self.controls.requests.try_recv() {
+            self.answer_while_running(req);
+        }
+    }
+}
+
+impl Engine<'_, '_> {
+    /// Runs one device step under the fault policy: with its deadline, hearing
+    /// requests, retried after a fault once the operator resumes (or by itself for
+    /// faults that say "try again later"). The one retry loop of the engine.
+    async fn step<T>(
+        &mut self,
+        role: Role,
+        what: &str,
+        mut call: impl for<'d> FnMut(&'d mut Devices) -> DeviceCall<'d, T>,
+    ) -> Result<T, Stop> {
+        let mut automatic = 0;
+        loop {
+            let (device, limit) = self.device_and_deadline(role);
+            let fut = call(&mut *self.devices);
+            match self.s.wait(&device, what, limit, fut).await? {
+                Ok(v) => return Ok(v),
+                Err(err) if automatic < fault_policy::automatic_retries(err.kind) => {
+                    automatic += 1;
+                    self.s
+                        .event(LogLevel::Warning, format!("{err}; retrying ({automatic})"))
+                        .await?;
+                    let clock = self.devices.clock.clone();
+                    self.s
+                        .wait(&device, what, None, async move {
+                            clock.sleep(Duration::from_millis(500)).await;
+                            Ok(())
+                        })
+                        .await?
+                        .map_err(Stop::Fault)?;
+                }
+                Err(err) => {
+                    automatic = 0;
+                    self.on_fault(role, err, what).await?;
+                }
+            }
+        }
+    }
+
+    fn device_and_deadline(&self, role: Role) -> (String, Option<Duration>) {
+        let d = &self.devices;
+        let dl = d.deadlines;
+        let kind = |info: vinescan_drivers::DeviceInfo| format!("{} ({})", info.role, info.kind);
+        match role {
+            Role::Daq => (kind(d.daq.info()), Some(dl.acquire)),
+            // SafeGantry bounds every call itself (moves by the move deadline).
+            Role::Gantry => (d.gantry.name().to_owned(), None),
+            Role::Camera => (
+                d.camera
+                    .as_ref()
+                    .map_or("camera".into(), |c| kind(c.info())),
+                Some(dl.camera),
+            ),
+            Role::Env => (kind(d.env.info()), Some(dl.env)),
+            Role::Fan => (
+                d.fan.as_ref().map_or("fan".into(), |f| kind(f.info())),
+                Some(dl.fan),
+            ),
+        }
+    }
+
+    /// Holds the gantry, saying truthfully whether that worked.
+    async fn hold(&mut self) -> String {
+        match self.devices.gantry.hold().await {
+            Ok(()) => "gantry held".into(),
+            Err(e) => {
+                tracing::error!("holding the gantry failed: {e}");
+                format!("HOLDING THE GANTRY FAILED ({e})")
+            }
+        }
+    }
+
+    /// Brings the device of `role` back after a fault of `kind`, before the step is
+    /// retried: re-open after a disconnect (and re-configure a DAQ, which forgets its
+    /// setup), re-home a gantry whose position was lost.
+    async fn recover(&mut self, role: Role, kind: ErrorKind) -> Result<(), DeviceError> {
+        if fault_policy::reopen_before_retry(kind) {
+            self.devices.reopen(role).await?;
+            if role == Role::Daq {
+                let a = &self.s.job.acquisition;
+                let setup = AcquisitionSetup::from_config(a);
+                let waveform = waveform_of(a);
+                self.devices.prepare_daq(&setup, &waveform).await?;
+            }
+        }
+        if role == Role::Gantry || kind == ErrorKind::Alarm || kind == ErrorKind::EStop {
+            let status = self.devices.gantry.status().await?;
+            if status.state.needs_homing() {
+                self.s
+                    .event(
+                        LogLevel::Info,
+                        "the gantry lost its position; homing before retrying".into(),
+                    )
+                    .await
+                    .ok();
+                self.devices.gantry.home().await?;
+            } else if matches!(status.state, vinescan_drivers::GantryState::Alarm { .. }) {
+                self.devices.gantry.unlock().await?;
             }
         }
         Ok(())
     }
 
-    async fn scan(&mut self) -> Result<(), Stop> {
-        let job = self.job;
-        let plan = &job.plan;
-        self.publish_status("starting".into()).await?;
-        self.event(
-            LogLevel::Info,
-            format!(
-                "scan {} starting: {} phase(s) × {} points × {} recordings, {} depth frame(s) per point",
-                job.scan_id,
-                plan.phases.len(),
-                plan.points_per_phase(),
-                plan.recordings_per_point,
-                plan.depth_frames_per_point
-            ),
-        )
-        .await?;
-        let setup = AcquisitionSetup::from_config(&job.acquisition);
-        retrying!(
-            self,
-            "configuring the DAQ",
-            self.devices.daq.configure(&setup)
-        );
-        let waveform = job.acquisition.chirp.to_waveform(
-            job.acquisition.dac_channels,
-            job.acquisition.dac_volts_per_count(),
-        );
-        let waveform_msg = convert::waveform(&waveform);
-        if job.home_before_scan {
-            retrying!(self, "homing", self.devices.gantry.home());
+    /// The fault policy. Ok(()) means "retry the step".
+    async fn on_fault(&mut self, role: Role, err: DeviceError, what: &str) -> Result<(), Stop> {
+        let mut err = err;
+        loop {
+            let held = self.hold().await;
+            self.s.fault = Some((err.kind.name().to_owned(), err.device.clone()));
+            let text = format!("fault while {what} at {}: {err}", self.s.where_());
+            self.s
+                .event(LogLevel::Error, format!("{text}; {held}"))
+                .await?;
+            if self.s.job.fault_policy == FaultPolicy::Abort
+                || fault_policy::response(err.kind) == Response::Fail
+            {
+                self.s.state = ScanState::Failed;
+                return Err(Stop::Fault(err));
+            }
+            self.s.pause_requested = false;
+            self.s
+                .set_state(
+                    ScanState::Suspended,
+                    format!("{text}; {held}; resume to retry, abort to end"),
+                )
+                .await?;
+            self.s.wait_for_resume(&format!("retrying {what}")).await?;
+            match self.recover(role, err.kind).await {
+                Ok(()) => break,
+                Err(e) => err = e,
+            }
         }
-        self.set_state(ScanState::Running, String::new()).await?;
+        self.s.fault = None;
+        self.s
+            .event(LogLevel::Info, format!("resumed; retrying {what}"))
+            .await?;
+        self.s.set_state(ScanState::Running, String::new()).await
+    }
+
+    /// Pauses here if a pause was requested.
+    async fn pause_point(&mut self) -> Result<(), Stop> {
+        self.s.drain_requests();
+        if let Some(why) = self.s.aborted() {
+            return Err(Stop::Aborted(why));
+        }
+        if !self.s.pause_requested {
+            return Ok(());
+        }
+        self.s.pause_requested = false;
+        let held = self.hold().await;
+        self.s
+            .event(
+                LogLevel::Info,
+                format!("paused at {}; {held}", self.s.where_()),
+            )
+            .await?;
+        self.s
+            .set_state(ScanState::Paused, format!("paused by operator; {held}"))
+            .await?;
+        self.s.wait_for_resume("resuming").await?;
+        self.s.event(LogLevel::Info, "resumed".into()).await?;
+        self.s.set_state(ScanState::Running, String::new()).await
+    }
+
+    async fn scan(&mut self) -> Result<(), Stop> {
+        let job = self.s.job;
+        let plan = &job.plan;
+        self.s.publish_status("starting".into()).await?;
+        self.s
+            .event(
+                LogLevel::Info,
+                format!(
+                    "scan {} starting: {} phase(s) × {} points × {} recordings, {} depth frame(s) per point",
+                    job.scan_id,
+                    plan.phases.len(),
+                    plan.points_per_phase(),
+                    plan.recordings_per_point,
+                    plan.depth_frames_per_point
+                ),
+            )
+            .await?;
+        let waveform_msg = convert::waveform(&waveform_of(&job.acquisition));
+        if job.home_before_scan {
+            self.step(Role::Gantry, "homing", |d| Box::pin(d.gantry.home()))
+                .await?;
+        }
+        self.s.set_state(ScanState::Running, String::new()).await?;
         for (phase_index, phase) in plan.phases.iter().enumerate() {
-            self.cursor = Cursor {
+            self.s.cursor = Cursor {
                 phase_index,
                 point: None,
                 recording: 0,
             };
             self.set_fan(phase.fan).await?;
-            self.event(
-                LogLevel::Info,
-                format!(
-                    "phase `{}` (fan {})",
-                    phase.name,
-                    if phase.fan { "on" } else { "off" }
-                ),
-            )
-            .await?;
+            self.s
+                .event(
+                    LogLevel::Info,
+                    format!(
+                        "phase `{}` (fan {})",
+                        phase.name,
+                        if phase.fan { "on" } else { "off" }
+                    ),
+                )
+                .await?;
             for point in plan.points() {
-                self.cursor.point = Some(point);
-                self.cursor.recording = 0;
-                self.poll_commands().await?;
-                self.visit(point, phase_index, &waveform, &waveform_msg)
-                    .await?;
-                self.points_done += 1;
-                self.publish_status(String::new()).await?;
+                self.s.cursor.point = Some(point);
+                self.s.cursor.recording = 0;
+                self.pause_point().await?;
+                self.visit(point, phase_index, &waveform_msg).await?;
+                self.s.points_done += 1;
+                self.s.publish_status(String::new()).await?;
             }
         }
         self.set_fan(false).await?;
@@ -448,71 +629,77 @@ impl Engine<'_, '_> {
 
     /// Switches the fan (if the rig has one) under the fault policy.
     async fn set_fan(&mut self, on: bool) -> Result<(), Stop> {
+        if self.devices.fan.is_none() {
+            return Ok(());
+        }
         let what = if on {
             "starting the fan"
         } else {
             "stopping the fan"
         };
-        loop {
-            let Some(fan) = self.devices.fan.as_mut() else {
-                return Ok(());
-            };
-            match interruptible!(self, fan.set_running(on)) {
-                Ok(()) => return Ok(()),
-                Err(err) => self.on_fault(err, what).await?,
-            }
-        }
+        self.step(Role::Fan, what, move |d| match d.fan.as_mut() {
+            Some(f) => f.set_running(on),
+            None => Box::pin(async { Ok(()) }),
+        })
+        .await
     }
 
     /// One depth capture under the fault policy; `None` if the rig has no camera.
     async fn capture_depth(&mut self, frame_index: u32) -> Result<Option<DepthFrame>, Stop> {
-        loop {
-            let Some(camera) = self.devices.camera.as_mut() else {
-                return Ok(None);
-            };
-            match camera.capture().await {
-                Ok(f) => return Ok(Some(f)),
-                Err(err) => {
-                    self.on_fault(err, format!("capturing depth frame {}", frame_index + 1))
-                        .await?
-                }
-            }
+        if self.devices.camera.is_none() {
+            return Ok(None);
         }
+        let what = format!("capturing depth frame {}", frame_index + 1);
+        self.step(Role::Camera, &what, |d| match d.camera.as_mut() {
+            Some(c) => Box::pin(async move { c.capture().await.map(Some) }),
+            None => Box::pin(async { Ok(None) }),
+        })
+        .await
     }
 
     async fn visit(
         &mut self,
         point: ScanPoint,
         phase_index: usize,
-        waveform: &vinescan_protocol::waveform::Waveform,
         waveform_msg: &vinescan_protocol::proto::v1::Waveform,
     ) -> Result<(), Stop> {
-        let job = self.job;
+        let job = self.s.job;
         let plan = &job.plan;
+        let feed = job.feed_rate_mm_min;
         let what = format!("moving to {}", point.position);
-        let reached = retrying!(
-            self,
-            what.clone(),
-            self.devices
-                .gantry
-                .move_to(point.position, job.feed_rate_mm_min)
-        );
-        let at = self.now();
-        self.emit(
-            &topics::GANTRY_POSE,
-            at,
-            &convert::gantry_pose(at, &reached),
-        )
-        .await?;
-        interruptible!(self, self.devices.clock.sleep(plan.settle));
-        let reading = retrying!(self, "reading the temperature", self.devices.env.read());
+        let reached = self
+            .step(Role::Gantry, &what, move |d| {
+                Box::pin(d.gantry.move_to(point.position, feed))
+            })
+            .await?;
+        let at = self.s.now();
+        self.s
+            .emit(
+                &topics::GANTRY_POSE,
+                at,
+                &convert::gantry_pose(at, &reached),
+            )
+            .await?;
+        let clock = self.devices.clock.clone();
+        let settle = plan.settle;
+        self.s
+            .wait("clock", "settling", None, async move {
+                clock.sleep(settle).await;
+                Ok(())
+            })
+            .await?
+            .map_err(Stop::Fault)?;
+        let reading = self
+            .step(Role::Env, "reading the temperature", |d| d.env.read())
+            .await?;
         let sensor = self.devices.env.info().model;
-        self.emit(
-            &topics::ENV,
-            reading.acquired_at,
-            &convert::env_reading(&reading, &sensor),
-        )
-        .await?;
+        self.s
+            .emit(
+                &topics::ENV,
+                reading.acquired_at,
+                &convert::env_reading(&reading, &sensor),
+            )
+            .await?;
         let ctx = CaptureContext {
             scan_id: job.scan_id.clone(),
             phase: plan.phases[phase_index].name.clone(),
@@ -521,97 +708,101 @@ impl Engine<'_, '_> {
             gantry_position: reached,
         };
         for frame_index in 0..plan.depth_frames_per_point {
+            if frame_index > 0 {
+                self.pause_point().await?;
+            }
             let Some(frame) = self.capture_depth(frame_index).await? else {
                 break;
             };
-            let t = frame.acquired_at;
-            self.emit(
-                &topics::DEPTH_CAPTURE,
-                t,
-                &convert::depth_capture(&frame, &ctx, frame_index),
-            )
-            .await?;
-            self.emit(
-                &topics::DEPTH_CALIBRATION,
-                t,
-                &convert::camera_calibration(t, frames::DEPTH_CAMERA, &frame.intrinsics),
-            )
-            .await?;
-            self.emit(&topics::DEPTH_IMAGE, t, &convert::depth_image(&frame))
-                .await?;
-            self.emit(
-                &topics::DEPTH_CONFIDENCE,
-                t,
-                &convert::confidence_image(&frame),
-            )
-            .await?;
-            if let (Some(img), Some(c)) = (convert::color_image(&frame), frame.color.as_ref()) {
-                self.emit(
-                    &topics::COLOR_CALIBRATION,
-                    t,
-                    &convert::camera_calibration(t, frames::COLOR_CAMERA, &c.intrinsics),
-                )
-                .await?;
-                self.emit(&topics::COLOR_IMAGE, t, &img).await?;
-            }
-            self.depth_frames += 1;
+            self.record_depth(&frame, &ctx, frame_index).await?;
         }
         let shape = (
             job.acquisition.adc_channels,
             job.acquisition.samples_per_channel,
         );
         for r in 0..plan.recordings_per_point {
-            self.cursor.recording = r;
+            self.s.cursor.recording = r;
             if r > 0 {
-                self.poll_commands().await?;
+                self.pause_point().await?;
             }
             let what = format!("acquiring recording {}", r + 1);
-            let frame = loop {
-                let timeout = job.daq_timeout;
-                let attempt =
-                    match tokio::time::timeout(timeout, self.devices.daq.acquire(waveform)).await {
-                        Ok(res) => res,
-                        Err(_) => Err(DeviceError::new(
-                            format!("daq ({})", self.devices.daq.info().kind),
-                            what.clone(),
-                            ErrorKind::Timeout,
-                            format!("no complete record after {timeout:?}"),
-                        )),
-                    };
-                let checked = attempt.and_then(|f| {
-                    if vinescan_protocol::waveform::frame_has_shape(&f, shape.0, shape.1) {
-                        Ok(f)
-                    } else {
-                        Err(DeviceError::new(
-                            format!("daq ({})", self.devices.daq.info().kind),
-                            what.clone(),
-                            ErrorKind::Protocol,
-                            format!(
-                                "record has {} channels × {} samples ({} values), expected {} × {}",
-                                f.channel_count,
-                                f.samples_per_channel,
-                                f.samples.len(),
-                                shape.0,
-                                shape.1
-                            ),
-                        ))
-                    }
-                });
-                match checked {
-                    Ok(f) => break f,
-                    Err(err) => self.on_fault(err, what.clone()).await?,
-                }
-            };
+            let frame = self
+                .step(Role::Daq, &what, move |d| {
+                    Box::pin(async move {
+                        let f = d.daq.acquire().await?;
+                        if vinescan_protocol::waveform::frame_has_shape(&f, shape.0, shape.1) {
+                            Ok(f)
+                        } else {
+                            let info = d.daq.info();
+                            Err(DeviceError::new(
+                                format!("{} ({})", info.role, info.kind),
+                                "checking the record",
+                                ErrorKind::Protocol,
+                                format!(
+                                    "record has {} channels × {} samples ({} values), expected {} × {}",
+                                    f.channel_count,
+                                    f.samples_per_channel,
+                                    f.samples.len(),
+                                    shape.0,
+                                    shape.1
+                                ),
+                            ))
+                        }
+                    })
+                })
+                .await?;
             let msg =
                 convert::acoustic_recording(&frame, &ctx, r, reading.temperature_c, waveform_msg);
-            self.emit(&topics::ACOUSTIC, frame.acquired_at, &msg)
+            self.s
+                .emit(&topics::ACOUSTIC, frame.acquired_at, &msg)
                 .await?;
-            self.recordings += 1;
-            self.touch_status();
+            self.s.recordings += 1;
+            self.s.touch_status();
             // Let the live drain tasks run: a simulated DAQ computes without awaiting I/O,
             // and tasks it wakes would otherwise wait for the engine to yield.
             tokio::task::yield_now().await;
         }
+        Ok(())
+    }
+
+    async fn record_depth(
+        &mut self,
+        frame: &DepthFrame,
+        ctx: &CaptureContext,
+        frame_index: u32,
+    ) -> Result<(), Stop> {
+        let s = &self.s;
+        let t = frame.acquired_at;
+        s.emit(
+            &topics::DEPTH_CAPTURE,
+            t,
+            &convert::depth_capture(frame, ctx, frame_index),
+        )
+        .await?;
+        s.emit(
+            &topics::DEPTH_CALIBRATION,
+            t,
+            &convert::camera_calibration(t, frames::DEPTH_CAMERA, &frame.intrinsics),
+        )
+        .await?;
+        s.emit(&topics::DEPTH_IMAGE, t, &convert::depth_image(frame))
+            .await?;
+        s.emit(
+            &topics::DEPTH_CONFIDENCE,
+            t,
+            &convert::confidence_image(frame),
+        )
+        .await?;
+        if let (Some(img), Some(c)) = (convert::color_image(frame), frame.color.as_ref()) {
+            s.emit(
+                &topics::COLOR_CALIBRATION,
+                t,
+                &convert::camera_calibration(t, frames::COLOR_CAMERA, &c.intrinsics),
+            )
+            .await?;
+            s.emit(&topics::COLOR_IMAGE, t, &img).await?;
+        }
+        self.s.depth_frames += 1;
         Ok(())
     }
 
@@ -621,17 +812,17 @@ impl Engine<'_, '_> {
                 ScanState::Finished,
                 format!(
                     "scan {} finished: {} points",
-                    self.job.scan_id, self.points_done
+                    self.s.job.scan_id, self.s.points_done
                 ),
             ),
             Err(Stop::Aborted(why)) => {
-                let _ = self.devices.gantry.hold().await;
+                let held = self.hold().await;
                 (
                     ScanState::Aborted,
                     format!(
-                        "aborted ({why}) at {}; {} points complete",
-                        self.where_(),
-                        self.points_done
+                        "aborted ({why}) at {}; {} points complete; {held}",
+                        self.s.where_(),
+                        self.s.points_done
                     ),
                 )
             }
@@ -639,43 +830,48 @@ impl Engine<'_, '_> {
                 ScanState::Failed,
                 format!(
                     "failed at {}: {err}; {} points complete",
-                    self.where_(),
-                    self.points_done
+                    self.s.where_(),
+                    self.s.points_done
                 ),
             ),
             Err(Stop::Recorder(err)) => {
-                let _ = self.devices.gantry.hold().await;
-                self.state = ScanState::Failed;
-                let message = format!("recording failed at {}: {err}", self.where_());
-                self.status.send_replace(self.snapshot(message.clone()));
+                let held = self.hold().await;
+                self.s.state = ScanState::Failed;
+                let message = format!("recording failed at {}: {err}; {held}", self.s.where_());
+                self.s.status.send_replace(self.s.snapshot(message.clone()));
                 return self.report(ScanState::Failed, message);
             }
         };
-        self.state = state;
+        self.s.state = state;
         let level = if state == ScanState::Finished {
             LogLevel::Info
         } else {
             LogLevel::Warning
         };
         let mut message = message;
-        if let Err(Stop::Recorder(err)) = self.event(level, message.clone()).await {
+        if let Err(Stop::Recorder(err)) = self.s.event(level, message.clone()).await {
             message = format!("{message}; and recording the end failed: {err}");
-        } else if let Err(Stop::Recorder(err)) = self.publish_status(message.clone()).await {
+        } else if let Err(Stop::Recorder(err)) = self.s.publish_status(message.clone()).await {
             message = format!("{message}; and recording the end failed: {err}");
         }
-        self.status.send_replace(self.snapshot(message.clone()));
+        self.s.status.send_replace(self.s.snapshot(message.clone()));
         self.report(state, message)
     }
 
     fn report(&self, state: ScanState, message: String) -> ScanReport {
         ScanReport {
             state,
-            points_done: self.points_done,
-            recordings: self.recordings,
-            depth_frames: self.depth_frames,
-            live_dropped: self.live_dropped(),
-            wall: self.started.elapsed(),
+            points_done: self.s.points_done,
+            recordings: self.s.recordings,
+            depth_frames: self.s.depth_frames,
+            live_dropped: self.s.live_dropped(),
+            wall: self.s.started.elapsed(),
             message,
         }
     }
+}
+
+/// The waveform an `[acquisition]` table fires.
+pub fn waveform_of(a: &AcquisitionConfig) -> Waveform {
+    a.chirp.to_waveform(a.dac_channels, a.dac_volts_per_count())
 }

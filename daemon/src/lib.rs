@@ -9,7 +9,8 @@
 //! | [`config_file`] | load and validate `configs/*.toml` with errors naming file, key, reason |
 //! | [`devices`] | devices as trait objects chosen by `kind` |
 //! | [`motion`] | soft limits and alarm checks in front of every gantry move |
-//! | [`engine`] | the scan loop and the one fault policy |
+//! | [`engine`] | the scan loop: one retry loop, deadlines, requests answered in any state |
+//! | [`fault_policy`] | what each kind of device fault leads to |
 //! | [`scan_run`] | one scan from metadata to a closed file |
 //! | [`rig`] | the running rig: devices, session, one scan at a time |
 //! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
@@ -24,6 +25,7 @@ pub mod control;
 pub mod devices;
 pub mod drop_queue;
 pub mod engine;
+pub mod fault_policy;
 pub mod live;
 pub mod motion;
 pub mod progress;

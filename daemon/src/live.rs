@@ -213,60 +213,67 @@ impl LivePublisher {
 }
 
 /// Serves `vinescan/<rig>/schemas[/<name>]` (FileDescriptorSet bytes) and
-/// `vinescan/<rig>/catalog` (JSON) until the session closes.
-pub async fn serve_schemas(
+/// `vinescan/<rig>/catalog` (JSON) until the session closes, each on an OS thread of its
+/// own: Zenoh replies block while a client is congested, which must never stall the
+/// runtime that drives acquisition.
+pub fn serve_schemas(
     session: &zenoh::Session,
     rig: &str,
-) -> anyhow::Result<Vec<tokio::task::JoinHandle<()>>> {
+) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> {
+    use zenoh::Wait;
     let base = topics::schemas_key(rig);
     let schemas = session
         .declare_queryable(format!("{base}/**"))
-        .await
+        .wait()
         .map_err(zerr)
         .with_context(|| format!("declaring zenoh queryable {base}"))?;
     let catalog_key = topics::catalog_key(rig);
     let catalog = session
         .declare_queryable(catalog_key.clone())
-        .await
+        .wait()
         .map_err(zerr)
         .with_context(|| format!("declaring zenoh queryable {catalog_key}"))?;
     let catalog_json = serde_json::to_vec(&topics::catalog(rig))?;
     let prefix = format!("{base}/");
-    let t1 = tokio::spawn(async move {
-        while let Ok(query) = schemas.recv_async().await {
-            let key = query.key_expr().as_str().to_owned();
-            let reply = match key.strip_prefix(&prefix) {
-                None => Ok(DESCRIPTOR_SET_BYTES.to_vec()),
-                Some(name) => descriptor_set_for(name).map_err(|e| e.to_string()),
-            };
-            let sent = match reply {
-                Ok(bytes) => {
-                    query
+    let t1 = std::thread::Builder::new()
+        .name("schemas".into())
+        .spawn(move || {
+            while let Ok(query) = schemas.recv() {
+                let key = query.key_expr().as_str().to_owned();
+                let reply = match key.strip_prefix(&prefix) {
+                    None => Ok(DESCRIPTOR_SET_BYTES.to_vec()),
+                    Some(name) => descriptor_set_for(name).map_err(|e| e.to_string()),
+                };
+                let sent = match reply {
+                    Ok(bytes) => query
                         .reply(key.clone(), bytes)
                         .encoding(
                             Encoding::APPLICATION_PROTOBUF
                                 .with_schema("google.protobuf.FileDescriptorSet"),
                         )
-                        .await
+                        .wait(),
+                    Err(msg) => query.reply_err(msg).wait(),
+                };
+                if let Err(e) = sent {
+                    tracing::debug!("schema reply on {key} failed: {e}");
                 }
-                Err(msg) => query.reply_err(msg).await,
-            };
-            if let Err(e) = sent {
-                tracing::debug!("schema reply on {key} failed: {e}");
             }
-        }
-    });
-    let t2 = tokio::spawn(async move {
-        while let Ok(query) = catalog.recv_async().await {
-            let key = query.key_expr().clone();
-            if let Err(e) = query
-                .reply(key, catalog_json.clone())
-                .encoding(Encoding::APPLICATION_JSON)
-                .await
-            {
-                tracing::debug!("catalog reply failed: {e}");
+        })
+        .context("starting the schema thread")?;
+    let t2 = std::thread::Builder::new()
+        .name("catalog".into())
+        .spawn(move || {
+            while let Ok(query) = catalog.recv() {
+                let key = query.key_expr().clone();
+                if let Err(e) = query
+                    .reply(key, catalog_json.clone())
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait()
+                {
+                    tracing::debug!("catalog reply failed: {e}");
+                }
             }
-        }
-    });
+        })
+        .context("starting the catalog thread")?;
     Ok(vec![t1, t2])
 }

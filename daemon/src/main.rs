@@ -9,6 +9,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        // No colour codes in redirected stderr (log files, CI output).
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("VINESCAN_LOG").unwrap_or_else(|_| {
                 tracing_subscriber::EnvFilter::new(

@@ -1,7 +1,8 @@
 //! Motion safety: every gantry move goes through [`SafeGantry`], which enforces the
-//! configured soft limits and refuses to move while the controller is in alarm, whatever
-//! the driver does. Moves are bounded in time, and the reported arrival is checked
-//! against the target.
+//! configured soft limits and moves only from `Idle` (never in alarm, hold or door),
+//! whatever the driver does. Every call is bounded in time (moves and homing by the move
+//! deadline, everything else by the command deadline), and the reported arrival is
+//! checked against the target.
 
 use std::time::Duration;
 use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Gantry, GantryState, GantryStatus};
@@ -10,25 +11,57 @@ use vinescan_protocol::capture::{Envelope, Position};
 /// Largest accepted difference between the target and the reported arrival, mm.
 pub const ARRIVAL_TOLERANCE_MM: f64 = 0.1;
 
+/// Awaits `fut` for at most `limit`; past it, a `timeout` error naming the device and
+/// the action.
+async fn within<T>(
+    device: &str,
+    action: &str,
+    limit: Duration,
+    fut: impl std::future::Future<Output = Result<T, DeviceError>>,
+) -> Result<T, DeviceError> {
+    match tokio::time::timeout(limit, fut).await {
+        Ok(r) => r,
+        Err(_) => Err(DeviceError::new(
+            device,
+            action,
+            ErrorKind::Timeout,
+            format!("no answer within {limit:?}"),
+        )),
+    }
+}
+
 /// A gantry with the daemon's safety rules in front of it.
 pub struct SafeGantry {
     inner: Box<dyn Gantry>,
     name: String,
     soft_limits: Envelope,
     move_timeout: Duration,
+    command_timeout: Duration,
 }
 
 impl SafeGantry {
     /// Wraps `inner`. The soft limits are the config's envelope; a move must also stay
-    /// inside the controller's own travel.
-    pub fn new(inner: Box<dyn Gantry>, soft_limits: Envelope, move_timeout: Duration) -> Self {
+    /// inside the controller's own travel. Moves and homing are bounded by
+    /// `move_timeout`, every other call by `command_timeout`.
+    pub fn new(
+        inner: Box<dyn Gantry>,
+        soft_limits: Envelope,
+        move_timeout: Duration,
+        command_timeout: Duration,
+    ) -> Self {
         let info = inner.info();
         Self {
             name: format!("gantry ({})", info.kind),
             inner,
             soft_limits,
             move_timeout,
+            command_timeout,
         }
+    }
+
+    /// The controller's own travel.
+    pub fn travel(&self) -> Envelope {
+        self.inner.travel()
     }
 
     /// The wrapped device's info.
@@ -80,16 +113,22 @@ impl SafeGantry {
         Ok(())
     }
 
-    async fn refuse_if_alarm(&mut self, action: &str) -> Result<(), DeviceError> {
-        let status = self.inner.status().await?;
-        if let GantryState::Alarm(why) = status.state {
-            return Err(self.err(
+    /// Refuses to move unless the controller reports `Idle`.
+    async fn require_idle(&mut self, action: &str) -> Result<(), DeviceError> {
+        let status = self.status().await?;
+        match status.state {
+            GantryState::Idle => Ok(()),
+            GantryState::Alarm { code, message } => Err(self.err(
                 action,
                 ErrorKind::Alarm,
-                format!("controller in alarm: {why}"),
-            ));
+                format!("controller in alarm ({code:?}): {message}"),
+            )),
+            other => Err(self.err(
+                action,
+                ErrorKind::Busy,
+                format!("controller is not idle ({other:?}); refusing to move"),
+            )),
         }
-        Ok(())
     }
 
     /// Homes the gantry (bounded by the move timeout).
@@ -97,7 +136,7 @@ impl SafeGantry {
         match tokio::time::timeout(self.move_timeout, self.inner.home()).await {
             Ok(r) => r,
             Err(_) => {
-                let _ = self.inner.hold().await;
+                let _ = self.hold().await;
                 Err(self.err(
                     "homing",
                     ErrorKind::Timeout,
@@ -116,14 +155,14 @@ impl SafeGantry {
     ) -> Result<Position, DeviceError> {
         self.check_target(target)?;
         let action = format!("moving to {target}");
-        self.refuse_if_alarm(&action).await?;
+        self.require_idle(&action).await?;
         let reached =
             match tokio::time::timeout(self.move_timeout, self.inner.move_to(target, feed_mm_min))
                 .await
             {
                 Ok(r) => r?,
                 Err(_) => {
-                    let _ = self.inner.hold().await;
+                    let _ = self.hold().await;
                     return Err(self.err(
                         &action,
                         ErrorKind::Timeout,
@@ -132,7 +171,7 @@ impl SafeGantry {
                 }
             };
         if reached.distance_to(&target) > ARRIVAL_TOLERANCE_MM {
-            let _ = self.inner.hold().await;
+            let _ = self.hold().await;
             return Err(self.err(
                 &action,
                 ErrorKind::DeviceFault,
@@ -145,14 +184,48 @@ impl SafeGantry {
         Ok(reached)
     }
 
-    /// Current status.
+    /// Current status (bounded by the command deadline).
     pub async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
-        self.inner.status().await
+        within(
+            &self.name,
+            "reading status",
+            self.command_timeout,
+            self.inner.status(),
+        )
+        .await
     }
 
-    /// Feed hold.
+    /// Feed hold (bounded by the command deadline).
     pub async fn hold(&mut self) -> Result<(), DeviceError> {
-        self.inner.hold().await
+        within(
+            &self.name,
+            "holding",
+            self.command_timeout,
+            self.inner.hold(),
+        )
+        .await
+    }
+
+    /// Opens or re-opens the controller (bounded by the command deadline).
+    pub async fn open(&mut self) -> Result<(), DeviceError> {
+        within(
+            &self.name,
+            "opening",
+            self.command_timeout,
+            self.inner.open(),
+        )
+        .await
+    }
+
+    /// Clears an alarm that kept the position (bounded by the command deadline).
+    pub async fn unlock(&mut self) -> Result<(), DeviceError> {
+        within(
+            &self.name,
+            "unlocking",
+            self.command_timeout,
+            self.inner.unlock(),
+        )
+        .await
     }
 }
 
@@ -167,6 +240,7 @@ mod tests {
         alarm: bool,
         short_by: f64,
         pos: Position,
+        hang: bool,
     }
 
     #[async_trait]
@@ -198,8 +272,14 @@ mod tests {
             Ok(self.pos)
         }
         async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
+            if self.hang {
+                std::future::pending::<()>().await;
+            }
             let state = if self.alarm {
-                GantryState::Alarm("ALARM:1 hard limit".into())
+                GantryState::Alarm {
+                    code: vinescan_drivers::AlarmCode::HardLimit,
+                    message: "ALARM:1 hard limit".into(),
+                }
             } else {
                 GantryState::Idle
             };
@@ -209,11 +289,27 @@ mod tests {
             })
         }
         async fn hold(&mut self) -> Result<(), DeviceError> {
+            if self.hang {
+                std::future::pending::<()>().await;
+            }
+            Ok(())
+        }
+        async fn open(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn unlock(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn reset(&mut self) -> Result<(), DeviceError> {
             Ok(())
         }
     }
 
     fn guarded(alarm: bool, short_by: f64) -> SafeGantry {
+        guarded_hanging(alarm, short_by, false)
+    }
+
+    fn guarded_hanging(alarm: bool, short_by: f64, hang: bool) -> SafeGantry {
         let soft = Envelope {
             x_min_mm: 10.0,
             x_max_mm: 1400.0,
@@ -226,9 +322,11 @@ mod tests {
                 alarm,
                 short_by,
                 pos: Position::default(),
+                hang,
             }),
             soft,
             Duration::from_secs(5),
+            Duration::from_secs(2),
         )
     }
 
@@ -262,6 +360,23 @@ mod tests {
             .await
             .unwrap_err();
         assert_eq!(e.kind, ErrorKind::Alarm);
+    }
+
+    /// The real deadline path, on paused tokio time: a controller that never answers
+    /// is a timeout after the command deadline, for status, hold and moves alike.
+    #[tokio::test(start_paused = true)]
+    async fn a_hung_controller_times_out_at_the_command_deadline() {
+        let mut g = guarded_hanging(false, 0.0, true);
+        let t0 = tokio::time::Instant::now();
+        let e = g.hold().await.unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Timeout);
+        assert!(e.message.contains("2s"), "{e}");
+        assert_eq!(t0.elapsed(), Duration::from_secs(2));
+        let e = g
+            .move_to(Position::new(500.0, 500.0), 1000.0)
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Timeout, "{e}");
     }
 
     #[tokio::test]

@@ -4,26 +4,34 @@
 
 use crate::config_file::{ConfigFileError, LoadedConfig};
 use crate::devices::Devices;
-use crate::engine::{Command, FaultPolicy, ScanJob};
+use crate::engine::{self, Command, Controls, FaultPolicy, Request, ScanJob};
 use crate::live::{self, LivePublisher};
 use crate::recorder::Recorder;
 use crate::scan_run::{self, ScanOutcome};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::{mpsc, watch};
-use vinescan_protocol::config::PlanOverrides;
+use tokio::sync::{mpsc, oneshot, watch};
+use vinescan_drivers::{AcquisitionSetup, ErrorKind};
+use vinescan_protocol::config::{ConfigError, PlanOverrides};
+use vinescan_protocol::preflight::Preflight;
 use vinescan_protocol::proto::v1::{ScanState, ScanStatus};
 
 /// Why a scan could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
-    /// The plan (config plus overrides) is invalid.
+    /// The plan (config plus overrides) is invalid, or the devices cannot make it.
     #[error("{0}")]
     Plan(ConfigFileError),
     /// Another scan is running.
     #[error("a scan is already running ({0})")]
     Busy(String),
+    /// The output directory cannot hold the scan.
+    #[error("{0}")]
+    Output(String),
+    /// A device failed while being prepared.
+    #[error("preparing the devices: {0}")]
+    Device(vinescan_drivers::DeviceError),
     /// The recording could not be created.
     #[error("{0}")]
     Recorder(#[from] crate::recorder::RecorderError),
@@ -37,12 +45,22 @@ pub struct ScanHandle {
     pub part_path: PathBuf,
     /// Resolves when the scan has ended and its file is closed.
     pub done: tokio::task::JoinHandle<ScanOutcome>,
+    /// The estimate the scan was started with.
+    pub preflight: Preflight,
 }
 
 struct Active {
     scan_id: String,
-    commands: mpsc::Sender<Command>,
+    requests: mpsc::Sender<Request>,
+    abort: watch::Sender<Option<String>>,
+    /// Set once the scan has closed its file.
+    closed: watch::Receiver<bool>,
 }
+
+/// Pause and resume requests waiting for the engine, at most.
+const REQUEST_QUEUE: usize = 8;
+/// How long `start` waits for a scan that is closing its file.
+const CLOSING_WAIT: Duration = Duration::from_secs(30);
 
 /// A rig with its devices and live session.
 pub struct Rig {
@@ -65,12 +83,12 @@ impl Rig {
         fault_policy: FaultPolicy,
     ) -> anyhow::Result<Arc<Self>> {
         let cfg = &loaded.config;
-        let devices = Devices::open(cfg)?;
+        let devices = Devices::open(cfg).await?;
         let (session, live) = if cfg.zenoh.enabled {
             let session = live::open_session(&cfg.zenoh).await?;
             let publisher =
                 LivePublisher::start(&session, &cfg.rig.name, cfg.zenoh.live_queue_depth).await?;
-            live::serve_schemas(&session, &cfg.rig.name).await?;
+            live::serve_schemas(&session, &cfg.rig.name)?;
             (Some(session), Some(Arc::new(publisher)))
         } else {
             (None, None)
@@ -108,28 +126,100 @@ impl Rig {
         self.status.subscribe()
     }
 
-    /// Validates the plan with `overrides` and starts a scan.
+    fn plan_error(&self, overrides: &PlanOverrides, e: ConfigError) -> StartError {
+        let mut fe = ConfigFileError::from_validation(&self.loaded.path, e);
+        if !overrides.is_empty() {
+            fe.path = PathBuf::from(format!("{} (with overrides)", self.loaded.path.display()));
+        }
+        StartError::Plan(fe)
+    }
+
+    /// Takes the devices, waiting a while for a scan that is closing its file.
+    async fn take_devices(&self) -> Result<Devices, StartError> {
+        let closing = self.active.lock().ok().and_then(|a| {
+            a.as_ref().map(|a| {
+                let aborting = a.abort.borrow().is_some();
+                (a.scan_id.clone(), aborting, a.closed.clone())
+            })
+        });
+        if let Some((id, aborting, mut closed)) = closing {
+            if !aborting {
+                return Err(StartError::Busy(id));
+            }
+            // An aborted scan is closing its file: the devices come back when it has.
+            let _ = tokio::time::timeout(CLOSING_WAIT, closed.wait_for(|c| *c)).await;
+        }
+        let mut slot = self.devices.lock().await;
+        slot.take().ok_or_else(|| {
+            StartError::Busy(
+                self.active_id()
+                    .map_or("the last scan is still closing its file".into(), |id| id),
+            )
+        })
+    }
+
+    /// Validates the plan with `overrides` against the config and the devices (the
+    /// controller's travel, what the DAQ can make, the disk), prepares the DAQ, and
+    /// starts a scan. Nothing moves and no file is created unless all of it holds.
     pub async fn start_scan(
         self: &Arc<Self>,
         overrides: &PlanOverrides,
     ) -> Result<ScanHandle, StartError> {
         let cfg = &self.loaded.config;
         let plan = self.loaded.plan_with(overrides).map_err(StartError::Plan)?;
-        let mut devices = {
-            let mut slot = self.devices.lock().await;
-            match slot.take() {
-                Some(d) => d,
-                None => {
-                    let id = self.active_id().unwrap_or_else(|| "finishing".into());
-                    return Err(StartError::Busy(id));
-                }
-            }
+        let mut devices = self.take_devices().await?;
+        let give_back = |devices| async {
+            *self.devices.lock().await = Some(devices);
         };
+        if let Some(p) = plan.first_outside(&devices.gantry.travel()) {
+            let t = devices.gantry.travel();
+            let e = ConfigError::new(
+                "scan",
+                format!(
+                    "grid point {} (column {}, row {}) at {} lies outside the controller's \
+                     travel x {}..{} mm, y {}..{} mm",
+                    p.index + 1,
+                    p.grid_x,
+                    p.grid_y,
+                    p.position,
+                    t.x_min_mm,
+                    t.x_max_mm,
+                    t.y_min_mm,
+                    t.y_max_mm
+                ),
+            );
+            give_back(devices).await;
+            return Err(self.plan_error(overrides, e));
+        }
+        let preflight = Preflight::estimate(cfg, &plan);
+        if let Err(why) = check_disk(&self.out_dir, &preflight) {
+            give_back(devices).await;
+            return Err(StartError::Output(why));
+        }
+        let setup = AcquisitionSetup::from_config(&cfg.acquisition);
+        if let Err(e) = devices
+            .prepare_daq(&setup, &engine::waveform_of(&cfg.acquisition))
+            .await
+        {
+            give_back(devices).await;
+            return Err(if e.kind == ErrorKind::InvalidArgument {
+                let (key, reason) = e
+                    .message
+                    .split_once(": ")
+                    .filter(|(k, _)| k.starts_with("acquisition."))
+                    .map_or(("acquisition".to_owned(), e.to_string()), |(k, r)| {
+                        (k.to_owned(), format!("{r} ({})", e.device))
+                    });
+                self.plan_error(overrides, ConfigError::new(key, reason))
+            } else {
+                StartError::Device(e)
+            });
+        }
         let scan_id = self.new_scan_id(&devices);
         let recorder = match Recorder::create(&self.out_dir, &scan_id, &cfg.recording) {
             Ok(r) => r,
             Err(e) => {
-                *self.devices.lock().await = Some(devices);
+                give_back(devices).await;
                 return Err(e.into());
             }
         };
@@ -140,39 +230,48 @@ impl Rig {
             acquisition: cfg.acquisition.clone(),
             feed_rate_mm_min: cfg.devices.gantry.feed_rate_mm_min,
             home_before_scan: cfg.devices.gantry.home_before_scan,
-            daq_timeout: Duration::from_secs_f64(cfg.devices.daq.timeout_s),
             fault_policy: self.fault_policy,
         };
-        let (tx, mut rx) = mpsc::channel(16);
+        let (req_tx, req_rx) = mpsc::channel(REQUEST_QUEUE);
+        let (abort_tx, abort_rx) = watch::channel(None);
+        let (closed_tx, closed_rx) = watch::channel(false);
         if let Ok(mut a) = self.active.lock() {
             *a = Some(Active {
                 scan_id: scan_id.clone(),
-                commands: tx,
+                requests: req_tx,
+                abort: abort_tx,
+                closed: closed_rx,
             });
         }
         let rig = self.clone();
         let done = tokio::spawn(async move {
             let live = rig.live.as_deref();
+            let mut controls = Controls {
+                requests: req_rx,
+                abort: abort_rx,
+            };
             let outcome = scan_run::record(
                 &mut devices,
                 &job,
                 &rig.loaded,
                 recorder,
                 live,
-                &mut rx,
+                &mut controls,
                 &rig.status,
             )
             .await;
+            *rig.devices.lock().await = Some(devices);
             if let Ok(mut a) = rig.active.lock() {
                 *a = None;
             }
-            *rig.devices.lock().await = Some(devices);
+            let _ = closed_tx.send(true);
             outcome
         });
         Ok(ScanHandle {
             scan_id,
             part_path,
             done,
+            preflight,
         })
     }
 
@@ -201,20 +300,73 @@ impl Rig {
         id
     }
 
-    /// Sends a command to the running scan.
-    pub async fn command(&self, cmd: Command) -> Result<String, String> {
+    /// Sends pause or resume to the running scan and waits (briefly) for its answer,
+    /// which says whether it applied in the scan's state.
+    pub async fn command(&self, command: Command) -> Result<String, String> {
         let active = self
             .active
             .lock()
             .ok()
-            .and_then(|a| a.as_ref().map(|a| (a.scan_id.clone(), a.commands.clone())));
-        match active {
-            Some((id, tx)) => tx
-                .send(cmd)
-                .await
-                .map(|_| id)
-                .map_err(|_| "the scan has just ended".to_string()),
-            None => Err("no scan is running".into()),
+            .and_then(|a| a.as_ref().map(|a| (a.scan_id.clone(), a.requests.clone())));
+        let Some((id, tx)) = active else {
+            return Err("no scan is running".into());
+        };
+        let (reply, answer) = oneshot::channel();
+        match tx.try_send(Request { command, reply }) {
+            Ok(()) => {}
+            Err(mpsc::error::TrySendError::Full(_)) => {
+                return Err(format!(
+                    "scan {id} has {REQUEST_QUEUE} requests waiting; try again when it answers"
+                ))
+            }
+            Err(mpsc::error::TrySendError::Closed(_)) => {
+                return Err(format!("scan {id} has just ended"))
+            }
+        }
+        match tokio::time::timeout(Duration::from_secs(5), answer).await {
+            Ok(Ok(Ok(what))) => Ok(format!("scan {id}: {what}")),
+            Ok(Ok(Err(why))) => Err(format!("scan {id}: {why}")),
+            Ok(Err(_)) => Err(format!("scan {id} has just ended")),
+            Err(_) => Err(format!(
+                "scan {id} did not answer within 5 s (a device call is still running; \
+                 the request stays queued)"
+            )),
+        }
+    }
+
+    /// Aborts the running scan. Never waits behind other requests; a second abort is
+    /// refused with the reason the first gave.
+    pub fn abort(&self, why: impl Into<String>) -> Result<String, String> {
+        let guard = self
+            .active
+            .lock()
+            .map_err(|_| "the rig's state is poisoned")?;
+        let Some(a) = guard.as_ref() else {
+            return Err("no scan is running".into());
+        };
+        if let Some(first) = a.abort.borrow().clone() {
+            return Err(format!(
+                "scan {} is already aborting ({first}); its recording is being closed",
+                a.scan_id
+            ));
+        }
+        a.abort.send_replace(Some(why.into()));
+        Ok(format!(
+            "scan {}: aborting; closing its recording",
+            a.scan_id
+        ))
+    }
+
+    /// Aborts the running scan, if any, and waits until its file is closed.
+    pub async fn shutdown(&self, why: &str) {
+        let closed = self
+            .active
+            .lock()
+            .ok()
+            .and_then(|a| a.as_ref().map(|a| a.closed.clone()));
+        if let Some(mut closed) = closed {
+            let _ = self.abort(why);
+            let _ = closed.wait_for(|c| *c).await;
         }
     }
 
@@ -229,4 +381,48 @@ impl Rig {
             }
         }
     }
+}
+
+/// Refuses a scan whose largest possible recording does not fit in the free space of
+/// `dir` (or, if it does not exist yet, of its nearest existing parent), which must be
+/// a directory, or creatable as one.
+pub fn check_disk(dir: &Path, preflight: &Preflight) -> Result<(), String> {
+    let mut probe = dir.to_path_buf();
+    loop {
+        match std::fs::metadata(&probe) {
+            Ok(m) if m.is_dir() => break,
+            Ok(_) => {
+                return Err(format!(
+                    "{}: output path {} is not a directory",
+                    dir.display(),
+                    probe.display()
+                ))
+            }
+            Err(_) => {
+                if !probe.pop() || probe.as_os_str().is_empty() {
+                    probe = PathBuf::from(".");
+                    break;
+                }
+            }
+        }
+    }
+    let free = fs4::available_space(&probe).map_err(|e| {
+        format!(
+            "{}: cannot read the free space of {}: {e}",
+            dir.display(),
+            probe.display()
+        )
+    })?;
+    if preflight.max_bytes > free {
+        return Err(format!(
+            "{}: the scan may need up to {:.1} GB ({} recordings, {} depth frames) but {} has {:.1} GB free",
+            dir.display(),
+            preflight.max_bytes as f64 / 1e9,
+            preflight.recordings,
+            preflight.depth_frames,
+            probe.display(),
+            free as f64 / 1e9
+        ));
+    }
+    Ok(())
 }

@@ -3,13 +3,13 @@
 
 use crate::config_file::LoadedConfig;
 use crate::devices::Devices;
-use crate::engine::{self, Command, Outputs, ScanJob};
+use crate::engine::{self, Controls, Outputs, ScanJob};
 use crate::live::LivePublisher;
 use crate::recorder::Recorder;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
 use vinescan_protocol::proto::v1::{ScanState, ScanStatus};
 
 /// How a scan ended, with its file.
@@ -42,7 +42,7 @@ pub async fn record(
     loaded: &LoadedConfig,
     recorder: Recorder,
     live: Option<&LivePublisher>,
-    commands: &mut mpsc::Receiver<Command>,
+    controls: &mut Controls,
     status: &watch::Sender<ScanStatus>,
 ) -> ScanOutcome {
     let part = recorder.part_path().to_owned();
@@ -57,7 +57,7 @@ pub async fn record(
                     recorder: &recorder,
                     live,
                 },
-                commands,
+                controls,
                 status,
             )
             .await

@@ -90,19 +90,19 @@ fn bad_input_exits_2_with_one_message_naming_file_key_and_reason_and_creates_not
             base.replace("step_x_mm = 20.0", "step_x_mm = 0.0"),
             &[],
             "scan.step_x_mm",
-            "positive",
+            "must be 0.025 to 20000 mm",
         ),
         (
             base.replace("step_y_mm = 50.0", "step_y_mm = -50.0"),
             &[],
             "scan.step_y_mm",
-            "positive",
+            "must be 0.025 to 20000 mm",
         ),
         (
             base.replace("recordings_per_point = 20", "recordings_per_point = 0"),
             &[],
             "scan.recordings_per_point",
-            "at least 1",
+            "must be 1 to 1000",
         ),
         (
             base.replace("origin_x_mm = 470.0", "origin_x_mm = 1200.0"),
@@ -114,7 +114,7 @@ fn bad_input_exits_2_with_one_message_naming_file_key_and_reason_and_creates_not
             base.clone(),
             &["--step-x-mm", "0"],
             "scan.step_x_mm",
-            "positive",
+            "must be 0.025 to 20000 mm",
         ),
         (
             base.clone(),
@@ -126,7 +126,7 @@ fn bad_input_exits_2_with_one_message_naming_file_key_and_reason_and_creates_not
             base.replace("time_scale = 0.0", "time_scale = -1.0"),
             &[],
             "sim.time_scale",
-            "zero or positive",
+            "must be 0 to 10",
         ),
     ];
     for (text, extra, key, reason) in cases {
@@ -224,7 +224,13 @@ fn plan_prints_the_grid_without_moving() {
     assert!(o.status.success(), "{}", stderr(&o));
     let s = String::from_utf8(o.stdout).unwrap();
     assert!(s.starts_with("24 × 9 = 216 points per phase"), "{s}");
-    assert_eq!(s.lines().count(), 1 + 216);
+    assert!(
+        s.lines()
+            .nth(1)
+            .is_some_and(|l| l.contains("min of rig time")),
+        "{s}"
+    );
+    assert_eq!(s.lines().count(), 2 + 216);
 }
 
 #[test]

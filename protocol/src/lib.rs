@@ -13,8 +13,8 @@
 //! - [`convert`]: domain types to protobuf messages.
 //!
 //! ```
-//! use vinescan_protocol::{config::ScanConfig, plan::ScanPlan, capture::Envelope};
-//! let plan = ScanPlan::from_config(&ScanConfig::default(), &Envelope::default()).unwrap();
+//! use vinescan_protocol::{config::ScanConfig, capture::Envelope};
+//! let plan = ScanConfig::default().plan(&Envelope::default()).unwrap();
 //! assert_eq!(plan.points_per_phase(), 24 * 9);
 //! ```
 
@@ -23,6 +23,7 @@ pub mod capture;
 pub mod config;
 pub mod convert;
 pub mod plan;
+pub mod preflight;
 pub mod proto;
 pub mod schema;
 pub mod time;

@@ -2,7 +2,6 @@
 //! gantry's work envelope before anything moves.
 
 use crate::capture::{Envelope, Position};
-use crate::config::{ConfigError, ScanConfig};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
@@ -17,13 +16,45 @@ pub enum Order {
     Raster,
 }
 
-/// One named phase: a whole raster under one condition.
+/// One named phase: a whole raster under one condition (`[[scan.phases]]`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Phase {
-    /// Name recorded with every capture.
+    /// Name recorded with every capture (`static`, `agitated`, ...): 1 to 64 ASCII
+    /// letters, digits, `-`, `_` or `.`.
     pub name: String,
-    /// Whether the fan runs.
+    /// Whether the fan runs during this phase.
+    #[serde(default)]
     pub fan: bool,
+}
+
+/// Longest phase name, characters.
+pub const MAX_PHASE_NAME_LEN: usize = 64;
+
+impl Phase {
+    /// Checks a phase name: 1 to [`MAX_PHASE_NAME_LEN`] ASCII letters, digits, `-`, `_`
+    /// or `.`.
+    pub fn check_name(name: &str) -> Result<(), String> {
+        if name.is_empty() {
+            return Err("must not be empty".into());
+        }
+        if name.len() > MAX_PHASE_NAME_LEN {
+            return Err(format!(
+                "is {} bytes long; at most {MAX_PHASE_NAME_LEN}",
+                name.len()
+            ));
+        }
+        if let Some(c) = name
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')))
+        {
+            return Err(format!(
+                "`{}` contains {c:?}; use letters, digits, `-`, `_` or `.`",
+                name.escape_debug()
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// One grid point.
@@ -64,146 +95,7 @@ pub struct ScanPlan {
     pub phases: Vec<Phase>,
 }
 
-/// Most points a plan may have per phase (a guard against typos such as a 0.02 mm step).
-pub const MAX_POINTS_PER_PHASE: u64 = 1_000_000;
-
-fn grid_count(
-    key_extent: &str,
-    extent: f64,
-    key_step: &str,
-    step: f64,
-) -> Result<u32, ConfigError> {
-    if !(step.is_finite() && step > 0.0) {
-        return Err(ConfigError::new(
-            key_step,
-            format!("must be a positive step in mm (got {step})"),
-        ));
-    }
-    if !(extent.is_finite() && extent >= 0.0) {
-        return Err(ConfigError::new(
-            key_extent,
-            format!("must be zero or positive (got {extent})"),
-        ));
-    }
-    let intervals = extent / step;
-    let rounded = intervals.round();
-    if (intervals - rounded).abs() > 1e-6 {
-        return Err(ConfigError::new(
-            key_extent,
-            format!("{extent} mm is not a whole number of {key_step} = {step} mm steps"),
-        ));
-    }
-    let n = rounded as u64 + 1;
-    if n > MAX_POINTS_PER_PHASE {
-        return Err(ConfigError::new(
-            key_step,
-            format!("gives {n} points along one axis"),
-        ));
-    }
-    Ok(n as u32)
-}
-
 impl ScanPlan {
-    /// Builds and validates the plan from a `[scan]` table: positive steps, whole numbers
-    /// of steps, at least one recording and one phase, unique phase names, and every
-    /// point inside `envelope`.
-    pub fn from_config(scan: &ScanConfig, envelope: &Envelope) -> Result<Self, ConfigError> {
-        let nx = grid_count(
-            "scan.width_mm",
-            scan.width_mm,
-            "scan.step_x_mm",
-            scan.step_x_mm,
-        )?;
-        let ny = grid_count(
-            "scan.height_mm",
-            scan.height_mm,
-            "scan.step_y_mm",
-            scan.step_y_mm,
-        )?;
-        if u64::from(nx) * u64::from(ny) > MAX_POINTS_PER_PHASE {
-            return Err(ConfigError::new(
-                "scan",
-                format!("{nx} × {ny} points exceed {MAX_POINTS_PER_PHASE} per phase"),
-            ));
-        }
-        if !(scan.settle_s.is_finite() && scan.settle_s >= 0.0) {
-            return Err(ConfigError::new(
-                "scan.settle_s",
-                format!("must be zero or positive seconds (got {})", scan.settle_s),
-            ));
-        }
-        if scan.recordings_per_point == 0 {
-            return Err(ConfigError::new(
-                "scan.recordings_per_point",
-                "must be at least 1 (got 0)",
-            ));
-        }
-        if scan.phases.is_empty() {
-            return Err(ConfigError::new("scan.phases", "needs at least one phase"));
-        }
-        for (i, p) in scan.phases.iter().enumerate() {
-            if p.name.trim().is_empty() {
-                return Err(ConfigError::new(
-                    format!("scan.phases[{i}].name"),
-                    "must not be empty",
-                ));
-            }
-            if scan.phases[..i].iter().any(|q| q.name == p.name) {
-                return Err(ConfigError::new(
-                    format!("scan.phases[{i}].name"),
-                    format!("`{}` is used by an earlier phase", p.name),
-                ));
-            }
-        }
-        for (key, v) in [
-            ("scan.origin_x_mm", scan.origin_x_mm),
-            ("scan.origin_y_mm", scan.origin_y_mm),
-        ] {
-            if !v.is_finite() {
-                return Err(ConfigError::new(
-                    key,
-                    format!("must be a finite number (got {v})"),
-                ));
-            }
-        }
-        let origin = Position::new(scan.origin_x_mm, scan.origin_y_mm);
-        let far = Position::new(
-            scan.origin_x_mm + scan.width_mm,
-            scan.origin_y_mm + scan.height_mm,
-        );
-        for (corner, p) in [("first", origin), ("last", far)] {
-            if !envelope.contains(&p) {
-                return Err(ConfigError::new(
-                    "scan",
-                    format!(
-                        "grid {corner} corner {p} lies outside the gantry envelope \
-                         x {}..{} mm, y {}..{} mm (devices.gantry.envelope)",
-                        envelope.x_min_mm, envelope.x_max_mm, envelope.y_min_mm, envelope.y_max_mm
-                    ),
-                ));
-            }
-        }
-        Ok(Self {
-            origin,
-            nx,
-            ny,
-            step_x_mm: scan.step_x_mm,
-            step_y_mm: scan.step_y_mm,
-            order: scan.order,
-            settle: Duration::from_secs_f64(scan.settle_s),
-            recordings_per_point: scan.recordings_per_point,
-            depth_frames_per_point: scan.depth_frames_per_point,
-            phases: scan
-                .phases
-                .iter()
-                .map(|p| Phase {
-                    name: p.name.clone(),
-                    fan: p.fan,
-                })
-                .collect(),
-        })
-    }
-
     /// Points per phase.
     pub fn points_per_phase(&self) -> u32 {
         self.nx * self.ny
@@ -246,6 +138,11 @@ impl ScanPlan {
         })
     }
 
+    /// The first point, in visiting order, that lies outside `envelope`.
+    pub fn first_outside(&self, envelope: &Envelope) -> Option<ScanPoint> {
+        self.points().find(|p| !envelope.contains(&p.position))
+    }
+
     /// Every point of a phase, in visiting order.
     pub fn points(&self) -> impl Iterator<Item = ScanPoint> + '_ {
         (0..self.points_per_phase()).filter_map(|i| self.point(i))
@@ -256,22 +153,28 @@ impl ScanPlan {
 mod tests {
     use super::*;
 
-    fn plan(scan: &ScanConfig) -> Result<ScanPlan, ConfigError> {
-        ScanPlan::from_config(scan, &Envelope::default())
-    }
-
-    #[test]
-    fn default_plan_is_the_thesis_grid() {
-        let p = plan(&ScanConfig::default()).unwrap();
-        assert_eq!((p.nx, p.ny), (24, 9));
-        assert_eq!(p.points_per_phase(), 216);
-        assert_eq!(p.total_recordings(), 216 * 20);
-        assert_eq!(p.settle, Duration::from_secs(3));
+    /// The thesis grid: 24 × 9 points, 20 × 50 mm steps.
+    fn thesis(order: Order) -> ScanPlan {
+        ScanPlan {
+            origin: Position::new(470.0, 500.0),
+            nx: 24,
+            ny: 9,
+            step_x_mm: 20.0,
+            step_y_mm: 50.0,
+            order,
+            settle: Duration::from_secs(3),
+            recordings_per_point: 20,
+            depth_frames_per_point: 1,
+            phases: vec![Phase {
+                name: "static".into(),
+                fan: false,
+            }],
+        }
     }
 
     #[test]
     fn serpentine_reverses_every_other_row_and_steps_one_cell() {
-        let p = plan(&ScanConfig::default()).unwrap();
+        let p = thesis(Order::Serpentine);
         let pts: Vec<_> = p.points().collect();
         assert_eq!(pts.len(), 216);
         assert_eq!((pts[23].grid_x, pts[23].grid_y), (23, 0));
@@ -292,89 +195,31 @@ mod tests {
 
     #[test]
     fn raster_always_runs_in_plus_x() {
-        let s = ScanConfig {
-            order: Order::Raster,
-            ..ScanConfig::default()
-        };
-        let p = plan(&s).unwrap();
+        let p = thesis(Order::Raster);
         assert_eq!(p.point(24).unwrap().grid_x, 0);
         assert_eq!(p.point(216), None);
     }
 
     #[test]
-    fn impossible_plans_name_the_key() {
-        let cases: Vec<(ScanConfig, &str)> = vec![
-            (
-                ScanConfig {
-                    step_x_mm: 0.0,
-                    ..Default::default()
-                },
-                "scan.step_x_mm",
-            ),
-            (
-                ScanConfig {
-                    step_y_mm: -5.0,
-                    ..Default::default()
-                },
-                "scan.step_y_mm",
-            ),
-            (
-                ScanConfig {
-                    recordings_per_point: 0,
-                    ..Default::default()
-                },
-                "scan.recordings_per_point",
-            ),
-            (
-                ScanConfig {
-                    width_mm: 465.0,
-                    ..Default::default()
-                },
-                "scan.width_mm",
-            ),
-            (
-                ScanConfig {
-                    origin_x_mm: 1000.0,
-                    ..Default::default()
-                },
-                "scan",
-            ),
-            (
-                ScanConfig {
-                    origin_y_mm: -1.0,
-                    ..Default::default()
-                },
-                "scan",
-            ),
-            (
-                ScanConfig {
-                    settle_s: f64::NAN,
-                    ..Default::default()
-                },
-                "scan.settle_s",
-            ),
-            (
-                ScanConfig {
-                    phases: vec![],
-                    ..Default::default()
-                },
-                "scan.phases",
-            ),
-        ];
-        for (s, key) in cases {
-            let e = plan(&s).unwrap_err();
-            assert_eq!(e.key, key, "{e}");
-        }
+    fn first_outside_checks_the_computed_points() {
+        let p = thesis(Order::Serpentine);
+        // Last column at 470 + 23·20 = 930 mm.
+        let mut e = Envelope {
+            x_max_mm: 930.0,
+            ..Envelope::default()
+        };
+        assert_eq!(p.first_outside(&e), None);
+        e.x_max_mm = 929.999;
+        let out = p.first_outside(&e).unwrap();
+        assert_eq!((out.grid_x, out.grid_y), (23, 0));
     }
 
     #[test]
-    fn outside_envelope_message_names_the_corner() {
-        let e = plan(&ScanConfig {
-            origin_x_mm: 1000.0,
-            ..Default::default()
-        })
-        .unwrap_err();
-        assert!(e.reason.contains("last corner"), "{e}");
-        assert!(e.reason.contains("envelope"), "{e}");
+    fn phase_names_are_short_plain_words() {
+        assert!(Phase::check_name("agitated-2.b_x").is_ok());
+        assert!(Phase::check_name("").is_err());
+        assert!(Phase::check_name(&"a".repeat(65)).is_err());
+        assert!(Phase::check_name("a b").is_err());
+        assert!(Phase::check_name("fan\n").is_err());
     }
 }

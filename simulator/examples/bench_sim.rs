@@ -25,6 +25,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         cfg.acquisition.dac_channels,
         cfg.acquisition.dac_volts_per_count(),
     );
+    rig.daq.load_waveform(&w).await?;
     let centre = Position::new(
         cfg.sim.world.gantry_centre_x_mm,
         cfg.sim.world.gantry_centre_y_mm,
@@ -37,7 +38,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t = Instant::now();
         let mut check = 0i64;
         for _ in 0..n_acq {
-            let f = rig.daq.acquire(&w).await?;
+            let f = rig.daq.acquire().await?;
             check += i64::from(f.samples[1000]);
         }
         let same = t.elapsed().as_secs_f64() / f64::from(n_acq) * 1e3;
@@ -53,7 +54,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
                     )
                     .await?;
             }
-            let f = rig.daq.acquire(&w).await?;
+            let f = rig.daq.acquire().await?;
             check += i64::from(f.samples[2000]);
         }
         let moving = t.elapsed().as_secs_f64() / f64::from(n_acq) * 1e3;

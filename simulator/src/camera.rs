@@ -20,7 +20,7 @@ use rand::rngs::SmallRng;
 use rand::SeedableRng;
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo, ErrorKind};
+use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo, DriverError, ErrorKind};
 use vinescan_protocol::capture::{ColorImage, DepthFrame, Extrinsics, Intrinsics};
 use vinescan_protocol::config::CameraConfig;
 
@@ -38,6 +38,7 @@ pub struct SimCamera {
     color: bool,
     position_mm: [f64; 3],
     rng: SmallRng,
+    connected: bool,
     faults: FaultInjector,
 }
 
@@ -57,6 +58,7 @@ impl SimCamera {
             color: cfg.color,
             position_mm,
             rng: SmallRng::seed_from_u64(seed),
+            connected: true,
             faults,
         }
     }
@@ -102,14 +104,24 @@ impl DepthCamera for SimCamera {
         }
     }
 
+    async fn open(&mut self) -> Result<(), DeviceError> {
+        self.connected = true;
+        Ok(())
+    }
+
     fn intrinsics(&self) -> Intrinsics {
         self.intrinsics
     }
 
     async fn capture(&mut self) -> Result<DepthFrame, DeviceError> {
-        self.faults
-            .check()
-            .map_err(|e: SimError| DeviceError::from_driver(DEVICE, "capturing depth frame", e))?;
+        let wrap = |e: SimError| DeviceError::from_driver(DEVICE, "capturing depth frame", e);
+        if !self.connected {
+            return Err(wrap(SimError::Disconnected));
+        }
+        if let Err(e) = self.faults.check() {
+            self.connected = e.kind() != ErrorKind::Disconnected;
+            return Err(wrap(e));
+        }
         let acquired_at = self.clock.now();
         let snapshot = world::lock(&self.world).snapshot(acquired_at);
         let r = render::render(

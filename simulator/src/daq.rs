@@ -1,11 +1,16 @@
 //! The simulated DAQ, a stand-in for the Data Translation DT9836.
 //!
-//! [`SimDaq::configure`] checks a setup the way the board would: both converters run
-//! from a 36 MHz clock over an integer divisor (225 kHz = /160, 500 kHz = /72), the ADC
-//! at up to 225 kHz on 1–12 channels, the DAC at up to 500 kHz on 1–2 channels, ranges
-//! up to ±10 V. [`SimDaq::acquire`] returns a synthetic recording from the shared world
-//! (see [`crate::echo`] for the model), stamped with the simulated clock at sample 0,
-//! and advances the clock by the record duration.
+//! [`SimDaq::capabilities`] are the board's: both converters run from a 36 MHz clock
+//! over an integer divisor (225 kHz = /160, 500 kHz = /72), the ADC at up to 225 kHz on
+//! 1–12 channels, the DAC at up to 500 kHz on 1–2 channels, ±10 V ranges; `configure`
+//! refuses anything else. [`Daq::acquire`] returns a synthetic recording of the loaded
+//! waveform from the shared world (see [`crate::echo`] for the model), stamped with the
+//! simulated clock at sample 0, and advances the clock by the record duration.
+//!
+//! Lifecycle as on the board: `open` gives an unconfigured board; an injected
+//! `disconnected` fault drops the board (every call fails with `disconnected` until it is
+//! opened again, and it has forgotten its setup and waveform, like a re-enumerated
+//! DT9836).
 //!
 //! Differences from the real device:
 //! - No USB, no FIFOs: overflow and underflow never happen unless injected.
@@ -14,6 +19,8 @@
 //! - Only the mean of the DAC channels is transmitted (all transducer rings at one point
 //!   at the array centre), and the ADC never clips except on extreme settings.
 //! - Samples per channel are limited to 2²⁰ (a simulator memory guard).
+//! - Assumption: one ±10 V range on both converters (DT9836.md names a "2 V range"
+//!   control bit whose effect is not public).
 //! - Failed calls (injected or invalid) take no simulated time.
 
 use crate::clock::SimClock;
@@ -24,7 +31,9 @@ use crate::SimError;
 use async_trait::async_trait;
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{AcquisitionSetup, Clock, Daq, DeviceError, DeviceInfo, ErrorKind};
+use vinescan_drivers::{
+    AcquisitionSetup, Clock, Daq, DaqCapabilities, DeviceError, DeviceInfo, DriverError, ErrorKind,
+};
 use vinescan_protocol::capture::AcousticFrame;
 use vinescan_protocol::waveform::Waveform;
 
@@ -38,8 +47,8 @@ pub const MAX_DAC_RATE_HZ: f64 = 500_000.0;
 pub const ADC_CHANNELS: usize = 12;
 /// DAC channels of the board.
 pub const DAC_CHANNELS: usize = 2;
-/// Largest input or output range, ±V.
-pub const MAX_RANGE_V: f64 = 10.0;
+/// The one input and output range, ±V.
+pub const RANGE_V: f64 = 10.0;
 /// Largest record the simulator accepts, samples per channel.
 pub const MAX_SAMPLES_PER_CHANNEL: usize = 1 << 20;
 
@@ -52,53 +61,11 @@ pub struct SimDaq {
     clock: Arc<SimClock>,
     seed: u64,
     noise_counts: f64,
+    connected: bool,
     setup: Option<AcquisitionSetup>,
     model: Option<EchoModel>,
+    waveform: Option<Waveform>,
     faults: FaultInjector,
-}
-
-/// Checks that `rate_hz` is the board clock over an integer and at most `max_hz`.
-fn check_rate(converter: &'static str, rate_hz: f64, max_hz: f64) -> Result<(), SimError> {
-    let err = |reason: String| SimError::InvalidRate {
-        converter,
-        rate_hz,
-        reason,
-    };
-    if !(rate_hz.is_finite() && rate_hz > 0.0) {
-        return Err(err("must be a positive number".into()));
-    }
-    if rate_hz > max_hz {
-        return Err(err(format!("above the DT9836's {max_hz} Hz")));
-    }
-    let divisor = BOARD_CLOCK_HZ / rate_hz;
-    if (divisor - divisor.round()).abs() > 1e-6 * divisor {
-        let lo = BOARD_CLOCK_HZ / divisor.ceil();
-        let hi = BOARD_CLOCK_HZ / divisor.floor();
-        return Err(err(format!(
-            "not 36 MHz over an integer (36 MHz / {divisor:.3}); nearest rates {lo:.3} Hz and {hi:.3} Hz"
-        )));
-    }
-    Ok(())
-}
-
-fn check_channels(converter: &'static str, requested: usize, max: usize) -> Result<(), SimError> {
-    if requested == 0 || requested > max {
-        return Err(SimError::ChannelCount {
-            converter,
-            requested,
-            max,
-        });
-    }
-    Ok(())
-}
-
-fn check_range(what: &str, v: f64) -> Result<(), SimError> {
-    if !(v.is_finite() && v > 0.0 && v <= MAX_RANGE_V) {
-        return Err(SimError::InvalidArgument(format!(
-            "{what} range ±{v} V: the board has up to ±{MAX_RANGE_V} V"
-        )));
-    }
-    Ok(())
 }
 
 impl SimDaq {
@@ -114,8 +81,10 @@ impl SimDaq {
             clock,
             seed,
             noise_counts,
+            connected: true,
             setup: None,
             model: None,
+            waveform: None,
             faults,
         }
     }
@@ -130,6 +99,13 @@ impl SimDaq {
         self.faults.fail_next(kind);
     }
 
+    /// Pulls the cable: every call fails with `disconnected` until [`Daq::open`], and the
+    /// board forgets its setup and waveform.
+    pub fn sim_disconnect(&mut self) {
+        self.connected = false;
+        self.forget();
+    }
+
     /// Acquisitions attempted so far, failed ones included (the count `sim.faults` uses).
     pub fn sim_acquisitions(&self) -> u64 {
         self.faults.calls()
@@ -140,20 +116,18 @@ impl SimDaq {
         Arc::clone(&self.world)
     }
 
-    fn validate(setup: &AcquisitionSetup) -> Result<(), SimError> {
-        check_rate("ADC", setup.adc_sample_rate_hz, MAX_ADC_RATE_HZ)?;
-        check_rate("DAC", setup.dac_sample_rate_hz, MAX_DAC_RATE_HZ)?;
-        check_channels("ADC", setup.adc_channels, ADC_CHANNELS)?;
-        check_channels("DAC", setup.dac_channels, DAC_CHANNELS)?;
-        check_range("ADC", setup.adc_range_v)?;
-        check_range("DAC", setup.dac_range_v)?;
-        if setup.samples_per_channel == 0 || setup.samples_per_channel > MAX_SAMPLES_PER_CHANNEL {
-            return Err(SimError::InvalidArgument(format!(
-                "{} samples per channel: must be 1 to {MAX_SAMPLES_PER_CHANNEL}",
-                setup.samples_per_channel
-            )));
+    fn forget(&mut self) {
+        self.setup = None;
+        self.model = None;
+        self.waveform = None;
+    }
+
+    fn check_connected(&self) -> Result<(), SimError> {
+        if self.connected {
+            Ok(())
+        } else {
+            Err(SimError::Disconnected)
         }
-        Ok(())
     }
 
     fn check_waveform(setup: &AcquisitionSetup, w: &Waveform) -> Result<(), SimError> {
@@ -200,12 +174,47 @@ impl Daq for SimDaq {
         }
     }
 
+    fn capabilities(&self) -> DaqCapabilities {
+        DaqCapabilities {
+            base_clock_hz: Some(BOARD_CLOCK_HZ),
+            max_adc_rate_hz: MAX_ADC_RATE_HZ,
+            max_dac_rate_hz: MAX_DAC_RATE_HZ,
+            adc_channels: ADC_CHANNELS,
+            dac_channels: DAC_CHANNELS,
+            adc_ranges_v: vec![RANGE_V],
+            dac_ranges_v: vec![RANGE_V],
+            max_samples_per_channel: MAX_SAMPLES_PER_CHANNEL,
+        }
+    }
+
+    async fn open(&mut self) -> Result<(), DeviceError> {
+        self.connected = true;
+        self.forget();
+        Ok(())
+    }
+
+    async fn reset(&mut self) -> Result<(), DeviceError> {
+        self.check_connected()
+            .map_err(|e| DeviceError::from_driver(DEVICE, "resetting", e))?;
+        self.forget();
+        Ok(())
+    }
+
+    async fn close(&mut self) -> Result<(), DeviceError> {
+        self.connected = false;
+        self.forget();
+        Ok(())
+    }
+
     async fn configure(&mut self, setup: &AcquisitionSetup) -> Result<(), DeviceError> {
         let action = "configuring acquisition";
+        let wrap = |e: SimError| DeviceError::from_driver(DEVICE, action, e);
+        self.check_connected().map_err(wrap)?;
         // A failed configure leaves the board unconfigured, as the trait says.
-        self.setup = None;
-        self.model = None;
-        Self::validate(setup).map_err(|e| DeviceError::from_driver(DEVICE, action, e))?;
+        self.forget();
+        self.capabilities()
+            .check(setup)
+            .map_err(|(_, reason)| wrap(SimError::InvalidArgument(reason)))?;
         self.model = Some(EchoModel::new(
             setup.adc_sample_rate_hz,
             setup.samples_per_channel,
@@ -217,14 +226,35 @@ impl Daq for SimDaq {
         Ok(())
     }
 
-    async fn acquire(&mut self, waveform: &Waveform) -> Result<AcousticFrame, DeviceError> {
-        let action = "acquiring recording";
-        let wrap = |e: SimError| DeviceError::from_driver(DEVICE, action, e);
-        self.faults.check().map_err(wrap)?;
-        let (Some(setup), Some(model)) = (self.setup.as_ref(), self.model.as_mut()) else {
+    async fn load_waveform(&mut self, waveform: &Waveform) -> Result<(), DeviceError> {
+        let wrap = |e: SimError| DeviceError::from_driver(DEVICE, "loading the waveform", e);
+        self.check_connected().map_err(wrap)?;
+        self.waveform = None;
+        let Some(setup) = self.setup.as_ref() else {
             return Err(wrap(SimError::NotConfigured));
         };
         Self::check_waveform(setup, waveform).map_err(wrap)?;
+        self.waveform = Some(waveform.clone());
+        Ok(())
+    }
+
+    async fn acquire(&mut self) -> Result<AcousticFrame, DeviceError> {
+        let action = "acquiring recording";
+        let wrap = |e: SimError| DeviceError::from_driver(DEVICE, action, e);
+        self.check_connected().map_err(wrap)?;
+        if let Err(e) = self.faults.check() {
+            if e.kind() == ErrorKind::Disconnected {
+                self.sim_disconnect();
+            }
+            return Err(wrap(e));
+        }
+        let (Some(setup), Some(model), Some(waveform)) = (
+            self.setup.as_ref(),
+            self.model.as_mut(),
+            self.waveform.as_ref(),
+        ) else {
+            return Err(wrap(SimError::NotConfigured));
+        };
         let acquired_at = self.clock.now();
         let snapshot = world::lock(&self.world).snapshot(acquired_at);
         let samples = model.synthesize(&snapshot, waveform);
@@ -246,15 +276,41 @@ impl Daq for SimDaq {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use vinescan_drivers::DaqCapabilities;
+
+    fn caps() -> DaqCapabilities {
+        DaqCapabilities {
+            base_clock_hz: Some(BOARD_CLOCK_HZ),
+            max_adc_rate_hz: MAX_ADC_RATE_HZ,
+            max_dac_rate_hz: MAX_DAC_RATE_HZ,
+            adc_channels: ADC_CHANNELS,
+            dac_channels: DAC_CHANNELS,
+            adc_ranges_v: vec![RANGE_V],
+            dac_ranges_v: vec![RANGE_V],
+            max_samples_per_channel: MAX_SAMPLES_PER_CHANNEL,
+        }
+    }
+
+    fn setup(adc: f64) -> AcquisitionSetup {
+        AcquisitionSetup {
+            adc_sample_rate_hz: adc,
+            samples_per_channel: 4500,
+            adc_channels: 12,
+            adc_range_v: 10.0,
+            dac_sample_rate_hz: 500_000.0,
+            dac_channels: 2,
+            dac_range_v: 10.0,
+        }
+    }
 
     #[test]
     fn rates_must_be_the_board_clock_over_an_integer() {
-        assert!(check_rate("ADC", 225_000.0, MAX_ADC_RATE_HZ).is_ok());
-        assert!(check_rate("DAC", 500_000.0, MAX_DAC_RATE_HZ).is_ok());
-        assert!(check_rate("ADC", 100_000.0, MAX_ADC_RATE_HZ).is_ok());
-        let e = check_rate("ADC", 200_000.0 * 1.01, MAX_ADC_RATE_HZ).expect_err("must fail");
-        assert!(e.to_string().contains("202000"), "{e}");
-        assert!(check_rate("ADC", 250_000.0, MAX_ADC_RATE_HZ).is_err());
-        assert!(check_rate("ADC", f64::NAN, MAX_ADC_RATE_HZ).is_err());
+        assert!(caps().check(&setup(225_000.0)).is_ok());
+        assert!(caps().check(&setup(100_000.0)).is_ok());
+        let (key, why) = caps().check(&setup(202_000.0)).unwrap_err();
+        assert_eq!(key, "acquisition.adc_sample_rate_hz");
+        assert!(why.contains("202000") && why.contains("nearest"), "{why}");
+        assert!(caps().check(&setup(250_000.0)).is_err());
+        assert!(caps().check(&setup(f64::NAN)).is_err());
     }
 }

@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{Clock, DeviceError, DeviceInfo, EnvSensor, ErrorKind};
+use vinescan_drivers::{Clock, DeviceError, DeviceInfo, DriverError, EnvSensor, ErrorKind};
 use vinescan_protocol::capture::EnvReading;
 
 /// Simulated time one reading takes.
@@ -31,6 +31,7 @@ pub struct SimEnv {
     world: SharedWorld,
     clock: Arc<SimClock>,
     rng: SmallRng,
+    connected: bool,
     faults: FaultInjector,
 }
 
@@ -45,6 +46,7 @@ impl SimEnv {
             world,
             clock,
             rng: SmallRng::seed_from_u64(seed),
+            connected: true,
             faults,
         }
     }
@@ -77,10 +79,20 @@ impl EnvSensor for SimEnv {
         }
     }
 
+    async fn open(&mut self) -> Result<(), DeviceError> {
+        self.connected = true;
+        Ok(())
+    }
+
     async fn read(&mut self) -> Result<EnvReading, DeviceError> {
-        self.faults.check().map_err(|e: SimError| {
-            DeviceError::from_driver("env (sim)", "reading temperature", e)
-        })?;
+        let wrap = |e: SimError| DeviceError::from_driver("env (sim)", "reading temperature", e);
+        if !self.connected {
+            return Err(wrap(SimError::Disconnected));
+        }
+        if let Err(e) = self.faults.check() {
+            self.connected = e.kind() != ErrorKind::Disconnected;
+            return Err(wrap(e));
+        }
         let acquired_at = self.clock.now();
         let t = world::lock(&self.world).true_temperature_c(acquired_at);
         let nt: f64 = StandardNormal.sample(&mut self.rng);

@@ -49,9 +49,12 @@ pub enum SimError {
     /// Any other request the device cannot carry out as asked (bad range, shape, feed).
     #[error("{0}")]
     InvalidArgument(String),
-    /// `acquire` before a successful `configure`.
-    #[error("not configured: call configure() before acquire()")]
+    /// `acquire` before a successful `configure` and `load_waveform`.
+    #[error("not configured: configure the board and load the waveform first")]
     NotConfigured,
+    /// The device was disconnected and has not been opened again.
+    #[error("disconnected; open the device again")]
+    Disconnected,
     /// A gantry target outside the controller's travel.
     #[error("target {axis} = {target_mm} mm outside travel [{min_mm}, {max_mm}] mm")]
     OutsideTravel {
@@ -70,6 +73,12 @@ pub enum SimError {
         /// Why it went into alarm.
         reason: String,
     },
+    /// The gantry is not idle (moving, held); it takes no new motion.
+    #[error("not idle ({state}); wait or cancel first")]
+    NotIdle {
+        /// The state it is in.
+        state: String,
+    },
 }
 
 impl DriverError for SimError {
@@ -82,7 +91,9 @@ impl DriverError for SimError {
             | SimError::InvalidArgument(_)
             | SimError::NotConfigured => ErrorKind::InvalidArgument,
             SimError::OutsideTravel { .. } => ErrorKind::LimitViolation,
+            SimError::Disconnected => ErrorKind::Disconnected,
             SimError::Alarm { .. } => ErrorKind::Alarm,
+            SimError::NotIdle { .. } => ErrorKind::Busy,
         }
     }
 }

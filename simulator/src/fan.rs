@@ -12,7 +12,7 @@ use crate::SimError;
 use async_trait::async_trait;
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Fan};
+use vinescan_drivers::{DeviceError, DeviceInfo, DriverError, ErrorKind, Fan};
 
 /// Simulated time for the airflow to establish or stop.
 pub const SPIN_TIME: Duration = Duration::from_secs(2);
@@ -22,6 +22,7 @@ pub const SPIN_TIME: Duration = Duration::from_secs(2);
 pub struct SimFan {
     world: SharedWorld,
     clock: Arc<SimClock>,
+    connected: bool,
     faults: FaultInjector,
 }
 
@@ -30,6 +31,7 @@ impl SimFan {
         Self {
             world,
             clock,
+            connected: true,
             faults,
         }
     }
@@ -67,11 +69,22 @@ impl Fan for SimFan {
         }
     }
 
+    async fn open(&mut self) -> Result<(), DeviceError> {
+        self.connected = true;
+        world::lock(&self.world).set_fan_running(false);
+        Ok(())
+    }
+
     async fn set_running(&mut self, on: bool) -> Result<(), DeviceError> {
         let action = if on { "starting fan" } else { "stopping fan" };
-        self.faults
-            .check()
-            .map_err(|e: SimError| DeviceError::from_driver("fan (sim)", action, e))?;
+        let wrap = |e: SimError| DeviceError::from_driver("fan (sim)", action, e);
+        if !self.connected {
+            return Err(wrap(SimError::Disconnected));
+        }
+        if let Err(e) = self.faults.check() {
+            self.connected = e.kind() != ErrorKind::Disconnected;
+            return Err(wrap(e));
+        }
         // The state is set first so a cancelled switch leaves the fan in its new state.
         world::lock(&self.world).set_fan_running(on);
         self.clock.advance(SPIN_TIME).await;

@@ -12,8 +12,12 @@
 //!   sleeping leaves the carriage at its target (the real one stops in between).
 //! - `status()` only ever reports `Idle` or `Alarm`: a move completes inside `move_to`.
 //! - `hold()` never changes state (the carriage is never moving when it is called).
-//! - Alarms only come from [`SimGantry::sim_alarm`]; they lock motion until
-//!   [`SimGantry::sim_clear_alarm`] (GRBL `$X`) or [`Gantry::home`] (GRBL `$H`).
+//! - Alarms come from [`SimGantry::sim_alarm`], from [`Gantry::reset`] (an e-stop, which
+//!   this simulator treats as losing the position, as GRBL does when reset in motion),
+//!   and from re-opening after an injected `disconnected` fault (GRBL resets when its port
+//!   reopens and, with homing enabled, wants `$H`). They lock motion until
+//!   [`Gantry::unlock`] (GRBL `$X`, refused when the position was lost) or
+//!   [`Gantry::home`] (GRBL `$H`).
 //! - Homing moves to (0, 0) at the configured feed rate, no switch search.
 //! - The vine does not swing after a move.
 //! - Failed calls take no simulated time.
@@ -24,8 +28,9 @@ use crate::world::{self, SharedWorld};
 use crate::SimError;
 use async_trait::async_trait;
 use std::sync::Arc;
-use std::time::Duration;
-use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Gantry, GantryState, GantryStatus};
+use vinescan_drivers::{
+    AlarmCode, DeviceError, DeviceInfo, DriverError, ErrorKind, Gantry, GantryState, GantryStatus,
+};
 use vinescan_protocol::capture::{Envelope, Position};
 
 /// Reported position resolution, mm (thesis ch. 3 §2.1).
@@ -33,28 +38,7 @@ pub const RESOLUTION_MM: f64 = 0.025;
 
 const DEVICE: &str = "gantry (sim)";
 
-/// Duration of a straight move of `distance_mm` with a symmetric trapezoidal profile:
-/// `d/v + v/a` when the feed `v = feed_mm_min / 60` is reached (`d ≥ v²/a`), else
-/// `2·√(d/a)`. Zero for a zero distance; non-positive or non-finite inputs give zero.
-pub fn trapezoid_move_time(distance_mm: f64, feed_mm_min: f64, accel_mm_s2: f64) -> Duration {
-    let v = feed_mm_min / 60.0;
-    let d = distance_mm.abs();
-    if !(d.is_finite()
-        && d > 0.0
-        && v.is_finite()
-        && v > 0.0
-        && accel_mm_s2.is_finite()
-        && accel_mm_s2 > 0.0)
-    {
-        return Duration::ZERO;
-    }
-    let t = if d >= v * v / accel_mm_s2 {
-        d / v + v / accel_mm_s2
-    } else {
-        2.0 * (d / accel_mm_s2).sqrt()
-    };
-    Duration::from_secs_f64(t)
-}
+pub use vinescan_protocol::preflight::trapezoid_move_time;
 
 fn quantise(p: Position) -> Position {
     let q = |v: f64| (v / RESOLUTION_MM).round() * RESOLUTION_MM;
@@ -69,7 +53,8 @@ pub struct SimGantry {
     travel: Envelope,
     home_feed_mm_min: f64,
     accel_mm_s2: f64,
-    alarm: Option<String>,
+    alarm: Option<(AlarmCode, String)>,
+    connected: bool,
     faults: FaultInjector,
 }
 
@@ -89,18 +74,22 @@ impl SimGantry {
             home_feed_mm_min,
             accel_mm_s2,
             alarm: None,
+            connected: true,
             faults,
         }
     }
 
-    /// Puts the controller in alarm with `reason` (as a limit switch would). Moves fail with `alarm` until [`SimGantry::sim_clear_alarm`] or [`Gantry::home`].
-    pub fn sim_alarm(&mut self, reason: impl Into<String>) {
-        self.alarm = Some(reason.into());
+    /// Puts the controller in alarm `code` with `reason` (as a limit switch would). Moves
+    /// fail with `alarm` until [`Gantry::unlock`] (if the position is kept) or
+    /// [`Gantry::home`].
+    pub fn sim_alarm(&mut self, code: AlarmCode, reason: impl Into<String>) {
+        self.alarm = Some((code, reason.into()));
     }
 
-    /// Clears an alarm without homing (GRBL `$X`).
-    pub fn sim_clear_alarm(&mut self) {
-        self.alarm = None;
+    /// Pulls the cable: every call fails with `disconnected` until [`Gantry::open`],
+    /// after which the controller wants homing.
+    pub fn sim_disconnect(&mut self) {
+        self.connected = false;
     }
 
     /// Makes the next [`Gantry::move_to`] fail with `kind` (once).
@@ -120,11 +109,24 @@ impl SimGantry {
 
     fn check_alarm(&self) -> Result<(), SimError> {
         match &self.alarm {
-            Some(reason) => Err(SimError::Alarm {
+            Some((_, reason)) => Err(SimError::Alarm {
                 reason: reason.clone(),
             }),
             None => Ok(()),
         }
+    }
+
+    fn check_connected(&self) -> Result<(), SimError> {
+        if self.connected {
+            Ok(())
+        } else {
+            Err(SimError::Disconnected)
+        }
+    }
+
+    fn wrap(action: impl Into<String>) -> impl Fn(SimError) -> DeviceError {
+        let action = action.into();
+        move |e| DeviceError::from_driver(DEVICE, action.clone(), e)
     }
 
     fn check_travel(&self, t: Position) -> Result<(), SimError> {
@@ -177,7 +179,19 @@ impl Gantry for SimGantry {
         self.travel
     }
 
+    async fn open(&mut self) -> Result<(), DeviceError> {
+        if !self.connected {
+            self.connected = true;
+            self.alarm = Some((
+                AlarmCode::HomingRequired,
+                "reset on reconnect; home to unlock".into(),
+            ));
+        }
+        Ok(())
+    }
+
     async fn home(&mut self) -> Result<Position, DeviceError> {
+        self.check_connected().map_err(Self::wrap("homing"))?;
         self.alarm = None;
         Ok(self
             .travel_to(Position::new(0.0, 0.0), self.home_feed_mm_min)
@@ -189,11 +203,16 @@ impl Gantry for SimGantry {
         target: Position,
         feed_mm_min: f64,
     ) -> Result<Position, DeviceError> {
-        let action = format!("moving to {target}");
-        let wrap = |e: SimError| DeviceError::from_driver(DEVICE, action.clone(), e);
-        self.faults.check().map_err(wrap)?;
-        self.check_alarm().map_err(wrap)?;
-        self.check_travel(target).map_err(wrap)?;
+        let wrap = Self::wrap(format!("moving to {target}"));
+        self.check_connected().map_err(&wrap)?;
+        if let Err(e) = self.faults.check() {
+            if e.kind() == ErrorKind::Disconnected {
+                self.sim_disconnect();
+            }
+            return Err(wrap(e));
+        }
+        self.check_alarm().map_err(&wrap)?;
+        self.check_travel(target).map_err(&wrap)?;
         if !(feed_mm_min.is_finite() && feed_mm_min > 0.0) {
             return Err(wrap(SimError::InvalidArgument(format!(
                 "feed {feed_mm_min} mm/min must be positive"
@@ -203,15 +222,40 @@ impl Gantry for SimGantry {
     }
 
     async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
+        self.check_connected()
+            .map_err(Self::wrap("reading status"))?;
         let position = world::lock(&self.world).gantry_position();
         let state = match &self.alarm {
-            Some(reason) => GantryState::Alarm(reason.clone()),
+            Some((code, message)) => GantryState::Alarm {
+                code: *code,
+                message: message.clone(),
+            },
             None => GantryState::Idle,
         };
         Ok(GantryStatus { state, position })
     }
 
     async fn hold(&mut self) -> Result<(), DeviceError> {
+        self.check_connected().map_err(Self::wrap("holding"))
+    }
+
+    async fn unlock(&mut self) -> Result<(), DeviceError> {
+        let wrap = Self::wrap("unlocking");
+        self.check_connected().map_err(&wrap)?;
+        match &self.alarm {
+            Some((code, reason)) if code.position_lost() => Err(wrap(SimError::Alarm {
+                reason: format!("{reason}: the position was lost"),
+            })),
+            _ => {
+                self.alarm = None;
+                Ok(())
+            }
+        }
+    }
+
+    async fn reset(&mut self) -> Result<(), DeviceError> {
+        self.check_connected().map_err(Self::wrap("resetting"))?;
+        self.alarm = Some((AlarmCode::EStop, "reset (emergency stop)".into()));
         Ok(())
     }
 }
@@ -219,19 +263,6 @@ impl Gantry for SimGantry {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn trapezoid_with_and_without_cruise() {
-        // 3000 mm/min = 50 mm/s, 200 mm/s²: cruise reached after 6.25 mm.
-        let long = trapezoid_move_time(20.0, 3000.0, 200.0).as_secs_f64();
-        assert!((long - (20.0 / 50.0 + 50.0 / 200.0)).abs() < 1e-9);
-        let short = trapezoid_move_time(4.0, 3000.0, 200.0).as_secs_f64();
-        assert!((short - 2.0 * (4.0f64 / 200.0).sqrt()).abs() < 1e-9);
-        // Continuous at the boundary d = v²/a.
-        let a = trapezoid_move_time(12.5, 3000.0, 200.0).as_secs_f64();
-        assert!((a - 2.0 * (12.5f64 / 200.0).sqrt()).abs() < 1e-9);
-        assert_eq!(trapezoid_move_time(0.0, 3000.0, 200.0), Duration::ZERO);
-    }
 
     #[test]
     fn positions_are_quantised_to_the_resolution() {

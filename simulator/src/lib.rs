@@ -33,7 +33,8 @@
 //!     rig.gantry.move_to(Position::new(700.0, 700.0), 3000.0).await?;
 //!     rig.daq.configure(&AcquisitionSetup::from_config(&cfg.acquisition)).await?;
 //!     let w = cfg.acquisition.chirp.to_waveform(2, cfg.acquisition.dac_volts_per_count());
-//!     rig.daq.acquire(&w).await
+//!     rig.daq.load_waveform(&w).await?;
+//!     rig.daq.acquire().await
 //! })?;
 //! assert_eq!(frame.samples.len(), 12 * 4500);
 //! # Ok::<(), Box<dyn std::error::Error>>(())

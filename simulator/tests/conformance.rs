@@ -33,7 +33,9 @@ async fn sim_devices_conform_to_the_driver_traits() {
     conformance::check_daq(&mut rig.daq, &setup, &impossible, &waveform)
         .await
         .unwrap();
-    conformance::check_camera(&mut rig.camera).await.unwrap();
+    conformance::check_camera(&mut rig.camera, rig.clock.as_ref())
+        .await
+        .unwrap();
     conformance::check_env(&mut rig.env).await.unwrap();
     conformance::check_fan(&mut rig.fan).await.unwrap();
 }

@@ -3,7 +3,8 @@
 use std::future::Future;
 use std::time::Duration;
 use vinescan_drivers::{
-    AcquisitionSetup, Clock, Daq, DepthCamera, EnvSensor, ErrorKind, Fan, Gantry, GantryState,
+    AcquisitionSetup, AlarmCode, Clock, Daq, DepthCamera, EnvSensor, ErrorKind, Fan, Gantry,
+    GantryState,
 };
 use vinescan_processing::{
     envelope_peak_range_mm, far_field_sum, matched_filter, resample_reference,
@@ -46,6 +47,9 @@ async fn ready_rig(cfg: &Config) -> SimRig {
     )
     .await
     .expect("configure");
+    bounded(rig.daq.load_waveform(&waveform(cfg)))
+        .await
+        .expect("load waveform");
     bounded(rig.gantry.move_to(CENTRE, 3000.0))
         .await
         .expect("move to centre");
@@ -78,13 +82,9 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Far-field sums of two successive recordings over 500–1400 mm of range.
-async fn two_recordings(
-    rig: &mut SimRig,
-    cfg: &Config,
-) -> (Vec<f64>, Vec<f64>, AcousticFrame, AcousticFrame) {
-    let w = waveform(cfg);
-    let a = bounded(rig.daq.acquire(&w)).await.expect("acquire");
-    let b = bounded(rig.daq.acquire(&w)).await.expect("acquire");
+async fn two_recordings(rig: &mut SimRig) -> (Vec<f64>, Vec<f64>, AcousticFrame, AcousticFrame) {
+    let a = bounded(rig.daq.acquire()).await.expect("acquire");
+    let b = bounded(rig.daq.acquire()).await.expect("acquire");
     let window = |f: &AcousticFrame| {
         let c = speed_of_sound_m_s(23.0);
         let n = |mm: f64| (2.0 * mm / 1000.0 / c * f.sample_rate_hz) as usize;
@@ -110,9 +110,11 @@ async fn clock_advances_by_simulated_durations_without_sleeping() {
     )
     .await
     .expect("configure");
-    let w = waveform(&cfg);
-    let a = bounded(rig.daq.acquire(&w)).await.expect("acquire");
-    let b = bounded(rig.daq.acquire(&w)).await.expect("acquire");
+    bounded(rig.daq.load_waveform(&waveform(&cfg)))
+        .await
+        .expect("load waveform");
+    let a = bounded(rig.daq.acquire()).await.expect("acquire");
+    let b = bounded(rig.daq.acquire()).await.expect("acquire");
     assert_eq!(a.acquired_at, t0.plus(moved));
     assert_eq!(
         b.acquired_at.since(a.acquired_at),
@@ -187,9 +189,7 @@ async fn daq_accepts_only_rates_the_board_clock_can_make() {
         ErrorKind::InvalidArgument
     );
     // A failed configure leaves the board unconfigured.
-    let e = bounded(rig.daq.acquire(&waveform(&cfg)))
-        .await
-        .expect_err("must fail");
+    let e = bounded(rig.daq.acquire()).await.expect_err("must fail");
     assert_eq!(e.kind, ErrorKind::InvalidArgument);
     assert!(e.to_string().contains("not configured"), "{e}");
     bounded(rig.daq.configure(&good))
@@ -202,9 +202,7 @@ async fn daq_accepts_only_rates_the_board_clock_can_make() {
 async fn frames_have_the_configured_shape_and_scale() {
     let cfg = config();
     let mut rig = ready_rig(&cfg).await;
-    let f = bounded(rig.daq.acquire(&waveform(&cfg)))
-        .await
-        .expect("acquire");
+    let f = bounded(rig.daq.acquire()).await.expect("acquire");
     assert_eq!(
         (f.channel_count, f.samples_per_channel, f.samples.len()),
         (12, 4500, 12 * 4500)
@@ -225,7 +223,7 @@ async fn frames_have_the_configured_shape_and_scale() {
     let mut w = waveform(&cfg);
     w.sample_rate_hz = 400_000.0;
     assert_eq!(
-        bounded(rig.daq.acquire(&w))
+        bounded(rig.daq.load_waveform(&w))
             .await
             .expect_err("must fail")
             .kind,
@@ -246,9 +244,7 @@ async fn bunch_echo_is_at_its_range_and_vanishes_out_of_the_beam() {
             w.scene().bunch_mean_distance_mm().expect("berries"),
         )
     };
-    let f = bounded(rig.daq.acquire(&waveform(&cfg)))
-        .await
-        .expect("acquire");
+    let f = bounded(rig.daq.acquire()).await.expect("acquire");
     let (range, peak) = strongest_echo(&cfg, &f, 23.0);
     assert!(
         range > near - 15.0 && range < mean + 15.0,
@@ -260,9 +256,7 @@ async fn bunch_echo_is_at_its_range_and_vanishes_out_of_the_beam() {
     )
     .await
     .expect("move");
-    let f = bounded(rig.daq.acquire(&waveform(&cfg)))
-        .await
-        .expect("acquire");
+    let f = bounded(rig.daq.acquire()).await.expect("acquire");
     let (_, gone) = strongest_echo(&cfg, &f, 23.0);
     assert!(gone < 0.1 * peak, "bunch out of the beam: {gone} vs {peak}");
 }
@@ -287,7 +281,7 @@ async fn noise_is_new_each_recording_and_the_fan_decorrelates_the_leaves() {
     bounded(rig.gantry.move_to(target, 3000.0))
         .await
         .expect("move leaf into the beam");
-    let (a, b, fa, fb) = two_recordings(&mut rig, &cfg).await;
+    let (a, b, fa, fb) = two_recordings(&mut rig).await;
     let late = 4000..4500;
     assert_ne!(
         fa.channel(0).expect("ch")[late.clone()],
@@ -295,7 +289,7 @@ async fn noise_is_new_each_recording_and_the_fan_decorrelates_the_leaves() {
     );
     let still = correlation(&a, &b);
     bounded(rig.fan.set_running(true)).await.expect("fan on");
-    let (a, b, _, _) = two_recordings(&mut rig, &cfg).await;
+    let (a, b, _, _) = two_recordings(&mut rig).await;
     let windy = correlation(&a, &b);
     assert!(still > 0.95, "static scene correlation {still}");
     assert!(windy < still - 0.1, "fan on {windy} vs off {still}");
@@ -373,11 +367,10 @@ async fn injected_faults_fire_exactly_once_at_the_nth_call() {
         fault("fan", 0, "busy"),
     ];
     let mut rig = ready_rig(&cfg).await; // gantry call 0
-    let w = waveform(&cfg);
     let results: Vec<Option<ErrorKind>> = {
         let mut v = Vec::new();
         for _ in 0..5 {
-            v.push(bounded(rig.daq.acquire(&w)).await.err().map(|e| e.kind));
+            v.push(bounded(rig.daq.acquire()).await.err().map(|e| e.kind));
         }
         v
     };
@@ -399,6 +392,14 @@ async fn injected_faults_fire_exactly_once_at_the_nth_call() {
             .kind,
         ErrorKind::Disconnected
     );
+    assert_eq!(
+        bounded(rig.camera.capture())
+            .await
+            .expect_err("a disconnected camera stays disconnected")
+            .kind,
+        ErrorKind::Disconnected
+    );
+    bounded(rig.camera.open()).await.expect("reopen");
     bounded(rig.camera.capture()).await.expect("retry succeeds");
     bounded(rig.env.read()).await.expect("call 0");
     assert_eq!(
@@ -420,13 +421,13 @@ async fn injected_faults_fire_exactly_once_at_the_nth_call() {
     assert!(rig.fan.running());
     rig.daq.sim_fail_next(ErrorKind::Timeout);
     assert_eq!(
-        bounded(rig.daq.acquire(&w))
+        bounded(rig.daq.acquire())
             .await
             .expect_err("must fail")
             .kind,
         ErrorKind::Timeout
     );
-    bounded(rig.daq.acquire(&w)).await.expect("retry succeeds");
+    bounded(rig.daq.acquire()).await.expect("retry succeeds");
     assert_eq!(rig.daq.sim_acquisitions(), 7);
 }
 
@@ -469,10 +470,13 @@ async fn gantry_limits_timing_alarm_and_homing() {
         .await
         .expect("move");
     assert!((p.x_mm - 30.025).abs() < 1e-9, "quantised to 0.025 mm: {p}");
-    rig.gantry.sim_alarm("hard limit");
+    rig.gantry.sim_alarm(AlarmCode::SoftLimit, "soft limit");
     assert_eq!(
         bounded(rig.gantry.status()).await.expect("status").state,
-        GantryState::Alarm("hard limit".into())
+        GantryState::Alarm {
+            code: AlarmCode::SoftLimit,
+            message: "soft limit".into()
+        }
     );
     assert_eq!(
         bounded(rig.gantry.move_to(CENTRE, 3000.0))
@@ -481,11 +485,17 @@ async fn gantry_limits_timing_alarm_and_homing() {
             .kind,
         ErrorKind::Alarm
     );
-    rig.gantry.sim_clear_alarm();
+    bounded(rig.gantry.unlock())
+        .await
+        .expect("$X keeps the position");
     bounded(rig.gantry.move_to(CENTRE, 3000.0))
         .await
         .expect("move after $X");
-    rig.gantry.sim_alarm("abort");
+    rig.gantry.sim_alarm(AlarmCode::HardLimit, "hard limit");
+    let e = bounded(rig.gantry.unlock())
+        .await
+        .expect_err("a lost position cannot be unlocked");
+    assert_eq!(e.kind, ErrorKind::Alarm);
     let t1 = rig.clock.now();
     let home = bounded(rig.gantry.home())
         .await
@@ -498,6 +508,72 @@ async fn gantry_limits_timing_alarm_and_homing() {
     let s = bounded(rig.gantry.status()).await.expect("status");
     assert_eq!((s.state, s.position), (GantryState::Idle, home));
     bounded(rig.gantry.hold()).await.expect("hold");
+    // An e-stop locks motion until homing.
+    bounded(rig.gantry.reset()).await.expect("reset");
+    assert!(bounded(rig.gantry.status())
+        .await
+        .expect("status")
+        .state
+        .needs_homing());
+    bounded(rig.gantry.home()).await.expect("home");
+}
+
+#[tokio::test]
+async fn a_disconnected_daq_must_be_reopened_and_reconfigured() {
+    let cfg = config();
+    let mut rig = ready_rig(&cfg).await;
+    bounded(rig.daq.acquire()).await.expect("acquire");
+    rig.daq.sim_fail_next(ErrorKind::Disconnected);
+    let e = bounded(rig.daq.acquire()).await.expect_err("unplugged");
+    assert_eq!(e.kind, ErrorKind::Disconnected);
+    let e = bounded(rig.daq.acquire())
+        .await
+        .expect_err("still unplugged");
+    assert_eq!(e.kind, ErrorKind::Disconnected);
+    bounded(rig.daq.open()).await.expect("reopen");
+    let e = bounded(rig.daq.acquire())
+        .await
+        .expect_err("a re-enumerated board forgot its setup");
+    assert_eq!(e.kind, ErrorKind::InvalidArgument);
+    bounded(
+        rig.daq
+            .configure(&AcquisitionSetup::from_config(&cfg.acquisition)),
+    )
+    .await
+    .expect("configure");
+    bounded(rig.daq.load_waveform(&waveform(&cfg)))
+        .await
+        .expect("load");
+    bounded(rig.daq.acquire()).await.expect("acquire again");
+}
+
+#[tokio::test]
+async fn a_reopened_gantry_wants_homing() {
+    let mut cfg = config();
+    cfg.sim.faults = vec![SimFault {
+        device: "gantry".into(),
+        nth: 1,
+        kind: "disconnected".into(),
+    }];
+    let mut rig = ready_rig(&cfg).await;
+    let e = bounded(rig.gantry.move_to(CENTRE, 3000.0))
+        .await
+        .expect_err("unplugged");
+    assert_eq!(e.kind, ErrorKind::Disconnected);
+    bounded(rig.gantry.open()).await.expect("reopen");
+    let s = bounded(rig.gantry.status()).await.expect("status");
+    assert!(s.state.needs_homing(), "{:?}", s.state);
+    assert_eq!(
+        bounded(rig.gantry.move_to(CENTRE, 3000.0))
+            .await
+            .expect_err("locked")
+            .kind,
+        ErrorKind::Alarm
+    );
+    bounded(rig.gantry.home()).await.expect("home");
+    bounded(rig.gantry.move_to(CENTRE, 3000.0))
+        .await
+        .expect("moves again");
 }
 
 #[tokio::test]

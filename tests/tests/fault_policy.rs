@@ -177,7 +177,7 @@ async fn interrupt_closes_the_file_validly_and_says_where_it_stopped() {
                 })
                 .unwrap_or(false);
             if big {
-                break;
+                break "interrupted (Ctrl-C)".to_string();
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
@@ -282,7 +282,7 @@ async fn abort_interrupts_a_real_time_move() {
         .unwrap();
     let handle = rig.start_scan(&small_plan()).await.unwrap();
     wait_state(&rig, v1::ScanState::Running, Duration::from_secs(10)).await;
-    rig.command(Command::Abort("test".into())).await.unwrap();
+    rig.abort("test").unwrap();
     let outcome = tokio::time::timeout(Duration::from_secs(8), handle.done)
         .await
         .expect("abort ends the scan without waiting for the move")

@@ -20,7 +20,7 @@ async fn serving_rig(out: &Path) -> (Arc<Rig>, String) {
     )
     .await
     .unwrap();
-    vinescan::control::serve(rig.clone()).await.unwrap();
+    vinescan::control::serve(rig.clone()).unwrap();
     (rig, endpoint)
 }
 

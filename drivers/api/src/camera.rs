@@ -14,7 +14,15 @@ pub trait DepthCamera: Send + Sync {
     /// Intrinsics of the depth stream.
     fn intrinsics(&self) -> Intrinsics;
 
-    /// Captures one frame, timestamped at exposure on the rig clock.
+    /// Opens the camera and starts its streams, or re-opens it after a disconnect.
+    ///
+    /// Cancel safety: cancel-safe.
+    async fn open(&mut self) -> Result<(), DeviceError>;
+
+    /// Captures one frame, timestamped at exposure on the rig clock. The frame was
+    /// exposed after the call began: a driver that streams discards frames buffered
+    /// before it (taken while the gantry moved), so `acquired_at` is never earlier
+    /// than the clock's reading at the call.
     ///
     /// Cancel safety: cancel-safe; a cancelled capture is discarded.
     async fn capture(&mut self) -> Result<DepthFrame, DeviceError>;

@@ -6,7 +6,9 @@
 //! Each check returns a [`Nonconformance`] naming the rule that failed instead of
 //! panicking, so a driver's test can report it with its own context.
 
-use crate::{AcquisitionSetup, Daq, DepthCamera, EnvSensor, ErrorKind, Fan, Gantry, GantryState};
+use crate::{
+    AcquisitionSetup, Clock, Daq, DepthCamera, EnvSensor, ErrorKind, Fan, Gantry, GantryState,
+};
 use std::time::Duration;
 use vinescan_protocol::capture::Position;
 use vinescan_protocol::waveform::{frame_has_shape, Waveform};
@@ -28,7 +30,7 @@ fn fail<T>(device: &str, rule: impl Into<String>) -> Result<T, Nonconformance> {
     })
 }
 
-/// Gantry contract: homing ends idle; a move inside the travel returns only once idle at
+/// Gantry contract: after opening, homing ends idle; a move inside the travel returns only once idle at
 /// the target (within `tolerance_mm`) and `status` agrees; a target outside the travel
 /// is refused with `limit_violation` without moving; `hold` is idempotent.
 pub async fn check_gantry(
@@ -41,6 +43,7 @@ pub async fn check_gantry(
     if !(t.x_min_mm < t.x_max_mm && t.y_min_mm < t.y_max_mm) {
         return fail(&name, format!("travel must be a non-empty box, got {t:?}"));
     }
+    g.open().await.map_err(nonconf(&name))?;
     let home = g.home().await.map_err(|e| Nonconformance {
         device: name.clone(),
         rule: format!("home failed: {e}"),
@@ -129,9 +132,39 @@ pub async fn check_gantry(
     Ok(())
 }
 
-/// DAQ contract: a setup the board cannot make is `invalid_argument`; after a valid
-/// `configure`, every acquisition has the configured shape, rate and a positive scale,
-/// and successive acquisitions are stamped at least one record duration apart.
+fn nonconf(device: &str) -> impl Fn(crate::DeviceError) -> Nonconformance + '_ {
+    move |e| Nonconformance {
+        device: device.to_owned(),
+        rule: e.to_string(),
+    }
+}
+
+fn expect_kind<T: std::fmt::Debug>(
+    device: &str,
+    what: &str,
+    r: Result<T, crate::DeviceError>,
+    kind: ErrorKind,
+) -> Result<(), Nonconformance> {
+    match r {
+        Ok(v) => fail(
+            device,
+            format!("{what} must fail with {kind}, returned {v:?}"),
+        ),
+        Err(e) if e.kind != kind => fail(
+            device,
+            format!("{what} must fail with {kind}, got {}: {e}", e.kind),
+        ),
+        Err(_) => Ok(()),
+    }
+}
+
+/// DAQ contract: opening gives an unconfigured board, on which an acquisition is
+/// `invalid_argument`; a setup the board cannot make is `invalid_argument`, and so is a
+/// waveform that does not fit the setup; the capabilities agree with `configure`; after
+/// a valid `configure` and `load_waveform`, every acquisition has the configured shape,
+/// rate and a positive scale, successive acquisitions are stamped at least one record
+/// duration apart, and an acquisition cancelled half-way leaves the board ready for the
+/// next one; `reset` forgets the setup.
 pub async fn check_daq(
     d: &mut dyn Daq,
     setup: &AcquisitionSetup,
@@ -139,33 +172,53 @@ pub async fn check_daq(
     waveform: &Waveform,
 ) -> Result<(), Nonconformance> {
     let name = format!("daq ({})", d.info().kind);
-    match d.configure(impossible).await {
-        Ok(()) => {
-            return fail(
-                &name,
-                format!("configure must refuse an impossible setup {impossible:?}"),
-            )
-        }
-        Err(e) if e.kind != ErrorKind::InvalidArgument => {
-            return fail(
-                &name,
-                format!(
-                    "an impossible setup must be invalid_argument, got {}",
-                    e.kind
-                ),
-            )
-        }
-        Err(_) => {}
+    let err = nonconf(&name);
+    d.open().await.map_err(&err)?;
+    expect_kind(
+        &name,
+        "an acquisition before configure",
+        d.acquire().await.map(|f| f.samples.len()),
+        ErrorKind::InvalidArgument,
+    )?;
+    let caps = d.capabilities();
+    if caps.check(impossible).is_ok() {
+        return fail(
+            &name,
+            format!("capabilities must refuse the impossible setup {impossible:?}"),
+        );
     }
-    d.configure(setup).await.map_err(|e| Nonconformance {
-        device: name.clone(),
-        rule: format!("configure({setup:?}) failed: {e}"),
-    })?;
+    if let Err((key, why)) = caps.check(setup) {
+        return fail(
+            &name,
+            format!("capabilities must accept the valid setup: {key}: {why}"),
+        );
+    }
+    expect_kind(
+        &name,
+        "configure with an impossible setup",
+        d.configure(impossible).await,
+        ErrorKind::InvalidArgument,
+    )?;
+    d.configure(setup).await.map_err(&err)?;
+    let mut wrong = waveform.clone();
+    wrong.sample_rate_hz *= 2.0;
+    expect_kind(
+        &name,
+        "a waveform at another rate than the DAC's",
+        d.load_waveform(&wrong).await,
+        ErrorKind::InvalidArgument,
+    )?;
+    d.load_waveform(waveform).await.map_err(&err)?;
     let record =
         Duration::from_secs_f64(setup.samples_per_channel as f64 / setup.adc_sample_rate_hz);
     let mut last = None;
-    for i in 0..3 {
-        let f = d.acquire(waveform).await.map_err(|e| Nonconformance {
+    for i in 0..4 {
+        if i == 2 {
+            // Cancel an acquisition half-way (at its first await): the next one works.
+            let cancelled = tokio::time::timeout(Duration::ZERO, d.acquire()).await;
+            drop(cancelled);
+        }
+        let f = d.acquire().await.map_err(|e| Nonconformance {
             device: name.clone(),
             rule: format!("acquisition {i} failed: {e}"),
         })?;
@@ -212,26 +265,67 @@ pub async fn check_daq(
         }
         last = Some(f.acquired_at);
     }
+    d.reset().await.map_err(&err)?;
+    expect_kind(
+        &name,
+        "an acquisition after reset",
+        d.acquire().await.map(|f| f.samples.len()),
+        ErrorKind::InvalidArgument,
+    )?;
+    d.close().await.map_err(&err)?;
+    d.close().await.map_err(|e| Nonconformance {
+        device: name.clone(),
+        rule: format!("close must be idempotent: {e}"),
+    })?;
     Ok(())
 }
 
 /// Camera contract: a capture has the advertised intrinsics and complete depth,
 /// confidence and (if present) colour planes; no depth where confidence is 0 is allowed,
-/// depth without confidence is not.
-pub async fn check_camera(c: &mut dyn DepthCamera) -> Result<(), Nonconformance> {
+/// depth without confidence is not; every frame was exposed after its call began, also
+/// after a cancelled capture.
+pub async fn check_camera(
+    c: &mut dyn DepthCamera,
+    clock: &dyn Clock,
+) -> Result<(), Nonconformance> {
     let name = format!("camera ({})", c.info().kind);
+    c.open().await.map_err(nonconf(&name))?;
     let k = c.intrinsics();
-    let f = c.capture().await.map_err(|e| Nonconformance {
-        device: name.clone(),
-        rule: format!("capture failed: {e}"),
-    })?;
+    for i in 0..3 {
+        if i == 1 {
+            drop(tokio::time::timeout(Duration::ZERO, c.capture()).await);
+        }
+        let called = clock.now();
+        let f = c.capture().await.map_err(|e| Nonconformance {
+            device: name.clone(),
+            rule: format!("capture failed: {e}"),
+        })?;
+        if f.acquired_at < called {
+            return fail(
+                &name,
+                format!(
+                    "a frame must be exposed after the call began: stamped {:?} before it",
+                    called.since(f.acquired_at)
+                ),
+            );
+        }
+        check_frame(&name, &k, &f)?;
+    }
+    Ok(())
+}
+
+fn check_frame(
+    name: &str,
+    k: &vinescan_protocol::capture::Intrinsics,
+    f: &vinescan_protocol::capture::DepthFrame,
+) -> Result<(), Nonconformance> {
     let n = k.width as usize * k.height as usize;
-    if f.intrinsics != k {
-        return fail(&name, "a frame must carry the camera's intrinsics");
+    if f.intrinsics != *k {
+        return fail(name, "a frame must carry the camera's intrinsics");
     }
     if f.depth.len() != n || f.confidence.len() != n {
         return fail(
-            &name,
+            name,
             format!(
                 "depth and confidence must be {n} pixels, got {} and {}",
                 f.depth.len(),
@@ -241,7 +335,7 @@ pub async fn check_camera(c: &mut dyn DepthCamera) -> Result<(), Nonconformance>
     }
     if !(f.depth_unit_mm.is_finite() && f.depth_unit_mm > 0.0) {
         return fail(
-            &name,
+            name,
             format!("depth_unit_mm must be positive, got {}", f.depth_unit_mm),
         );
     }
@@ -250,13 +344,13 @@ pub async fn check_camera(c: &mut dyn DepthCamera) -> Result<(), Nonconformance>
         .zip(&f.confidence)
         .any(|(d, c)| *d != 0 && *c == 0)
     {
-        return fail(&name, "a pixel with depth must have non-zero confidence");
+        return fail(name, "a pixel with depth must have non-zero confidence");
     }
     if let Some(col) = &f.color {
         let m = col.intrinsics.width as usize * col.intrinsics.height as usize * 3;
         if col.rgb.len() != m {
             return fail(
-                &name,
+                name,
                 format!("colour must be {m} bytes, got {}", col.rgb.len()),
             );
         }
@@ -268,6 +362,7 @@ pub async fn check_camera(c: &mut dyn DepthCamera) -> Result<(), Nonconformance>
 /// if present, a humidity in 0…100 %.
 pub async fn check_env(e: &mut dyn EnvSensor) -> Result<(), Nonconformance> {
     let name = format!("env ({})", e.info().kind);
+    e.open().await.map_err(nonconf(&name))?;
     let r = e.read().await.map_err(|err| Nonconformance {
         device: name.clone(),
         rule: format!("read failed: {err}"),
@@ -293,6 +388,7 @@ pub async fn check_env(e: &mut dyn EnvSensor) -> Result<(), Nonconformance> {
 /// no-op that also succeeds.
 pub async fn check_fan(f: &mut dyn Fan) -> Result<(), Nonconformance> {
     let name = format!("fan ({})", f.info().kind);
+    f.open().await.map_err(nonconf(&name))?;
     for on in [true, true, false, false] {
         f.set_running(on).await.map_err(|e| Nonconformance {
             device: name.clone(),
@@ -343,6 +439,15 @@ mod tests {
             })
         }
         async fn hold(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn open(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn unlock(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn reset(&mut self) -> Result<(), DeviceError> {
             Ok(())
         }
     }

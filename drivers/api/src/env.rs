@@ -10,6 +10,11 @@ pub trait EnvSensor: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 
+    /// Opens the sensor, or re-opens it after a disconnect.
+    ///
+    /// Cancel safety: cancel-safe.
+    async fn open(&mut self) -> Result<(), DeviceError>;
+
     /// One reading.
     ///
     /// Cancel safety: cancel-safe.

@@ -19,6 +19,12 @@ pub enum ErrorKind {
     DeviceFault,
     /// The motion controller is in alarm (limit switch, abort during motion).
     Alarm,
+    /// An emergency stop was pressed or commanded: motion is dead until a person
+    /// clears it; never resumed automatically.
+    EStop,
+    /// The device is not ready yet (warming up, re-enumerating, door open); trying
+    /// again later can succeed.
+    NotReady,
     /// A target outside the soft limits or the device's travel.
     LimitViolation,
     /// The request is not valid for this device (rate it cannot make, bad shape).
@@ -31,13 +37,15 @@ pub enum ErrorKind {
 
 impl ErrorKind {
     /// Every kind.
-    pub const ALL: [ErrorKind; 10] = [
+    pub const ALL: [ErrorKind; 12] = [
         ErrorKind::Disconnected,
         ErrorKind::Timeout,
         ErrorKind::Busy,
         ErrorKind::Protocol,
         ErrorKind::DeviceFault,
         ErrorKind::Alarm,
+        ErrorKind::EStop,
+        ErrorKind::NotReady,
         ErrorKind::LimitViolation,
         ErrorKind::InvalidArgument,
         ErrorKind::Unsupported,
@@ -53,6 +61,8 @@ impl ErrorKind {
             ErrorKind::Protocol => "protocol",
             ErrorKind::DeviceFault => "device_fault",
             ErrorKind::Alarm => "alarm",
+            ErrorKind::EStop => "e_stop",
+            ErrorKind::NotReady => "not_ready",
             ErrorKind::LimitViolation => "limit_violation",
             ErrorKind::InvalidArgument => "invalid_argument",
             ErrorKind::Unsupported => "unsupported",
@@ -63,16 +73,6 @@ impl ErrorKind {
     /// Parses a name from [`ErrorKind::name`].
     pub fn from_name(s: &str) -> Option<ErrorKind> {
         Self::ALL.into_iter().find(|k| k.name() == s)
-    }
-
-    /// Whether retrying the same operation after operator intervention can succeed.
-    /// Configuration-type errors (`invalid_argument`, `unsupported`, `limit_violation`)
-    /// cannot.
-    pub fn is_resumable(self) -> bool {
-        !matches!(
-            self,
-            ErrorKind::InvalidArgument | ErrorKind::Unsupported | ErrorKind::LimitViolation
-        )
     }
 }
 
@@ -169,11 +169,5 @@ mod tests {
             e.to_string(),
             "gantry (grbl): moving to (1, 2): timeout: port /dev/ttyUSB0: no ack for `G0 X1` after 5s"
         );
-    }
-
-    #[test]
-    fn configuration_errors_are_not_resumable() {
-        assert!(ErrorKind::Timeout.is_resumable());
-        assert!(!ErrorKind::LimitViolation.is_resumable());
     }
 }

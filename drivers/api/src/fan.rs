@@ -9,6 +9,12 @@ pub trait Fan: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 
+    /// Opens the fan's switch, or re-opens it after a disconnect; the fan is off
+    /// afterwards.
+    ///
+    /// Cancel safety: cancel-safe.
+    async fn open(&mut self) -> Result<(), DeviceError>;
+
     /// Switches the fan on or off; returns once the airflow is established or stopped.
     ///
     /// Cancel safety: cancel-safe; the fan is left in the state last reached.

@@ -8,7 +8,7 @@
 //!
 //! | trait | real device | one call does |
 //! |---|---|---|
-//! | [`Daq`] | DT9836 | fire the DAC waveform and record every ADC channel, synchronously |
+//! | [`Daq`] | DT9836 | fire the loaded DAC waveform and record every ADC channel, synchronously |
 //! | [`Gantry`] | GRBL 1.1 | move, returning only once idle at the target |
 //! | [`DepthCamera`] | OpenNI2 / V4L2 | one depth (+ confidence, colour) capture |
 //! | [`EnvSensor`] | HID thermometer | one temperature reading |
@@ -42,11 +42,11 @@ mod gantry;
 
 pub use camera::DepthCamera;
 pub use clock::{Clock, SystemClock};
-pub use daq::{AcquisitionSetup, Daq};
+pub use daq::{AcquisitionSetup, Daq, DaqCapabilities};
 pub use env::EnvSensor;
 pub use error::{DeviceError, DriverError, ErrorKind};
 pub use fan::Fan;
-pub use gantry::{Gantry, GantryState, GantryStatus};
+pub use gantry::{AlarmCode, Gantry, GantryState, GantryStatus};
 pub use vinescan_protocol::capture::DeviceInfo;
 
 #[cfg(test)]

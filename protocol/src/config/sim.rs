@@ -1,0 +1,238 @@
+//! `[sim]`: the simulated world, shared by every `kind = "sim"` device.
+
+use super::bounds::{self, FloatRange, COORDINATE_MM};
+use super::ConfigError;
+use serde::{Deserialize, Serialize};
+
+/// Time scales, real seconds per simulated second.
+pub const TIME_SCALE: FloatRange = FloatRange::closed(0.0, 10.0, "");
+/// Most injected faults.
+pub const MAX_FAULTS: usize = 1000;
+/// Device roles that accept injected faults.
+pub const FAULT_DEVICES: [&str; 5] = ["daq", "gantry", "camera", "env", "fan"];
+
+/// `[sim]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Scale of every simulated wait (moves, settling, acquisitions), 0 to 10: 1 = real
+    /// time, 0 = as fast as possible. Simulated timestamps always advance by the full,
+    /// unscaled durations. Device deadlines are real time, multiplied by the scale
+    /// when it is above 1.
+    #[serde(default = "default_time_scale")]
+    pub time_scale: f64,
+    /// Seed of the world's random numbers (noise, foliage, berries).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// The scene.
+    #[serde(default)]
+    pub world: WorldConfig,
+    /// Faults to inject, for testing the scan policy (at most 1000).
+    #[serde(default)]
+    pub faults: Vec<SimFault>,
+}
+
+fn default_time_scale() -> f64 {
+    1.0
+}
+fn default_seed() -> u64 {
+    1
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            time_scale: default_time_scale(),
+            seed: default_seed(),
+            world: WorldConfig::default(),
+            faults: Vec::new(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Checks the time scale, the world and the faults' devices.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        bounds::float("sim.time_scale", self.time_scale, TIME_SCALE)?;
+        self.world.validate()?;
+        bounds::int("sim.faults", self.faults.len(), 0, MAX_FAULTS)?;
+        for (i, f) in self.faults.iter().enumerate() {
+            if !FAULT_DEVICES.contains(&f.device.as_str()) {
+                return Err(ConfigError::new(
+                    format!("sim.faults[{i}].device"),
+                    format!(
+                        "`{}` is not one of {}",
+                        f.device.escape_debug(),
+                        FAULT_DEVICES.join(", ")
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `[sim.world]`: the simulated vine in front of the array. Positions are in the rig frame:
+/// the array at the origin facing +z, x to the right, y up, millimetres. The vine hangs
+/// from the gantry carriage, so it moves with the gantry; `gantry_centre_*` is the gantry
+/// position at which the vine's reference point sits on the array axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldConfig {
+    /// Distance from the array to the vine's reference plane, mm (100 to 10000; thesis:
+    /// 1100).
+    #[serde(default = "default_vine_distance")]
+    pub vine_distance_mm: f64,
+    /// Gantry x at which the vine is centred on the array axis, mm (±10000).
+    #[serde(default = "default_centre_x")]
+    pub gantry_centre_x_mm: f64,
+    /// Gantry y at which the vine is centred on the array axis, mm (±10000).
+    #[serde(default = "default_centre_y")]
+    pub gantry_centre_y_mm: f64,
+    /// Number of berries in the bunch (0 to 2000).
+    #[serde(default = "default_berries")]
+    pub berries: u32,
+    /// Mean berry radius, mm (1 to 50).
+    #[serde(default = "default_berry_radius")]
+    pub berry_radius_mm: f64,
+    /// Number of leaves (0 to 500).
+    #[serde(default = "default_leaves")]
+    pub leaves: u32,
+    /// Mean leaf radius, mm (1 to 500).
+    #[serde(default = "default_leaf_radius")]
+    pub leaf_radius_mm: f64,
+    /// Mean air temperature, °C (−40 to 60).
+    #[serde(default = "default_temperature")]
+    pub temperature_c: f64,
+    /// RMS of the ADC noise, counts (0 to 10000).
+    #[serde(default = "default_noise")]
+    pub adc_noise_counts: f64,
+    /// Leaf sway amplitude with the fan on, mm (0 to 500).
+    #[serde(default = "default_sway")]
+    pub fan_sway_mm: f64,
+    /// Depth camera position in the rig frame, mm (each ±10000; it looks along +z).
+    #[serde(default = "default_camera_pos")]
+    pub camera_position_mm: [f64; 3],
+}
+
+/// Most berries in the simulated bunch.
+pub const MAX_BERRIES: u32 = 2000;
+/// Most simulated leaves.
+pub const MAX_LEAVES: u32 = 500;
+
+fn default_vine_distance() -> f64 {
+    1100.0
+}
+fn default_centre_x() -> f64 {
+    700.0
+}
+fn default_centre_y() -> f64 {
+    700.0
+}
+fn default_berries() -> u32 {
+    120
+}
+fn default_berry_radius() -> f64 {
+    8.0
+}
+fn default_leaves() -> u32 {
+    14
+}
+fn default_leaf_radius() -> f64 {
+    60.0
+}
+fn default_temperature() -> f64 {
+    23.0
+}
+fn default_noise() -> f64 {
+    20.0
+}
+fn default_sway() -> f64 {
+    15.0
+}
+fn default_camera_pos() -> [f64; 3] {
+    [0.0, 150.0, 0.0]
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        Self {
+            vine_distance_mm: default_vine_distance(),
+            gantry_centre_x_mm: default_centre_x(),
+            gantry_centre_y_mm: default_centre_y(),
+            berries: default_berries(),
+            berry_radius_mm: default_berry_radius(),
+            leaves: default_leaves(),
+            leaf_radius_mm: default_leaf_radius(),
+            temperature_c: default_temperature(),
+            adc_noise_counts: default_noise(),
+            fan_sway_mm: default_sway(),
+            camera_position_mm: default_camera_pos(),
+        }
+    }
+}
+
+impl WorldConfig {
+    /// Checks every number of the scene.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let k = |name: &str| format!("sim.world.{name}");
+        bounds::float(
+            &k("vine_distance_mm"),
+            self.vine_distance_mm,
+            FloatRange::closed(100.0, 10_000.0, "mm"),
+        )?;
+        bounds::float(
+            &k("gantry_centre_x_mm"),
+            self.gantry_centre_x_mm,
+            COORDINATE_MM,
+        )?;
+        bounds::float(
+            &k("gantry_centre_y_mm"),
+            self.gantry_centre_y_mm,
+            COORDINATE_MM,
+        )?;
+        bounds::int(&k("berries"), self.berries, 0, MAX_BERRIES)?;
+        bounds::float(
+            &k("berry_radius_mm"),
+            self.berry_radius_mm,
+            FloatRange::closed(1.0, 50.0, "mm"),
+        )?;
+        bounds::int(&k("leaves"), self.leaves, 0, MAX_LEAVES)?;
+        bounds::float(
+            &k("leaf_radius_mm"),
+            self.leaf_radius_mm,
+            FloatRange::closed(1.0, 500.0, "mm"),
+        )?;
+        bounds::float(
+            &k("temperature_c"),
+            self.temperature_c,
+            FloatRange::closed(-40.0, 60.0, "°C"),
+        )?;
+        bounds::float(
+            &k("adc_noise_counts"),
+            self.adc_noise_counts,
+            FloatRange::closed(0.0, 10_000.0, "counts"),
+        )?;
+        bounds::float(
+            &k("fan_sway_mm"),
+            self.fan_sway_mm,
+            FloatRange::closed(0.0, 500.0, "mm"),
+        )?;
+        for (i, v) in self.camera_position_mm.iter().enumerate() {
+            bounds::float(&k(&format!("camera_position_mm[{i}]")), *v, COORDINATE_MM)?;
+        }
+        Ok(())
+    }
+}
+
+/// A fault the simulator injects: the `nth` call (from 0) of `device`'s operation fails.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimFault {
+    /// Device role: `daq`, `gantry`, `camera`, `env` or `fan`.
+    pub device: String,
+    /// Which call fails, counting that device's acquisitions (or moves, captures, reads).
+    pub nth: u64,
+    /// Shared error kind to report: `timeout`, `disconnected`, `protocol`, `device_fault`, ...
+    pub kind: String,
+}
