@@ -379,6 +379,25 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     assert_eq!(s["status"]["scan_id"], scan_id.as_str());
     let (ok, v, _) = ctl(&["abort"]);
     assert!(!ok && v["error"] == "no scan is running", "{v}");
+    // A request applies to the state it arrives in: nothing to resume while running,
+    // one pause. The whole default scan takes seconds, long enough to ask.
+    let (ok, v, err) = ctl(&["start"]);
+    assert!(ok, "{v} {err}");
+    let second = v["scan_id"].as_str().unwrap().to_owned();
+    wait_for("running");
+    let (ok, v, _) = ctl(&["resume"]);
+    assert!(
+        !ok && v["error"].as_str().unwrap().contains("nothing to resume"),
+        "{v}"
+    );
+    let (ok, v, _) = ctl(&["pause"]);
+    assert!(ok, "{v}");
+    let (ok, v, _) = ctl(&["pause"]);
+    assert!(
+        !ok && v["error"].as_str().unwrap().contains("already"),
+        "{v}"
+    );
+    // SIGTERM mid-scan: the daemon exits only once the file is closed and renamed.
     assert!(Command::new("kill")
         .args(["-TERM", &daemon.id().to_string()])
         .status()
@@ -397,5 +416,254 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     };
     assert!(code.success());
     assert!(out.join(format!("{scan_id}.mcap")).exists());
+    let second_file = out.join(format!("{second}.mcap"));
+    assert!(
+        second_file.exists() && !out.join(format!("{second}.mcap.part")).exists(),
+        "the interrupted scan's file is closed before the daemon exits"
+    );
+    let bytes = std::fs::read(&second_file).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("valid summary");
+    let outcome = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "scan_outcome")
+        .map(|m| mcap::read::metadata(&bytes, m).unwrap().metadata)
+        .unwrap();
+    assert_eq!(outcome["state"], "aborted");
+    assert!(
+        outcome["message"].contains("terminated (SIGTERM)"),
+        "{outcome:?}"
+    );
+    let mut daemon_err = String::new();
+    use std::io::Read;
+    daemon
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut daemon_err)
+        .unwrap();
+    assert!(
+        !daemon_err.contains('\u{1b}'),
+        "no colour codes: {daemon_err}"
+    );
     drop(dir);
+}
+
+/// Numbers from outside that once panicked, saturated the clock or made an endless
+/// scan are refused with exit 2 and one line naming the key, from flags and files.
+#[test]
+fn out_of_range_numbers_are_refused_before_anything_runs() {
+    let base = sim_toml();
+    let cases: Vec<(String, Vec<&str>, &str)> = vec![
+        (base.clone(), vec!["--settle-s", "1e300"], "scan.settle_s"),
+        (base.clone(), vec!["--settle-s", "1e19"], "scan.settle_s"),
+        (
+            base.clone(),
+            vec!["--depth-frames", "4294967295"],
+            "scan.depth_frames_per_point",
+        ),
+        (
+            base.clone(),
+            vec!["--recordings", "1000000000"],
+            "scan.recordings_per_point",
+        ),
+        (
+            base.clone(),
+            vec!["--step-x-mm", "0.02", "--width-mm", "460"],
+            "scan.step_x_mm",
+        ),
+        (
+            base.replace("queue_depth = 64", "queue_depth = 18446744073709551615"),
+            vec![],
+            "recording.queue_depth",
+        ),
+        (
+            base.replace("time_scale = 0.0", "time_scale = 1e300"),
+            vec![],
+            "sim.time_scale",
+        ),
+        (
+            base.replace("feed_rate_mm_min = 3000.0", "feed_rate_mm_min = 1e-300"),
+            vec![],
+            "devices.gantry.feed_rate_mm_min",
+        ),
+        (
+            base.replace("move_timeout_s = 120.0", "move_timeout_s = 1e300"),
+            vec![],
+            "devices.gantry.move_timeout_s",
+        ),
+        (
+            base.replace("timeout_s = 2.0", "timeout_s = 1e300"),
+            vec![],
+            "devices.daq.timeout_s",
+        ),
+        (
+            base.replace("width = 640", "width = 4294967295"),
+            vec![],
+            "devices.camera.width",
+        ),
+        (
+            base.replace("berries = 120", "berries = 4294967295"),
+            vec![],
+            "sim.world.berries",
+        ),
+        (
+            base.replace("temperature_c = 23.0", "temperature_c = nan"),
+            vec![],
+            "sim.world.temperature_c",
+        ),
+        (
+            base.replace("out_dir = \"scans\"", "out_dir = \"\""),
+            vec![],
+            "recording.out_dir",
+        ),
+        (
+            base.replace(
+                "listen = [\"tcp/127.0.0.1:7447\"]",
+                "listen = [\"not-an-endpoint\"]",
+            ),
+            vec![],
+            "zenoh.listen[0]",
+        ),
+        (
+            base.replace(
+                "adc_sample_rate_hz = 225000.0",
+                "adc_sample_rate_hz = 220000.0",
+            ),
+            vec![],
+            "acquisition.adc_sample_rate_hz",
+        ),
+    ];
+    for (text, extra, key) in cases {
+        let (_dir, path, out) = config(&text);
+        for cmd in ["plan", "scan"] {
+            if cmd == "plan" && key == "acquisition.adc_sample_rate_hz" {
+                continue; // what the board can make is known once it is opened
+            }
+            let mut c = bin();
+            c.arg(cmd).arg("--config").arg(&path);
+            if cmd == "scan" {
+                c.arg("--out").arg(&out);
+            }
+            c.args(&extra);
+            let o = run(c, Duration::from_secs(60));
+            let err = stderr(&o);
+            assert_eq!(o.status.code(), Some(2), "{cmd} {key}: {err}");
+            let lines: Vec<_> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+            assert_eq!(lines.len(), 1, "{cmd} {key}: one message, got: {err}");
+            assert!(lines[0].contains(key), "{cmd}: names {key}: {err}");
+            assert!(
+                !err.contains("panicked") && !err.contains(".cargo"),
+                "{err}"
+            );
+            assert!(!out.exists(), "{cmd} {key}: no file for bad input");
+        }
+    }
+}
+
+/// Environment problems are bad input too: one line, exit 2, no library dump.
+#[test]
+fn a_busy_port_and_a_bad_output_directory_are_one_line_each() {
+    let holder = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = holder.local_addr().unwrap().port();
+    let (dir, path, out) = config(&sim_toml());
+    let mut c = bin();
+    c.args(["scan", "--config"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&out)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")]);
+    let o = run(c, Duration::from_secs(60));
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("zenoh.listen[0]") && err.contains("in use"),
+        "{err}"
+    );
+    assert!(!err.contains(".cargo") && !err.contains("Json5"), "{err}");
+    // --out naming a file.
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"x").unwrap();
+    let mut c = bin();
+    c.args(["scan", "--no-zenoh", "--config"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&file);
+    let o = run(c, Duration::from_secs(60));
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("not a directory"), "{err}");
+    drop(holder);
+}
+
+/// `ctl --connect … --rig …` needs no config file: run where there is none.
+#[test]
+fn ctl_with_connect_and_rig_reads_no_config() {
+    let empty = tempfile::tempdir().unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vinescan"));
+    c.current_dir(empty.path()).args([
+        "ctl",
+        "--connect",
+        &free_endpoint(),
+        "--rig",
+        "sim",
+        "--timeout-s",
+        "0.5",
+        "status",
+    ]);
+    let o = run(c, Duration::from_secs(60));
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("configs/sim.toml"), "{err}");
+    assert!(
+        err.contains("no vinescan daemon") || err.contains("no reply"),
+        "{err}"
+    );
+    let mut c = bin();
+    c.args(["ctl", "--timeout-s", "1e300", "status"]);
+    let o = run(c, Duration::from_secs(30));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+/// SIGTERM is reported as such, with its own exit code.
+#[test]
+fn sigterm_is_named_in_the_outcome() {
+    let (_dir, path, out) = config(&sim_toml());
+    let mut c = bin();
+    c.args([
+        "scan",
+        "--no-zenoh",
+        "--json",
+        "--time-scale",
+        "1",
+        "--config",
+    ])
+    .arg(&path)
+    .arg("--out")
+    .arg(&out);
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while std::fs::read_dir(&out).map(|d| d.count()).unwrap_or(0) == 0 {
+        assert!(started.elapsed() < Duration::from_secs(60), "never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(143), "{err}");
+    assert!(err.contains("terminated (SIGTERM)"), "{err}");
+    assert!(!err.contains("Ctrl-C)"), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["mcap"].as_str().unwrap().ends_with(".mcap"), "{v}");
 }

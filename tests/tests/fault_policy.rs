@@ -291,3 +291,123 @@ async fn abort_interrupts_a_real_time_move() {
     assert_eq!(outcome.report.points_done, 0);
     assert!(outcome.file_complete);
 }
+
+/// Hostile `control/start` bodies are refused in words, and the control plane keeps
+/// answering (it once died on `settle_s = 1e300`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hostile_start_requests_are_refused_and_control_keeps_answering() {
+    use vinescan_protocol::topics::ControlVerb;
+    let out = tempfile::tempdir().unwrap();
+    let rig = Rig::open(
+        sim_config(None),
+        Some(out.path().to_owned()),
+        FaultPolicy::Suspend,
+    )
+    .await
+    .unwrap();
+    let long_name = format!(r#"{{"phases": ["{}"]}}"#, "x".repeat(10 << 20));
+    let big = format!(r#"{{"phases": ["{}"]}}"#, "y".repeat(60_000));
+    let cases: Vec<(&[u8], &str)> = vec![
+        (br#"{"settle_s": 1e300}"#, "scan.settle_s"),
+        (br#"{"settle_s": 1e19}"#, "scan.settle_s"),
+        (
+            br#"{"depth_frames_per_point": 4294967295}"#,
+            "scan.depth_frames_per_point",
+        ),
+        (
+            br#"{"recordings_per_point": 1000000000}"#,
+            "scan.recordings_per_point",
+        ),
+        (br#"{"step_x_mm": 0.02}"#, "scan.step_x_mm"),
+        (long_name.as_bytes(), "at most 65536"),
+        (big.as_bytes(), "scan.phases[0].name"),
+        (br#"{"settle": 1}"#, "unknown field"),
+    ];
+    for (body, expect) in cases {
+        let v = vinescan::control::handle(&rig, ControlVerb::Start, body).await;
+        assert_eq!(v["ok"], false, "{v}");
+        let e = v["error"].as_str().unwrap();
+        assert!(e.contains(expect), "{expect}: {e}");
+        assert!(e.len() < 400, "short: {}", e.len());
+        let s = vinescan::control::handle(&rig, ControlVerb::Status, b"").await;
+        assert_eq!(s["status"]["state"], "idle", "{s}");
+    }
+    assert!(
+        std::fs::read_dir(out.path()).map_or(true, |mut d| d.next().is_none()),
+        "no file for refused requests"
+    );
+    // And a sane one still starts; the clock was not pushed to the year 2554.
+    let h = rig.start_scan(&small_plan()).await.unwrap();
+    assert!(h.scan_id.starts_with("sim-20"), "{}", h.scan_id);
+    let outcome = tokio::time::timeout(Duration::from_secs(60), h.done)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+}
+
+/// A gantry that drops off the bus comes back reset and lost: resume re-opens it,
+/// homes it, and retries the move; every recording is there exactly once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn resume_after_a_gantry_disconnect_reopens_and_rehomes() {
+    let out = tempfile::tempdir().unwrap();
+    let loaded = with_fault("gantry", 3, "disconnected");
+    let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Suspend)
+        .await
+        .unwrap();
+    let handle = rig.start_scan(&small_plan()).await.unwrap();
+    let s = wait_state(&rig, v1::ScanState::Suspended, Duration::from_secs(60)).await;
+    assert_eq!(s.fault_kind, "disconnected");
+    assert!(
+        s.message.contains("gantry held") || s.message.contains("HOLDING"),
+        "{}",
+        s.message
+    );
+    // Still suspended: a second resume would be refused once it has resumed.
+    let outcome = resume_to_the_end(&rig, handle).await;
+    let r = read(&outcome.mcap);
+    assert_eq!(r.recordings.len(), 4 * 2 * 4);
+    assert_eq!(r.acoustic, 4 * 2 * 4, "no recording twice");
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.contains("lost its position; homing")),
+        "{:?}",
+        r.events
+    );
+}
+
+/// Requests apply to the state they arrive in: a resume while running is refused, and
+/// is not kept to swallow a later fault.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_resume_while_running_is_refused_and_does_not_consume_a_later_fault() {
+    let out = tempfile::tempdir().unwrap();
+    let mut loaded = with_fault("daq", 9, "timeout");
+    loaded.config.sim.time_scale = 0.05;
+    let rig = Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Suspend)
+        .await
+        .unwrap();
+    let handle = rig.start_scan(&small_plan()).await.unwrap();
+    wait_state(&rig, v1::ScanState::Running, Duration::from_secs(30)).await;
+    let e = rig.command(Command::Resume).await.unwrap_err();
+    assert!(e.contains("nothing to resume"), "{e}");
+    let s = wait_state(&rig, v1::ScanState::Suspended, Duration::from_secs(60)).await;
+    assert_eq!(s.fault_kind, "timeout");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(
+        rig.status().borrow().state,
+        v1::ScanState::Suspended as i32,
+        "the earlier resume did not resume this fault"
+    );
+    let e = rig.command(Command::Pause).await.unwrap_err();
+    assert!(e.contains("already suspended"), "{e}");
+    rig.abort("test").unwrap();
+    let e = rig.abort("again").unwrap_err();
+    assert!(e.contains("already aborting"), "{e}");
+    let outcome = tokio::time::timeout(Duration::from_secs(30), handle.done)
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(outcome.report.state, v1::ScanState::Aborted);
+    assert!(outcome.file_complete);
+}
