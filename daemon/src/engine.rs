@@ -85,6 +85,8 @@ pub struct ScanJob {
     pub home_before_scan: bool,
     /// Fault policy.
     pub fault_policy: FaultPolicy,
+    /// Depth camera position in the rig frame, mm (for the static transforms).
+    pub camera_mount_mm: [f64; 3],
 }
 
 /// Where the engine's output goes.
@@ -577,6 +579,11 @@ impl Engine<'_, '_> {
     async fn scan(&mut self) -> Result<(), Stop> {
         let job = self.s.job;
         let plan = &job.plan;
+        // The transform tree first, so that a viewer places every image and pose.
+        let at = self.s.now();
+        for tf in convert::static_transforms(at, job.camera_mount_mm, [0.0; 3]) {
+            self.s.emit(&topics::TF_STATIC, at, &tf).await?;
+        }
         self.s.publish_status("starting".into()).await?;
         self.s
             .event(

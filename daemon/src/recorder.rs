@@ -8,6 +8,10 @@
 //! `<scan>.mcap` only once [`Recorder::finish`] has written the summary and synced it, so a
 //! `.mcap` file is always complete and valid; a `.part` left behind is the honest trace of
 //! a crash.
+//!
+//! A stream's schema and channel records are written just before its first message, in
+//! the same chunk: no chunk holds only schemas (viewers such as Foxglove refuse a chunk
+//! without message indexes, and take the file's start time from the chunk indexes).
 
 use bytes::Bytes;
 use std::collections::{BTreeMap, HashMap};
@@ -45,9 +49,22 @@ pub enum RecorderError {
     UnknownStream(String),
 }
 
+/// A channel of the file: written with its schema before its first message.
+enum ChannelSpec {
+    /// Already in the file, with this MCAP channel id.
+    Added(u16),
+    /// Not yet written.
+    Lazy {
+        topic: String,
+        schema: &'static str,
+        schema_data: Vec<u8>,
+    },
+}
+
 /// Something for the file: a message, a metadata record or an attachment.
 enum Item {
     Message {
+        /// Index into the recorder's channel specs.
         channel: u16,
         log_time: u64,
         data: Bytes,
@@ -117,7 +134,7 @@ impl Recorder {
             Compression::Zstd => Some(mcap::Compression::Zstd),
             Compression::None => None,
         };
-        let mut writer = mcap::WriteOptions::new()
+        let writer = mcap::WriteOptions::new()
             .compression(compression)
             .chunk_size(Some(opts.chunk_size_bytes))
             .profile("")
@@ -125,35 +142,30 @@ impl Recorder {
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|e| create_err(&e))?;
         let mut channels = HashMap::new();
-        let mut schema_ids: HashMap<&'static str, u16> = HashMap::new();
-        for stream in ALL_STREAMS {
-            let schema_id = match schema_ids.get(stream.schema) {
-                Some(id) => *id,
-                None => {
-                    let data = descriptor_set_for(stream.schema).map_err(|e| create_err(&e))?;
-                    let id = writer
-                        .add_schema(stream.schema, SCHEMA_ENCODING, &data)
-                        .map_err(|e| create_err(&e))?;
-                    schema_ids.insert(stream.schema, id);
-                    id
-                }
-            };
-            let id = writer
-                .add_channel(
-                    schema_id,
-                    &stream.mcap_topic(),
-                    MESSAGE_ENCODING,
-                    &BTreeMap::new(),
-                )
-                .map_err(|e| create_err(&e))?;
-            channels.insert(stream.name, id);
+        let mut specs = Vec::new();
+        for (i, stream) in ALL_STREAMS.iter().enumerate() {
+            let schema_data = descriptor_set_for(stream.schema).map_err(|e| create_err(&e))?;
+            specs.push(ChannelSpec::Lazy {
+                topic: stream.mcap_topic(),
+                schema: stream.schema,
+                schema_data,
+            });
+            channels.insert(stream.name, i as u16);
         }
-        Self::start(writer, channels, part_path, final_path, opts.queue_depth)
+        Self::start(
+            writer,
+            channels,
+            specs,
+            part_path,
+            final_path,
+            opts.queue_depth,
+        )
     }
 
     fn start<W: Durable>(
         writer: mcap::Writer<W>,
         channels: HashMap<&'static str, u16>,
+        specs: Vec<ChannelSpec>,
         part_path: PathBuf,
         final_path: PathBuf,
         queue_depth: usize,
@@ -165,7 +177,7 @@ impl Recorder {
             let part = part_path.clone();
             std::thread::Builder::new()
                 .name("mcap-writer".into())
-                .spawn(move || write_loop(writer, rx, part, final_path, failure))
+                .spawn(move || write_loop(writer, specs, rx, part, final_path, failure))
                 .map_err(|e| RecorderError::Create {
                     path: part_path.clone(),
                     message: e.to_string(),
@@ -297,8 +309,42 @@ impl Durable for BufWriter<File> {
     }
 }
 
+/// The MCAP channel id of spec `index`, writing its schema and channel first if this is
+/// its first message.
+fn channel_id<W: Write + Seek>(
+    writer: &mut mcap::Writer<W>,
+    specs: &mut [ChannelSpec],
+    schema_ids: &mut HashMap<&'static str, u16>,
+    index: u16,
+) -> Result<u16, mcap::McapError> {
+    let Some(spec) = specs.get_mut(usize::from(index)) else {
+        return Err(mcap::McapError::UnknownChannel(0, index));
+    };
+    let id = match spec {
+        ChannelSpec::Added(id) => return Ok(*id),
+        ChannelSpec::Lazy {
+            topic,
+            schema,
+            schema_data,
+        } => {
+            let schema_id = match schema_ids.get(schema) {
+                Some(id) => *id,
+                None => {
+                    let id = writer.add_schema(schema, SCHEMA_ENCODING, schema_data)?;
+                    schema_ids.insert(schema, id);
+                    id
+                }
+            };
+            writer.add_channel(schema_id, topic, MESSAGE_ENCODING, &BTreeMap::new())?
+        }
+    };
+    *spec = ChannelSpec::Added(id);
+    Ok(id)
+}
+
 fn write_loop<W: Durable>(
     mut writer: mcap::Writer<W>,
+    mut specs: Vec<ChannelSpec>,
     mut rx: mpsc::Receiver<Item>,
     part: PathBuf,
     final_path: PathBuf,
@@ -316,6 +362,7 @@ fn write_loop<W: Durable>(
     };
     let mut sequence: u32 = 0;
     let mut messages: u64 = 0;
+    let mut schema_ids = HashMap::new();
     while let Some(item) = rx.blocking_recv() {
         let r = match item {
             Item::Message {
@@ -325,15 +372,17 @@ fn write_loop<W: Durable>(
             } => {
                 sequence = sequence.wrapping_add(1);
                 messages += 1;
-                writer.write_to_known_channel(
-                    &mcap::records::MessageHeader {
-                        channel_id: channel,
-                        sequence,
-                        log_time,
-                        publish_time: log_time,
-                    },
-                    &data,
-                )
+                channel_id(&mut writer, &mut specs, &mut schema_ids, channel).and_then(|id| {
+                    writer.write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: id,
+                            sequence,
+                            log_time,
+                            publish_time: log_time,
+                        },
+                        &data,
+                    )
+                })
             }
             Item::Metadata { name, entries } => writer.write_metadata(&mcap::records::Metadata {
                 name,
@@ -389,7 +438,7 @@ mod tests {
 
     fn opts() -> RecordingConfig {
         RecordingConfig {
-            chunk_size_bytes: 1024,
+            chunk_size_bytes: vinescan_protocol::config::recording::MIN_CHUNK_BYTES,
             queue_depth: 2,
             ..RecordingConfig::default()
         }
@@ -404,7 +453,7 @@ mod tests {
             r.write(
                 &ACOUSTIC,
                 Timestamp(1000 + i),
-                Bytes::from(vec![i as u8; 300]),
+                Bytes::from(vec![i as u8; 20_000]),
             )
             .await
             .unwrap();
@@ -441,12 +490,20 @@ mod tests {
         );
         assert!(msgs.windows(2).all(|w| w[0].log_time <= w[1].log_time));
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-        assert_eq!(summary.stats.unwrap().message_count, 51);
+        assert_eq!(summary.stats.as_ref().unwrap().message_count, 51);
         assert!(summary.chunk_indexes.len() > 1, "chunked");
         assert!(summary
             .chunk_indexes
             .iter()
             .all(|c| c.compression == "zstd"));
+        // No chunk without messages: every chunk index has message indexes and true
+        // times (the first one starts at the first message).
+        assert!(summary
+            .chunk_indexes
+            .iter()
+            .all(|c| !c.message_index_offsets.is_empty() && c.message_start_time >= 1000));
+        assert_eq!(summary.chunk_indexes[0].message_start_time, 1000);
+        assert_eq!(summary.stats.as_ref().unwrap().message_start_time, 1000);
     }
 
     #[tokio::test]
@@ -510,7 +567,8 @@ mod tests {
         std::fs::write(&part, b"").unwrap();
         let r = Recorder::start(
             w,
-            HashMap::from([("acoustic", ch)]),
+            HashMap::from([("acoustic", 0)]),
+            vec![ChannelSpec::Added(ch)],
             part.clone(),
             dir.path().join("s.mcap"),
             1,

@@ -231,6 +231,7 @@ impl Rig {
             feed_rate_mm_min: cfg.devices.gantry.feed_rate_mm_min,
             home_before_scan: cfg.devices.gantry.home_before_scan,
             fault_policy: self.fault_policy,
+            camera_mount_mm: cfg.devices.camera.mount_mm,
         };
         let (req_tx, req_rx) = mpsc::channel(REQUEST_QUEUE);
         let (abort_tx, abort_rx) = watch::channel(None);

@@ -210,6 +210,50 @@ pub fn gantry_pose(at: Timestamp, p: &Position) -> foxglove::FrameTransform {
     }
 }
 
+/// The static transforms of the rig: `rig` → `array` (identity), `rig` →
+/// `depth_camera` at `camera_mount_mm` (optical frame: 180° about x, see
+/// [`crate::topics::frames`]), and `depth_camera` → `color_camera` (`depth_to_color`'s
+/// translation; registered cameras share the depth camera's axes).
+pub fn static_transforms(
+    at: Timestamp,
+    camera_mount_mm: [f64; 3],
+    depth_to_color_mm: [f64; 3],
+) -> Vec<foxglove::FrameTransform> {
+    let tf = |parent: &str, child: &str, t: [f64; 3], q: [f64; 4]| foxglove::FrameTransform {
+        timestamp: Some(at.to_proto()),
+        parent_frame_id: parent.into(),
+        child_frame_id: child.into(),
+        translation: Some(foxglove::Vector3 {
+            x: t[0],
+            y: t[1],
+            z: t[2],
+        }),
+        rotation: Some(foxglove::Quaternion {
+            x: q[0],
+            y: q[1],
+            z: q[2],
+            w: q[3],
+        }),
+    };
+    let m = camera_mount_mm;
+    let c = depth_to_color_mm;
+    vec![
+        tf(frames::RIG, frames::ARRAY, [0.0; 3], [0.0, 0.0, 0.0, 1.0]),
+        tf(
+            frames::RIG,
+            frames::DEPTH_CAMERA,
+            [m[0] / 1000.0, m[1] / 1000.0, -m[2] / 1000.0],
+            [1.0, 0.0, 0.0, 0.0],
+        ),
+        tf(
+            frames::DEPTH_CAMERA,
+            frames::COLOR_CAMERA,
+            [c[0] / 1000.0, c[1] / 1000.0, c[2] / 1000.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ),
+    ]
+}
+
 /// An environment reading.
 pub fn env_reading(r: &EnvReading, sensor: &str) -> v1::EnvReading {
     v1::EnvReading {

@@ -105,6 +105,20 @@ mod tests {
         assert!(!names.iter().any(|n| n.starts_with("foxglove/")));
     }
 
+    /// A stream's schema and channel go into the chunk of its first message: they must
+    /// never fill a chunk of the smallest allowed size on their own.
+    #[test]
+    fn every_schema_is_far_smaller_than_the_smallest_chunk() {
+        for s in ALL_STREAMS {
+            let n = descriptor_set_for(s.schema).unwrap().len() as u64;
+            assert!(
+                n < crate::config::recording::MIN_CHUNK_BYTES / 4,
+                "{}: {n}",
+                s.schema
+            );
+        }
+    }
+
     #[test]
     fn unknown_schema_is_an_error() {
         assert_eq!(

@@ -96,6 +96,13 @@ pub const GANTRY_POSE: Stream = Stream {
     schema: "foxglove.FrameTransform",
     live: LivePolicy::Reliable,
 };
+/// Static transforms `rig` → `array`, `depth_camera`, `color_camera`
+/// (`foxglove.FrameTransform`), recorded at the start of every scan.
+pub const TF_STATIC: Stream = Stream {
+    name: "tf_static",
+    schema: "foxglove.FrameTransform",
+    live: LivePolicy::Reliable,
+};
 /// Environment readings (`vinescan.v1.EnvReading`).
 pub const ENV: Stream = Stream {
     name: "env",
@@ -116,7 +123,7 @@ pub const SCAN_STATUS: Stream = Stream {
 };
 
 /// Every stream, in catalog order.
-pub const ALL_STREAMS: [Stream; 11] = [
+pub const ALL_STREAMS: [Stream; 12] = [
     ACOUSTIC,
     DEPTH_IMAGE,
     DEPTH_CONFIDENCE,
@@ -125,15 +132,23 @@ pub const ALL_STREAMS: [Stream; 11] = [
     COLOR_CALIBRATION,
     DEPTH_CAPTURE,
     GANTRY_POSE,
+    TF_STATIC,
     ENV,
     EVENTS,
     SCAN_STATUS,
 ];
 
 /// Foxglove frame ids used in poses and images.
+///
+/// The rig frame has the array at its origin, x to the right and y up as seen from
+/// behind the array. Foxglove's frames are right-handed, so there its z points from the
+/// vine back towards the array: the cameras (optical z forward, y down) look along −z,
+/// which is a rotation of 180° about x from the rig frame.
 pub mod frames {
-    /// Fixed rig frame (array at the origin, +z towards the vine).
+    /// Fixed rig frame (array at the origin).
     pub const RIG: &str = "rig";
+    /// The transducer array, at the rig origin.
+    pub const ARRAY: &str = "array";
     /// The gantry carriage the vine hangs from.
     pub const VINE: &str = "vine";
     /// Depth camera optical frame.

@@ -1,5 +1,5 @@
 //! The simulated depth camera: a pinhole depth + confidence + colour camera fixed on the
-//! rig at `world.camera_position_mm`, looking along +z at the vine (see [`crate::render`]
+//! rig at `devices.camera.mount_mm`, looking along +z at the vine (see [`crate::render`]
 //! for what it draws and the assumptions behind it).
 //!
 //! Differences from a real device:
@@ -50,7 +50,7 @@ impl SimCamera {
         seed: u64,
         faults: FaultInjector,
     ) -> Self {
-        let position_mm = world::lock(&world).config().camera_position_mm;
+        let position_mm = cfg.mount_mm;
         Self {
             world,
             clock,

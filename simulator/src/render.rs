@@ -3,7 +3,7 @@
 //! Each berry (sphere) and leaf (disc) is projected to its screen bounding box and only
 //! the pixels inside are ray-cast, keeping the nearest hit per pixel (z-buffer).
 //!
-//! Camera frame: the camera sits at `world.camera_position_mm` in the rig frame looking
+//! Camera frame: the camera sits at `devices.camera.mount_mm` in the rig frame looking
 //! along +z, optical x right, optical y *down* (rig y up). Depth is the optical z.
 //!
 //! Assumptions:

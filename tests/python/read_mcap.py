@@ -38,6 +38,8 @@ def main() -> int:
     recordings_seen = defaultdict(set)  # (phase, point) -> {recording_index}
     bad_payload_size = 0
     poses = []
+    static_frames = set()
+    first_log_time = None
     points_with_pose = set()
     depth_images = 0
     bad_depth_images = 0
@@ -59,6 +61,8 @@ def main() -> int:
                 topics[channel.topic] += 1
                 schemas[channel.topic] = schema.name if schema else None
                 encodings[(schema.encoding if schema else "", channel.message_encoding)] += 1
+                if first_log_time is None:
+                    first_log_time = message.log_time
                 if last_log_time is not None and message.log_time < last_log_time:
                     non_monotonic += 1
                 last_log_time = message.log_time
@@ -82,6 +86,8 @@ def main() -> int:
                     ts = decoded.timestamp.seconds * 1_000_000_000 + decoded.timestamp.nanos
                     if ts != message.log_time:
                         failures.append(f"acoustic log time {message.log_time} != acquisition time {ts}")
+                elif channel.topic == "/tf_static":
+                    static_frames.add((decoded.parent_frame_id, decoded.child_frame_id))
                 elif channel.topic == "/gantry/pose":
                     poses.append((decoded.translation.x, decoded.translation.y))
                 elif channel.topic == "/depth/image":
@@ -93,6 +99,25 @@ def main() -> int:
 
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = [att.name for att in reader.iter_attachments()]
+
+    # Viewers (Foxglove) refuse chunks without message indexes and take the file's time
+    # range from the chunk indexes: every chunk must hold messages, with true times.
+    if summary is not None:
+        empty = [c for c in summary.chunk_indexes if not c.message_index_offsets]
+        if empty:
+            failures.append(f"{len(empty)} chunks have no message index (first at offset {empty[0].chunk_start_offset})")
+        if summary.chunk_indexes and first_log_time is not None:
+            start = min(c.message_start_time for c in summary.chunk_indexes)
+            if start != first_log_time:
+                failures.append(f"chunk indexes start at {start}, the first message at {first_log_time}")
+        if summary.statistics is not None and first_log_time is not None:
+            if summary.statistics.message_start_time != first_log_time:
+                failures.append(
+                    f"statistics start at {summary.statistics.message_start_time}, the first message at {first_log_time}"
+                )
+    for link in [("rig", "array"), ("rig", "depth_camera"), ("depth_camera", "color_camera")]:
+        if link not in static_frames:
+            failures.append(f"no static transform {link[0]} -> {link[1]} on /tf_static")
 
     expected_acoustic = a.points * a.recordings
     if topics["/acoustic"] != expected_acoustic:
@@ -148,6 +173,7 @@ def main() -> int:
                 "attachments": attachments,
                 "points_with_recordings": len(recordings_seen),
                 "poses": len(poses),
+                "static_transforms": sorted(f"{p}->{c}" for p, c in static_frames),
             }
         )
     )

@@ -252,6 +252,15 @@ pub struct CameraConfig {
     /// Deadline of one capture, s (0.001 to 3600).
     #[serde(default = "default_device_timeout_s")]
     pub timeout_s: f64,
+    /// Where the depth camera's optical centre sits in the rig frame, mm (each ±10000;
+    /// the array at the origin, x right, y up, z towards the vine). It looks along +z.
+    /// Recorded as the static transform `rig` → `depth_camera`.
+    #[serde(default = "default_mount")]
+    pub mount_mm: [f64; 3],
+}
+
+fn default_mount() -> [f64; 3] {
+    [0.0, 150.0, 0.0]
 }
 
 fn default_width() -> u32 {
@@ -280,6 +289,7 @@ impl Default for CameraConfig {
             vfov_deg: default_vfov(),
             color: true,
             timeout_s: default_device_timeout_s(),
+            mount_mm: default_mount(),
         }
     }
 }
@@ -292,6 +302,9 @@ impl CameraConfig {
         bounds::float("devices.camera.hfov_deg", self.hfov_deg, FIELD_OF_VIEW_DEG)?;
         bounds::float("devices.camera.vfov_deg", self.vfov_deg, FIELD_OF_VIEW_DEG)?;
         bounds::float("devices.camera.timeout_s", self.timeout_s, DEADLINE_S)?;
+        for (i, v) in self.mount_mm.iter().enumerate() {
+            bounds::float(&format!("devices.camera.mount_mm[{i}]"), *v, COORDINATE_MM)?;
+        }
         Ok(())
     }
 }

@@ -204,8 +204,8 @@ mod tests {
                 "sim.world.gantry_centre_x_mm",
             ),
             (
-                |c| c.sim.world.camera_position_mm[2] = f64::NAN,
-                "sim.world.camera_position_mm[2]",
+                |c| c.devices.camera.mount_mm[2] = f64::NAN,
+                "devices.camera.mount_mm[2]",
             ),
             (|c| c.recording.out_dir = "".into(), "recording.out_dir"),
             (

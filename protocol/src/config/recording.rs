@@ -16,8 +16,9 @@ pub enum Compression {
     None,
 }
 
-/// Smallest chunk, bytes.
-pub const MIN_CHUNK_BYTES: u64 = 1024;
+/// Smallest chunk, bytes: larger than any schema with its channel, so that the records
+/// written before a stream's first message never fill a chunk of their own.
+pub const MIN_CHUNK_BYTES: u64 = 64 * 1024;
 /// Largest chunk, bytes.
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 /// Deepest writer queue, messages.
@@ -34,7 +35,7 @@ pub struct RecordingConfig {
     /// Chunk compression.
     #[serde(default)]
     pub compression: Compression,
-    /// Target uncompressed chunk size, bytes (1 KiB to 256 MiB).
+    /// Target uncompressed chunk size, bytes (64 KiB to 256 MiB).
     #[serde(default = "default_chunk")]
     pub chunk_size_bytes: u64,
     /// Messages queued between the scan and the writer, 1 to 4096; when full the scan

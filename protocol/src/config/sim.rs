@@ -110,9 +110,6 @@ pub struct WorldConfig {
     /// Leaf sway amplitude with the fan on, mm (0 to 500).
     #[serde(default = "default_sway")]
     pub fan_sway_mm: f64,
-    /// Depth camera position in the rig frame, mm (each ±10000; it looks along +z).
-    #[serde(default = "default_camera_pos")]
-    pub camera_position_mm: [f64; 3],
 }
 
 /// Most berries in the simulated bunch.
@@ -150,9 +147,6 @@ fn default_noise() -> f64 {
 fn default_sway() -> f64 {
     15.0
 }
-fn default_camera_pos() -> [f64; 3] {
-    [0.0, 150.0, 0.0]
-}
 
 impl Default for WorldConfig {
     fn default() -> Self {
@@ -167,7 +161,6 @@ impl Default for WorldConfig {
             temperature_c: default_temperature(),
             adc_noise_counts: default_noise(),
             fan_sway_mm: default_sway(),
-            camera_position_mm: default_camera_pos(),
         }
     }
 }
@@ -218,9 +211,6 @@ impl WorldConfig {
             self.fan_sway_mm,
             FloatRange::closed(0.0, 500.0, "mm"),
         )?;
-        for (i, v) in self.camera_position_mm.iter().enumerate() {
-            bounds::float(&k(&format!("camera_position_mm[{i}]")), *v, COORDINATE_MM)?;
-        }
         Ok(())
     }
 }
