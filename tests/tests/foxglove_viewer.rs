@@ -1,0 +1,100 @@
+//! A fresh recording opened in the real Foxglove web app (Studio 1.48, headless Chromium,
+//! `tests/foxglove/run.mjs`): the player reports no problem, the timeline spans the scan,
+//! the depth image draws at a depth frame, and the 3D panel misses no transform.
+//! Screenshots go to `target/foxglove-viewer/`.
+//!
+//! Needs Debian's `chromium` and `npm ci` in `tests/foxglove` (`.ci/run` installs both).
+
+#![allow(clippy::unwrap_used)]
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use vinescan::cli::{run_scan, ScanRequest};
+use vinescan::engine::FaultPolicy;
+use vinescan_protocol::config::PlanOverrides;
+use vinescan_system_tests::{repo_root, sim_config};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fresh_recording_opens_in_the_foxglove_web_app() {
+    let harness = repo_root().join("tests/foxglove");
+    assert!(
+        harness.join("node_modules/@foxglove/studio-base").exists(),
+        "run `npm ci` in tests/foxglove (and `apt-get install chromium`) first: .ci/run does"
+    );
+    let out = tempfile::tempdir().unwrap();
+    let req = ScanRequest {
+        loaded: sim_config(None),
+        overrides: PlanOverrides {
+            width_mm: Some(100.0),
+            height_mm: Some(50.0),
+            recordings_per_point: Some(3),
+            ..Default::default()
+        },
+        out: Some(out.path().to_owned()),
+        fault_policy: FaultPolicy::Abort,
+        progress: false,
+    };
+    let outcome = tokio::time::timeout(
+        Duration::from_secs(120),
+        run_scan(req, std::future::pending()),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    let screens = repo_root().join("target/foxglove-viewer/recording");
+    let mcap = outcome.mcap.clone();
+    let started = Instant::now();
+    let output = tokio::task::spawn_blocking(move || {
+        let child = Command::new("node")
+            .arg(harness.join("run.mjs"))
+            .arg("--mcap")
+            .arg(&mcap)
+            .arg("--out")
+            .arg(&screens)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("node runs");
+        let pid = child.id();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(child.wait_with_output());
+        });
+        match rx.recv_timeout(Duration::from_secs(240)) {
+            Ok(o) => o.unwrap(),
+            Err(_) => {
+                let _ = Command::new("kill").arg("-9").arg(pid.to_string()).status();
+                panic!("the viewer test did not finish within 240 s");
+            }
+        }
+    })
+    .await
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let findings: serde_json::Value = stdout
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .unwrap_or_else(|| panic!("no findings: {stdout}\n{stderr}"));
+    eprintln!(
+        "foxglove viewer: page open to depth image {} ms; whole run {:.1} s",
+        findings["timings"]["pageOpenToDepthImageMs"],
+        started.elapsed().as_secs_f64()
+    );
+    for check in [
+        "no_problems",
+        "timeline",
+        "depth_image",
+        "no_missing_transform",
+    ] {
+        assert_eq!(
+            findings["checks"][check]["pass"], true,
+            "{check}: {}",
+            findings["checks"][check]
+        );
+    }
+    assert_eq!(findings["allRequiredPassed"], true, "{findings}");
+    assert!(output.status.success(), "{stderr}");
+}
