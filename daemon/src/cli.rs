@@ -51,6 +51,10 @@ pub struct ConfigArgs {
     /// Record only: no Zenoh session, no live data, no control plane.
     #[arg(long)]
     pub no_zenoh: bool,
+    /// Serve the live view in Foxglove on HOST:PORT (overrides `foxglove.listen`), e.g.
+    /// `127.0.0.1:8765`.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub foxglove: Option<String>,
 }
 
 /// Overrides of the config's `[scan]` table.
@@ -261,6 +265,9 @@ pub fn load_config(args: &ConfigArgs) -> Result<LoadedConfig, CliError> {
     if args.no_zenoh {
         c.zenoh.enabled = false;
     }
+    if let Some(f) = &args.foxglove {
+        c.foxglove.listen = Some(f.clone());
+    }
     c.validate().map_err(|e| {
         let mut fe = ConfigFileError::from_validation(&args.config, e);
         fe.path = PathBuf::from(format!(
@@ -343,6 +350,9 @@ pub async fn run_scan_watching(
     };
     if let Ok(mut w) = watch.lock() {
         *w = Some((handle.part_path.clone(), rig.status()));
+    }
+    if let Some(addr) = rig.foxglove_addr() {
+        eprintln!("vinescan: Foxglove live view on ws://{addr}");
     }
     let stop = Arc::new(tokio::sync::Notify::new());
     let bar = req

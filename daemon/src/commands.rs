@@ -170,6 +170,9 @@ pub async fn daemon(args: DaemonArgs) -> Result<ExitCode, CliError> {
     crate::control::serve(rig.clone())?;
     let listen = rig.loaded().config.zenoh.listen.clone();
     eprintln!("vinescan daemon: rig `{rig_name}` listening on {listen:?}; control on vinescan/{rig_name}/control/*");
+    if let Some(addr) = rig.foxglove_addr() {
+        eprintln!("vinescan daemon: Foxglove live view on ws://{addr}");
+    }
     if !open.is_empty() {
         eprintln!(
             "vinescan daemon: WARNING: listening beyond this machine ({open}); the control plane is not authenticated, so anyone who can reach it can start, pause and abort scans"

@@ -95,6 +95,15 @@ pub struct Outputs<'a> {
     pub recorder: &'a Recorder,
     /// The live publisher, if Zenoh is enabled.
     pub live: Option<&'a LivePublisher>,
+    /// The Foxglove live view, if enabled.
+    pub foxglove: Option<&'a crate::foxglove_ws::FoxgloveServer>,
+}
+
+impl Outputs<'_> {
+    /// Live messages dropped so far over both live paths.
+    pub fn live_dropped(&self) -> u64 {
+        self.live.map_or(0, |l| l.dropped()) + self.foxglove.map_or(0, |f| f.dropped())
+    }
 }
 
 /// How a scan ended.
@@ -141,7 +150,7 @@ pub async fn run(
     controls: &mut Controls,
     status: &watch::Sender<ScanStatus>,
 ) -> ScanReport {
-    let dropped_at_start = out.live.map_or(0, |l| l.dropped());
+    let dropped_at_start = out.live_dropped();
     let mut e = Engine {
         devices,
         s: State {
@@ -200,8 +209,7 @@ impl State<'_, '_> {
 
     fn live_dropped(&self) -> u64 {
         self.out
-            .live
-            .map_or(0, |l| l.dropped())
+            .live_dropped()
             .saturating_sub(self.dropped_at_start)
     }
 
@@ -212,6 +220,9 @@ impl State<'_, '_> {
             .write(stream, at, data.clone())
             .await
             .map_err(Stop::Recorder)?;
+        if let Some(f) = self.out.foxglove {
+            f.offer(stream, at, data.clone());
+        }
         if let Some(live) = self.out.live {
             live.offer(stream, data);
         }

@@ -15,6 +15,7 @@
 //! | [`rig`] | the running rig: devices, session, one scan at a time |
 //! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
 //! | [`live`], [`drop_queue`] | Zenoh publishers behind drop-oldest queues; schema queryables |
+//! | [`foxglove_ws`] | the live view in Foxglove: a Foxglove WebSocket server |
 //! | [`control`] | `control/{start,pause,resume,abort,status}` |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
 
@@ -26,6 +27,7 @@ pub mod devices;
 pub mod drop_queue;
 pub mod engine;
 pub mod fault_policy;
+pub mod foxglove_ws;
 pub mod live;
 pub mod motion;
 pub mod progress;

@@ -68,6 +68,7 @@ pub struct Rig {
     devices: tokio::sync::Mutex<Option<Devices>>,
     session: Option<zenoh::Session>,
     live: Option<Arc<LivePublisher>>,
+    foxglove: Option<crate::foxglove_ws::FoxgloveServer>,
     active: Mutex<Option<Active>>,
     status: watch::Sender<ScanStatus>,
     out_dir: PathBuf,
@@ -93,6 +94,17 @@ impl Rig {
         } else {
             (None, None)
         };
+        let foxglove = match &cfg.foxglove.listen {
+            Some(l) => Some(
+                crate::foxglove_ws::FoxgloveServer::start(
+                    l,
+                    &cfg.rig.name,
+                    cfg.foxglove.queue_depth,
+                )
+                .await?,
+            ),
+            None => None,
+        };
         let idle = ScanStatus {
             state: ScanState::Idle as i32,
             eta_s: -1.0,
@@ -104,6 +116,7 @@ impl Rig {
             devices: tokio::sync::Mutex::new(Some(devices)),
             session,
             live,
+            foxglove,
             active: Mutex::new(None),
             status: watch::Sender::new(idle),
             out_dir,
@@ -119,6 +132,16 @@ impl Rig {
     /// The Zenoh session, if enabled.
     pub fn session(&self) -> Option<&zenoh::Session> {
         self.session.as_ref()
+    }
+
+    /// Where the Foxglove live view listens, if enabled.
+    pub fn foxglove_addr(&self) -> Option<std::net::SocketAddr> {
+        self.foxglove.as_ref().map(|f| f.local_addr())
+    }
+
+    /// The Foxglove live view, if enabled.
+    pub fn foxglove(&self) -> Option<&crate::foxglove_ws::FoxgloveServer> {
+        self.foxglove.as_ref()
     }
 
     /// Status updates of the current (or last) scan.
@@ -247,6 +270,7 @@ impl Rig {
         let rig = self.clone();
         let done = tokio::spawn(async move {
             let live = rig.live.as_deref();
+            let foxglove = rig.foxglove.as_ref();
             let mut controls = Controls {
                 requests: req_rx,
                 abort: abort_rx,
@@ -257,6 +281,7 @@ impl Rig {
                 &rig.loaded,
                 recorder,
                 live,
+                foxglove,
                 &mut controls,
                 &rig.status,
             )
@@ -373,6 +398,9 @@ impl Rig {
 
     /// Stops live publishing and closes the session.
     pub async fn close(self: Arc<Self>) {
+        if let Some(f) = &self.foxglove {
+            f.close().await;
+        }
         if let Some(live) = &self.live {
             live.close().await;
         }

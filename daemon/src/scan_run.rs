@@ -42,6 +42,7 @@ pub async fn record(
     loaded: &LoadedConfig,
     recorder: Recorder,
     live: Option<&LivePublisher>,
+    foxglove: Option<&crate::foxglove_ws::FoxgloveServer>,
     controls: &mut Controls,
     status: &watch::Sender<ScanStatus>,
 ) -> ScanOutcome {
@@ -56,6 +57,7 @@ pub async fn record(
                 Outputs {
                     recorder: &recorder,
                     live,
+                    foxglove,
                 },
                 controls,
                 status,

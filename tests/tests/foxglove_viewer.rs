@@ -1,7 +1,8 @@
 //! A fresh recording opened in the real Foxglove web app (Studio 1.48, headless Chromium,
 //! `tests/foxglove/run.mjs`): the player reports no problem, the timeline spans the scan,
 //! the depth image draws at a depth frame, and the 3D panel misses no transform.
-//! Screenshots go to `target/foxglove-viewer/`.
+//! The same for a scan seen live over the daemon's Foxglove WebSocket. Screenshots go to
+//! `target/foxglove-viewer/`.
 //!
 //! Needs Debian's `chromium` and `npm ci` in `tests/foxglove` (`.ci/run` installs both).
 
@@ -14,42 +15,20 @@ use vinescan::engine::FaultPolicy;
 use vinescan_protocol::config::PlanOverrides;
 use vinescan_system_tests::{repo_root, sim_config};
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_fresh_recording_opens_in_the_foxglove_web_app() {
+/// Runs the harness with `args` (screens in `target/foxglove-viewer/<name>`); returns its
+/// findings, having asserted that every check passed.
+async fn viewer(name: &str, args: Vec<String>) -> serde_json::Value {
     let harness = repo_root().join("tests/foxglove");
     assert!(
         harness.join("node_modules/@foxglove/studio-base").exists(),
         "run `npm ci` in tests/foxglove (and `apt-get install chromium`) first: .ci/run does"
     );
-    let out = tempfile::tempdir().unwrap();
-    let req = ScanRequest {
-        loaded: sim_config(None),
-        overrides: PlanOverrides {
-            width_mm: Some(100.0),
-            height_mm: Some(50.0),
-            recordings_per_point: Some(3),
-            ..Default::default()
-        },
-        out: Some(out.path().to_owned()),
-        fault_policy: FaultPolicy::Abort,
-        progress: false,
-    };
-    let outcome = tokio::time::timeout(
-        Duration::from_secs(120),
-        run_scan(req, std::future::pending()),
-    )
-    .await
-    .unwrap()
-    .unwrap();
-    assert!(outcome.finished(), "{}", outcome.report.message);
-    let screens = repo_root().join("target/foxglove-viewer/recording");
-    let mcap = outcome.mcap.clone();
+    let screens = repo_root().join("target/foxglove-viewer").join(name);
     let started = Instant::now();
     let output = tokio::task::spawn_blocking(move || {
         let child = Command::new("node")
             .arg(harness.join("run.mjs"))
-            .arg("--mcap")
-            .arg(&mcap)
+            .args(&args)
             .arg("--out")
             .arg(&screens)
             .stdout(Stdio::piped())
@@ -79,7 +58,7 @@ async fn a_fresh_recording_opens_in_the_foxglove_web_app() {
         .find_map(|l| serde_json::from_str(l).ok())
         .unwrap_or_else(|| panic!("no findings: {stdout}\n{stderr}"));
     eprintln!(
-        "foxglove viewer: page open to depth image {} ms; whole run {:.1} s",
+        "foxglove viewer ({name}): page open to depth image {} ms; whole run {:.1} s",
         findings["timings"]["pageOpenToDepthImageMs"],
         started.elapsed().as_secs_f64()
     );
@@ -91,10 +70,87 @@ async fn a_fresh_recording_opens_in_the_foxglove_web_app() {
     ] {
         assert_eq!(
             findings["checks"][check]["pass"], true,
-            "{check}: {}",
+            "{name}: {check}: {}",
             findings["checks"][check]
         );
     }
     assert_eq!(findings["allRequiredPassed"], true, "{findings}");
     assert!(output.status.success(), "{stderr}");
+    findings
+}
+
+/// A scan in progress seen live in the same web app over the daemon's Foxglove
+/// WebSocket, with no shim: the app offers only the protocol's old name.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_scan_is_seen_live_in_the_foxglove_web_app() {
+    let out = tempfile::tempdir().unwrap();
+    let mut loaded = sim_config(None);
+    loaded.config.foxglove.listen = Some("127.0.0.1:0".into());
+    loaded.config.sim.time_scale = 1.0;
+    // A fast gantry, so that the vine is in view within seconds of the start.
+    loaded.config.devices.gantry.feed_rate_mm_min = 20_000.0;
+    loaded.config.devices.gantry.acceleration_mm_s2 = 2_000.0;
+    let rig = vinescan::rig::Rig::open(loaded, Some(out.path().to_owned()), FaultPolicy::Abort)
+        .await
+        .unwrap();
+    let addr = rig.foxglove_addr().unwrap();
+    // Real time around the vine, about a second per point, for about a minute.
+    let plan = PlanOverrides {
+        origin_x_mm: Some(600.0),
+        origin_y_mm: Some(600.0),
+        width_mm: Some(200.0),
+        height_mm: Some(150.0),
+        settle_s: Some(0.5),
+        recordings_per_point: Some(5),
+        ..Default::default()
+    };
+    let handle = rig.start_scan(&plan).await.unwrap();
+    let findings = viewer(
+        "live",
+        vec!["--ws".into(), format!("ws://{addr}"), "--no-ws-shim".into()],
+    )
+    .await;
+    eprintln!(
+        "foxglove viewer (live): {} messages delivered, {} dropped",
+        rig.foxglove().unwrap().delivered(),
+        rig.foxglove().unwrap().dropped()
+    );
+    assert!(findings["checks"]["depth_image"]["pass"] == true);
+    rig.abort("viewer test done").unwrap();
+    let outcome = tokio::time::timeout(Duration::from_secs(30), handle.done)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(outcome.file_complete);
+    rig.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fresh_recording_opens_in_the_foxglove_web_app() {
+    let out = tempfile::tempdir().unwrap();
+    let req = ScanRequest {
+        loaded: sim_config(None),
+        overrides: PlanOverrides {
+            width_mm: Some(100.0),
+            height_mm: Some(50.0),
+            recordings_per_point: Some(3),
+            ..Default::default()
+        },
+        out: Some(out.path().to_owned()),
+        fault_policy: FaultPolicy::Abort,
+        progress: false,
+    };
+    let outcome = tokio::time::timeout(
+        Duration::from_secs(120),
+        run_scan(req, std::future::pending()),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    viewer(
+        "recording",
+        vec!["--mcap".into(), outcome.mcap.display().to_string()],
+    )
+    .await;
 }

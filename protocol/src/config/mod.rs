@@ -11,6 +11,7 @@ pub mod acquisition;
 pub mod bounds;
 pub mod devices;
 mod error;
+pub mod foxglove;
 pub mod recording;
 pub mod scan;
 pub mod sim;
@@ -22,6 +23,7 @@ pub use devices::{
     FanKind, GantryConfig, GantryKind,
 };
 pub use error::ConfigError;
+pub use foxglove::FoxgloveConfig;
 pub use recording::{Compression, RecordingConfig};
 pub use scan::{PlanOverrides, ScanConfig};
 pub use sim::{SimConfig, SimFault, WorldConfig};
@@ -55,6 +57,9 @@ pub struct Config {
     /// Zenoh live publishing and control.
     #[serde(default)]
     pub zenoh: ZenohConfig,
+    /// The live view in Foxglove (off unless `listen` is set).
+    #[serde(default)]
+    pub foxglove: FoxgloveConfig,
 }
 
 /// `[rig]`.
@@ -77,6 +82,7 @@ impl Config {
             sim: SimConfig::default(),
             recording: RecordingConfig::default(),
             zenoh: ZenohConfig::default(),
+            foxglove: FoxgloveConfig::default(),
         }
     }
 
@@ -89,6 +95,7 @@ impl Config {
         self.sim.validate()?;
         self.recording.validate()?;
         self.zenoh.validate()?;
+        self.foxglove.validate()?;
         self.plan_for(&self.scan)?;
         Ok(())
     }
