@@ -70,6 +70,9 @@ pub fn encoding_of(stream: &Stream) -> Encoding {
 pub struct LivePublisher {
     queues: HashMap<&'static str, Lane>,
     tasks: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>,
+    /// The latest scan's static transforms (child frame, payload), served to late
+    /// subscribers.
+    latched: Arc<std::sync::Mutex<Vec<(String, Bytes)>>>,
 }
 
 /// One stream's live path.
@@ -155,14 +158,65 @@ impl LivePublisher {
                 .with_context(|| format!("starting the live thread for {key}"))?;
             tasks.push(thread);
         }
+        // Static transforms are published once per scan: a subscriber that comes later
+        // gets them with `get vinescan/<rig>/tf_static/**`, one reply per transform on
+        // `vinescan/<rig>/tf_static/<child frame>`.
+        let latched: Arc<std::sync::Mutex<Vec<(String, Bytes)>>> = Arc::default();
+        {
+            use zenoh::Wait;
+            let key = topics::TF_STATIC.key_expr(rig);
+            let queryable = session
+                .declare_queryable(format!("{key}/**"))
+                .wait()
+                .map_err(zerr)
+                .with_context(|| format!("declaring zenoh queryable {key}"))?;
+            let latched = latched.clone();
+            let encoding = encoding_of(&topics::TF_STATIC);
+            // Ends when the session closes (not joined: it outlives the drain threads).
+            std::thread::Builder::new()
+                .name("tf_static".into())
+                .spawn(move || {
+                    while let Ok(query) = queryable.recv() {
+                        let payloads = latched.lock().map(|l| l.clone()).unwrap_or_default();
+                        for (child, p) in payloads {
+                            if let Err(e) = query
+                                .reply(format!("{key}/{child}"), p.to_vec())
+                                .encoding(encoding.clone())
+                                .wait()
+                            {
+                                tracing::debug!("tf_static reply failed: {e}");
+                            }
+                        }
+                    }
+                })
+                .context("starting the tf_static thread")?;
+        }
         Ok(Self {
             queues,
             tasks: std::sync::Mutex::new(tasks),
+            latched,
         })
     }
 
     /// Offers a payload for live publishing; never waits.
     pub fn offer(&self, stream: &Stream, payload: Bytes) {
+        if stream.name == topics::TF_STATIC.name {
+            if let Ok(mut l) = self.latched.lock() {
+                // Three transforms per scan: a new scan's replace the last one's.
+                if l.len() >= vinescan_protocol::convert::STATIC_TRANSFORMS {
+                    l.clear();
+                }
+                let child =
+                    <vinescan_protocol::proto::foxglove::FrameTransform as prost::Message>::decode(
+                        &payload[..],
+                    )
+                    .map(|t| t.child_frame_id)
+                    .unwrap_or_default();
+                if vinescan_protocol::topics::validate_rig_name(&child).is_ok() {
+                    l.push((child, payload.clone()));
+                }
+            }
+        }
         if let Some(lane) = self.queues.get(stream.name) {
             if lane.subscribed.load(Ordering::Relaxed) {
                 lane.queue.push(payload);

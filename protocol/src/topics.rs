@@ -8,6 +8,7 @@
 //! | `vinescan/<rig>/schemas` | queryable | `FileDescriptorSet` of every schema (protobuf) |
 //! | `vinescan/<rig>/schemas/<full.Name>` | queryable | minimal `FileDescriptorSet` for one message |
 //! | `vinescan/<rig>/catalog` | queryable | JSON: stream → key expression, MCAP topic, schema |
+//! | `vinescan/<rig>/tf_static/<child frame>` | queryable (`get …/tf_static/**`) | the latest scan's static transforms, for late subscribers |
 //! | `vinescan/<rig>/control/{start,pause,resume,abort,status}` | queryable | JSON request → JSON reply |
 
 use serde::Serialize;

@@ -77,11 +77,12 @@ fn acoustic_messages(path: &Path) -> usize {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn python_subscriber_decodes_live_recordings_and_status() {
+    use prost::Message;
     let out = tempfile::tempdir().unwrap();
     let (rig, endpoint) = serving_rig(out.path()).await;
     // A smaller plan than the default keeps the test short: 6 × 3 points × 5 recordings.
     let (json, log) = python_client(
-        endpoint,
+        endpoint.clone(),
         r#"{"width_mm": 100, "height_mm": 100, "recordings_per_point": 5}"#,
         &[],
     )
@@ -90,6 +91,33 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
     assert_eq!(json["last_status"]["points_done"], 18, "{log}");
     assert_eq!(json["last_status"]["recordings_done"], 90, "{log}");
     assert_eq!(acoustic_messages(&closed_recording(out.path()).await), 90);
+    // A subscriber that comes after the scan started still gets the static transforms.
+    let client = vinescan_protocol::config::ZenohConfig {
+        enabled: true,
+        mode: vinescan_protocol::config::ZenohMode::Client,
+        listen: vec![],
+        connect: vec![endpoint.clone()],
+        multicast_scouting: false,
+        live_queue_depth: 1,
+    };
+    let session = vinescan::live::open_session(&client).await.unwrap();
+    let replies = session
+        .get("vinescan/sim/tf_static/**")
+        .timeout(Duration::from_secs(5))
+        .await
+        .unwrap();
+    let mut children = Vec::new();
+    while let Ok(r) = replies.recv_async().await {
+        let sample = r.result().unwrap();
+        let tf = vinescan_protocol::proto::foxglove::FrameTransform::decode(
+            &*sample.payload().to_bytes(),
+        )
+        .unwrap();
+        children.push(tf.child_frame_id);
+    }
+    children.sort();
+    assert_eq!(children, ["array", "color_camera", "depth_camera"]);
+    session.close().await.unwrap();
     tokio::time::timeout(Duration::from_secs(10), rig.close())
         .await
         .unwrap();
