@@ -592,7 +592,14 @@ impl Engine<'_, '_> {
         let plan = &job.plan;
         // The transform tree first, so that a viewer places every image and pose.
         let at = self.s.now();
-        for tf in convert::static_transforms(at, job.camera_mount_mm, [0.0; 3]) {
+        let depth_to_color = self
+            .devices
+            .camera
+            .as_ref()
+            .map_or(vinescan_protocol::capture::Extrinsics::IDENTITY, |c| {
+                c.calibration().depth_to_color
+            });
+        for tf in convert::static_transforms(at, job.camera_mount_mm, &depth_to_color) {
             self.s.emit(&topics::TF_STATIC, at, &tf).await?;
         }
         self.s.publish_status("starting".into()).await?;
@@ -800,7 +807,12 @@ impl Engine<'_, '_> {
         s.emit(
             &topics::DEPTH_CALIBRATION,
             t,
-            &convert::camera_calibration(t, frames::DEPTH_CAMERA, &frame.intrinsics),
+            &convert::camera_calibration(
+                t,
+                frames::DEPTH_CAMERA,
+                &frame.intrinsics,
+                frame.distortion,
+            ),
         )
         .await?;
         s.emit(&topics::DEPTH_IMAGE, t, &convert::depth_image(frame))
@@ -815,7 +827,7 @@ impl Engine<'_, '_> {
             s.emit(
                 &topics::COLOR_CALIBRATION,
                 t,
-                &convert::camera_calibration(t, frames::COLOR_CAMERA, &c.intrinsics),
+                &convert::camera_calibration(t, frames::COLOR_CAMERA, &c.intrinsics, c.distortion),
             )
             .await?;
             s.emit(&topics::COLOR_IMAGE, t, &img).await?;

@@ -127,6 +127,90 @@ impl Intrinsics {
     }
 }
 
+/// Lens distortion of a camera (OpenCV's conventions, as Foxglove's `CameraCalibration`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Distortion {
+    /// An ideal pinhole: no distortion.
+    None,
+    /// Brown–Conrady ("plumb_bob"): radial `k1, k2, k3`, tangential `p1, p2`.
+    BrownConrady {
+        /// Radial coefficient k1.
+        k1: f64,
+        /// Radial coefficient k2.
+        k2: f64,
+        /// Tangential coefficient p1.
+        p1: f64,
+        /// Tangential coefficient p2.
+        p2: f64,
+        /// Radial coefficient k3.
+        k3: f64,
+    },
+}
+
+impl Distortion {
+    /// The model name and coefficients as Foxglove's `CameraCalibration` writes them
+    /// (`plumb_bob`, `[k1, k2, p1, p2, k3]`; an ideal pinhole is `plumb_bob` with zeros).
+    pub fn to_plumb_bob(self) -> [f64; 5] {
+        match self {
+            Distortion::None => [0.0; 5],
+            Distortion::BrownConrady { k1, k2, p1, p2, k3 } => [k1, k2, p1, p2, k3],
+        }
+    }
+}
+
+/// What a camera stream is calibrated as.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StreamCalibration {
+    /// Pinhole intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Lens distortion.
+    pub distortion: Distortion,
+}
+
+/// A depth camera's calibration: its depth stream, its colour stream if it has one, and
+/// the rigid transform between them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraCalibration {
+    /// The depth stream.
+    pub depth: StreamCalibration,
+    /// The colour stream, when the camera has one.
+    pub color: Option<StreamCalibration>,
+    /// Depth optical frame to colour optical frame.
+    pub depth_to_color: Extrinsics,
+}
+
+/// Pixel layouts of a depth stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum DepthFormat {
+    /// 16-bit depth in millimetres (OpenNI `DEPTH_1_MM`, V4L2 `Z16` at 1 mm).
+    Z16Millimetres,
+    /// 16-bit depth in another unit, given by the frame's `depth_unit_mm`.
+    Z16Scaled,
+}
+
+/// A video mode a depth camera can stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CameraMode {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Frames per second.
+    pub fps: u32,
+    /// Depth pixel layout.
+    pub format: DepthFormat,
+}
+
+impl std::fmt::Display for CameraMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}x{} at {} fps ({:?})",
+            self.width, self.height, self.fps, self.format
+        )
+    }
+}
+
 /// Rigid transform from one camera's optical frame to another's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Extrinsics {
@@ -137,6 +221,34 @@ pub struct Extrinsics {
 }
 
 impl Extrinsics {
+    /// The rotation as a unit quaternion `[x, y, z, w]` (Shepperd's method, stable for
+    /// every rotation).
+    pub fn quaternion(&self) -> [f64; 4] {
+        let r = &self.rotation;
+        let (m00, m01, m02, m10, m11, m12, m20, m21, m22) =
+            (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
+        let trace = m00 + m11 + m22;
+        let q = if trace > 0.0 {
+            let s = (trace + 1.0).sqrt() * 2.0;
+            [(m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s]
+        } else if m00 > m11 && m00 > m22 {
+            let s = (1.0 + m00 - m11 - m22).sqrt() * 2.0;
+            [0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s]
+        } else if m11 > m22 {
+            let s = (1.0 + m11 - m00 - m22).sqrt() * 2.0;
+            [(m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s]
+        } else {
+            let s = (1.0 + m22 - m00 - m11).sqrt() * 2.0;
+            [(m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s]
+        };
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if n > 0.0 && n.is_finite() {
+            q.map(|v| v / n)
+        } else {
+            [0.0, 0.0, 0.0, 1.0]
+        }
+    }
+
     /// The identity transform.
     pub const IDENTITY: Extrinsics = Extrinsics {
         rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
@@ -149,6 +261,8 @@ impl Extrinsics {
 pub struct ColorImage {
     /// Intrinsics of the colour camera.
     pub intrinsics: Intrinsics,
+    /// Lens distortion of the colour camera.
+    pub distortion: Distortion,
     /// Row-major RGB triplets, `3 * width * height` bytes.
     pub rgb: Vec<u8>,
 }
@@ -160,6 +274,8 @@ pub struct DepthFrame {
     pub acquired_at: Timestamp,
     /// Intrinsics of the depth camera.
     pub intrinsics: Intrinsics,
+    /// Lens distortion of the depth camera.
+    pub distortion: Distortion,
     /// Row-major depth, `depth_unit_mm` per count; 0 = no measurement.
     pub depth: Vec<u16>,
     /// Millimetres per depth count.
@@ -196,4 +312,35 @@ pub struct DeviceInfo {
     pub serial: Option<String>,
     /// Firmware or library version, if known.
     pub firmware: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotation_matrices_become_unit_quaternions() {
+        assert_eq!(Extrinsics::IDENTITY.quaternion(), [0.0, 0.0, 0.0, 1.0]);
+        // 180° about x.
+        let flip = Extrinsics {
+            rotation: [1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0],
+            translation_mm: [0.0; 3],
+        };
+        let q = flip.quaternion();
+        assert!(
+            (q[0].abs() - 1.0).abs() < 1e-12 && q[3].abs() < 1e-12,
+            "{q:?}"
+        );
+        // 90° about z: x → y.
+        let rz = Extrinsics {
+            rotation: [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            translation_mm: [0.0; 3],
+        };
+        let q = rz.quaternion();
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(
+            (q[2] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12,
+            "{q:?}"
+        );
+    }
 }

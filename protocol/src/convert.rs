@@ -1,7 +1,7 @@
 //! Domain types to protobuf messages: the one place where units and layouts of the wire
 //! format are decided (mm → m for Foxglove poses, i16 little-endian channel-major samples).
 
-use crate::capture::{AcousticFrame, DepthFrame, EnvReading, Intrinsics, Position};
+use crate::capture::{AcousticFrame, DepthFrame, Distortion, EnvReading, Intrinsics, Position};
 use crate::plan::ScanPoint;
 use crate::proto::foxglove;
 use crate::proto::v1;
@@ -156,11 +156,13 @@ pub fn color_image(f: &DepthFrame) -> Option<foxglove::RawImage> {
     })
 }
 
-/// Pinhole calibration (no distortion) for Foxglove.
+/// A camera stream's calibration for Foxglove: pinhole intrinsics and `plumb_bob`
+/// distortion (zeros for an ideal pinhole).
 pub fn camera_calibration(
     at: Timestamp,
     frame_id: &str,
     k: &Intrinsics,
+    distortion: Distortion,
 ) -> foxglove::CameraCalibration {
     foxglove::CameraCalibration {
         timestamp: Some(at.to_proto()),
@@ -168,7 +170,7 @@ pub fn camera_calibration(
         width: k.width,
         height: k.height,
         distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
+        d: distortion.to_plumb_bob().to_vec(),
         k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
         r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         p: vec![
@@ -215,12 +217,12 @@ pub const STATIC_TRANSFORMS: usize = 3;
 
 /// The static transforms of the rig: `rig` → `array` (identity), `rig` →
 /// `depth_camera` at `camera_mount_mm` (optical frame: 180° about x, see
-/// [`crate::topics::frames`]), and `depth_camera` → `color_camera` (`depth_to_color`'s
-/// translation; registered cameras share the depth camera's axes).
+/// [`crate::topics::frames`]), and `depth_camera` → `color_camera` (the camera's
+/// depth-to-colour extrinsics).
 pub fn static_transforms(
     at: Timestamp,
     camera_mount_mm: [f64; 3],
-    depth_to_color_mm: [f64; 3],
+    depth_to_color: &crate::capture::Extrinsics,
 ) -> Vec<foxglove::FrameTransform> {
     let tf = |parent: &str, child: &str, t: [f64; 3], q: [f64; 4]| foxglove::FrameTransform {
         timestamp: Some(at.to_proto()),
@@ -239,7 +241,7 @@ pub fn static_transforms(
         }),
     };
     let m = camera_mount_mm;
-    let c = depth_to_color_mm;
+    let c = depth_to_color.translation_mm;
     vec![
         tf(frames::RIG, frames::ARRAY, [0.0; 3], [0.0, 0.0, 0.0, 1.0]),
         tf(
@@ -252,7 +254,7 @@ pub fn static_transforms(
             frames::DEPTH_CAMERA,
             frames::COLOR_CAMERA,
             [c[0] / 1000.0, c[1] / 1000.0, c[2] / 1000.0],
-            [0.0, 0.0, 0.0, 1.0],
+            depth_to_color.quaternion(),
         ),
     ]
 }

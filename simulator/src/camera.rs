@@ -5,8 +5,9 @@
 //! Differences from a real device:
 //! - No streaming: each `capture` renders one frame on demand, stamped at the clock's
 //!   current time; the clock then advances by one frame period (1/30 s, scaled sleep).
-//! - Ideal pinhole intrinsics from the configured fields of view (no distortion), colour
-//!   registered to depth (identity extrinsics, same resolution).
+//! - One mode (the configured size, 30 frames/s, 1 mm depth); ideal pinhole intrinsics
+//!   from the configured fields of view (`Distortion::None`), colour registered to depth
+//!   (identity extrinsics, same resolution).
 //! - No missing-data patterns, multipath, sunlight or IR shadowing; noise is white.
 //! - Failed calls take no simulated time.
 
@@ -21,7 +22,10 @@ use rand::SeedableRng;
 use std::sync::Arc;
 use std::time::Duration;
 use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo, DriverError, ErrorKind};
-use vinescan_protocol::capture::{ColorImage, DepthFrame, Extrinsics, Intrinsics};
+use vinescan_protocol::capture::{
+    CameraCalibration, CameraMode, ColorImage, DepthFormat, DepthFrame, Distortion, Extrinsics,
+    Intrinsics, StreamCalibration,
+};
 use vinescan_protocol::config::CameraConfig;
 
 /// One frame period at 30 frames/s.
@@ -109,8 +113,29 @@ impl DepthCamera for SimCamera {
         Ok(())
     }
 
-    fn intrinsics(&self) -> Intrinsics {
-        self.intrinsics
+    fn modes(&self) -> Vec<CameraMode> {
+        vec![self.mode()]
+    }
+
+    fn mode(&self) -> CameraMode {
+        CameraMode {
+            width: self.intrinsics.width,
+            height: self.intrinsics.height,
+            fps: 30,
+            format: DepthFormat::Z16Millimetres,
+        }
+    }
+
+    fn calibration(&self) -> CameraCalibration {
+        let ideal = StreamCalibration {
+            intrinsics: self.intrinsics,
+            distortion: Distortion::None,
+        };
+        CameraCalibration {
+            depth: ideal,
+            color: self.color.then_some(ideal),
+            depth_to_color: Extrinsics::IDENTITY,
+        }
     }
 
     async fn capture(&mut self) -> Result<DepthFrame, DeviceError> {
@@ -135,11 +160,13 @@ impl DepthCamera for SimCamera {
         Ok(DepthFrame {
             acquired_at,
             intrinsics: self.intrinsics,
+            distortion: Distortion::None,
             depth: r.depth,
             depth_unit_mm: 1.0,
             confidence: r.confidence,
             color: r.rgb.map(|rgb| ColorImage {
                 intrinsics: self.intrinsics,
+                distortion: Distortion::None,
                 rgb,
             }),
             depth_to_color: Extrinsics::IDENTITY,

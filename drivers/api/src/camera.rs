@@ -2,7 +2,7 @@
 
 use crate::{DeviceError, DeviceInfo};
 use async_trait::async_trait;
-use vinescan_protocol::capture::{DepthFrame, Intrinsics};
+use vinescan_protocol::capture::{CameraCalibration, CameraMode, DepthFrame, Intrinsics};
 
 /// A depth camera with per-pixel confidence and optional colour (Kinect via OpenNI2, ToF
 /// via V4L2 on the lab rig).
@@ -11,8 +11,20 @@ pub trait DepthCamera: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 
+    /// The video modes the camera can stream.
+    fn modes(&self) -> Vec<CameraMode>;
+
+    /// The mode it streams (one of [`DepthCamera::modes`]).
+    fn mode(&self) -> CameraMode;
+
+    /// Intrinsics and distortion of the depth and colour streams, and the transform
+    /// between them, for the current mode. Every frame carries the same.
+    fn calibration(&self) -> CameraCalibration;
+
     /// Intrinsics of the depth stream.
-    fn intrinsics(&self) -> Intrinsics;
+    fn intrinsics(&self) -> Intrinsics {
+        self.calibration().depth.intrinsics
+    }
 
     /// Opens the camera and starts its streams, or re-opens it after a disconnect.
     ///

@@ -290,7 +290,24 @@ pub async fn check_camera(
 ) -> Result<(), Nonconformance> {
     let name = format!("camera ({})", c.info().kind);
     c.open().await.map_err(nonconf(&name))?;
-    let k = c.intrinsics();
+    let mode = c.mode();
+    if !c.modes().contains(&mode) {
+        return fail(
+            &name,
+            format!("the current mode {mode} must be one of the modes it lists"),
+        );
+    }
+    let cal = c.calibration();
+    let k = cal.depth.intrinsics;
+    if (k.width, k.height) != (mode.width, mode.height) {
+        return fail(
+            &name,
+            format!(
+                "the depth intrinsics are {}x{}, the mode {mode}",
+                k.width, k.height
+            ),
+        );
+    }
     for i in 0..3 {
         if i == 1 {
             drop(tokio::time::timeout(Duration::ZERO, c.capture()).await);
@@ -310,6 +327,12 @@ pub async fn check_camera(
             );
         }
         check_frame(&name, &k, &f)?;
+        if f.distortion != cal.depth.distortion
+            || f.color.as_ref().map(|c| (c.intrinsics, c.distortion))
+                != cal.color.map(|c| (c.intrinsics, c.distortion))
+        {
+            return fail(&name, "a frame must carry the camera's calibration");
+        }
     }
     Ok(())
 }
@@ -465,5 +488,77 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.device, "gantry (reckless)");
         assert!(e.rule.contains("outside the travel must be refused"), "{e}");
+    }
+
+    /// A camera that hands out a frame buffered before the call (taken while the gantry
+    /// moved): the suite must catch it.
+    struct Buffered {
+        clock: std::sync::Arc<crate::SystemClock>,
+    }
+
+    #[async_trait]
+    impl DepthCamera for Buffered {
+        fn info(&self) -> DeviceInfo {
+            DeviceInfo {
+                role: "camera".into(),
+                kind: "buffered".into(),
+                model: "m".into(),
+                serial: None,
+                firmware: None,
+            }
+        }
+        async fn open(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn modes(&self) -> Vec<vinescan_protocol::capture::CameraMode> {
+            vec![self.mode()]
+        }
+        fn mode(&self) -> vinescan_protocol::capture::CameraMode {
+            vinescan_protocol::capture::CameraMode {
+                width: 4,
+                height: 2,
+                fps: 30,
+                format: vinescan_protocol::capture::DepthFormat::Z16Millimetres,
+            }
+        }
+        fn calibration(&self) -> vinescan_protocol::capture::CameraCalibration {
+            use vinescan_protocol::capture::*;
+            CameraCalibration {
+                depth: StreamCalibration {
+                    intrinsics: Intrinsics::from_fov(4, 2, 60.0, 40.0),
+                    distortion: Distortion::None,
+                },
+                color: None,
+                depth_to_color: Extrinsics::IDENTITY,
+            }
+        }
+        async fn capture(&mut self) -> Result<vinescan_protocol::capture::DepthFrame, DeviceError> {
+            use vinescan_protocol::capture::*;
+            let now = crate::Clock::now(self.clock.as_ref());
+            Ok(DepthFrame {
+                acquired_at: vinescan_protocol::time::Timestamp(now.as_nanos() - 50_000_000),
+                intrinsics: Intrinsics::from_fov(4, 2, 60.0, 40.0),
+                distortion: Distortion::None,
+                depth: vec![0; 8],
+                depth_unit_mm: 1.0,
+                confidence: vec![0; 8],
+                color: None,
+                depth_to_color: Extrinsics::IDENTITY,
+            })
+        }
+    }
+
+    #[tokio::test]
+    async fn a_camera_handing_out_buffered_frames_does_not_conform() {
+        let clock = std::sync::Arc::new(crate::SystemClock::new());
+        let e = check_camera(
+            &mut Buffered {
+                clock: clock.clone(),
+            },
+            clock.as_ref(),
+        )
+        .await
+        .unwrap_err();
+        assert!(e.rule.contains("exposed after the call began"), "{e}");
     }
 }
