@@ -14,10 +14,8 @@
 
 use crate::devices::{within, Devices, Role};
 use crate::fault_policy::{self, Response};
-use crate::live::LivePublisher;
-use crate::recorder::{Recorder, RecorderError};
-use bytes::Bytes;
-use prost::Message;
+use crate::recorder::RecorderError;
+use crate::sinks::{Capture, Sinks};
 use std::future::Future;
 use std::pin::Pin;
 use std::time::{Duration, Instant};
@@ -30,7 +28,7 @@ use vinescan_protocol::plan::{ScanPlan, ScanPoint};
 use vinescan_protocol::proto::foxglove::LogLevel;
 use vinescan_protocol::proto::v1::{ScanState, ScanStatus};
 use vinescan_protocol::time::Timestamp;
-use vinescan_protocol::topics::{self, frames, Stream};
+
 use vinescan_protocol::waveform::Waveform;
 
 /// An operator's request to a running scan (abort has a channel of its own).
@@ -89,23 +87,6 @@ pub struct ScanJob {
     pub camera_mount_mm: [f64; 3],
 }
 
-/// Where the engine's output goes.
-pub struct Outputs<'a> {
-    /// The MCAP recorder.
-    pub recorder: &'a Recorder,
-    /// The live publisher, if Zenoh is enabled.
-    pub live: Option<&'a LivePublisher>,
-    /// The Foxglove live view, if enabled.
-    pub foxglove: Option<&'a crate::foxglove_ws::FoxgloveServer>,
-}
-
-impl Outputs<'_> {
-    /// Live messages dropped so far over both live paths.
-    pub fn live_dropped(&self) -> u64 {
-        self.live.map_or(0, |l| l.dropped()) + self.foxglove.map_or(0, |f| f.dropped())
-    }
-}
-
 /// How a scan ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScanReport {
@@ -146,7 +127,7 @@ struct Cursor {
 pub async fn run(
     devices: &mut Devices,
     job: &ScanJob,
-    out: Outputs<'_>,
+    out: Sinks<'_>,
     controls: &mut Controls,
     status: &watch::Sender<ScanStatus>,
 ) -> ScanReport {
@@ -183,7 +164,7 @@ struct Engine<'a, 'o> {
 /// Everything but the devices, so that it can be used while a device call borrows them.
 struct State<'a, 'o> {
     job: &'a ScanJob,
-    out: Outputs<'o>,
+    out: Sinks<'o>,
     controls: &'a mut Controls,
     status: &'a watch::Sender<ScanStatus>,
     started: Instant,
@@ -213,32 +194,19 @@ impl State<'_, '_> {
             .saturating_sub(self.dropped_at_start)
     }
 
-    async fn emit<M: Message>(&self, stream: &Stream, at: Timestamp, msg: &M) -> Result<(), Stop> {
-        let data = Bytes::from(msg.encode_to_vec());
-        self.out
-            .recorder
-            .write(stream, at, data.clone())
-            .await
-            .map_err(Stop::Recorder)?;
-        if let Some(f) = self.out.foxglove {
-            f.offer(stream, at, data.clone());
-        }
-        if let Some(live) = self.out.live {
-            live.offer(stream, data);
-        }
-        Ok(())
+    async fn emit(&self, capture: Capture<'_>) -> Result<(), Stop> {
+        self.out.emit(capture).await.map_err(Stop::Recorder)
     }
 
     async fn event(&self, level: LogLevel, text: String) -> Result<(), Stop> {
         // Operators see events through the status (progress display, `ctl status`); the
         // log carries them at debug level for `VINESCAN_LOG=debug`.
         tracing::debug!(level = ?level, "{text}");
-        let at = self.now();
-        self.emit(
-            &topics::EVENTS,
-            at,
-            &convert::log(at, level, text, "vinescan.engine"),
-        )
+        self.emit(Capture::Event {
+            at: self.now(),
+            level,
+            text: &text,
+        })
         .await
     }
 
@@ -309,8 +277,11 @@ impl State<'_, '_> {
     async fn publish_status(&self, message: String) -> Result<(), Stop> {
         let s = self.snapshot(message);
         self.status.send_replace(s.clone());
-        let at = self.now();
-        self.emit(&topics::SCAN_STATUS, at, &s).await
+        self.emit(Capture::Status {
+            at: self.now(),
+            status: &s,
+        })
+        .await
     }
 
     /// Cheap status update for local readers only (progress bar, control/status).
@@ -599,9 +570,13 @@ impl Engine<'_, '_> {
             .map_or(vinescan_protocol::capture::Extrinsics::IDENTITY, |c| {
                 c.calibration().depth_to_color
             });
-        for tf in convert::static_transforms(at, job.camera_mount_mm, &depth_to_color) {
-            self.s.emit(&topics::TF_STATIC, at, &tf).await?;
-        }
+        self.s
+            .emit(Capture::StaticTransforms {
+                at,
+                camera_mount_mm: job.camera_mount_mm,
+                depth_to_color: &depth_to_color,
+            })
+            .await?;
         self.s.publish_status("starting".into()).await?;
         self.s
             .event(
@@ -697,13 +672,11 @@ impl Engine<'_, '_> {
                 Box::pin(d.gantry.move_to(point.position, feed))
             })
             .await?;
-        let at = self.s.now();
         self.s
-            .emit(
-                &topics::GANTRY_POSE,
-                at,
-                &convert::gantry_pose(at, &reached),
-            )
+            .emit(Capture::Pose {
+                at: self.s.now(),
+                position: &reached,
+            })
             .await?;
         let clock = self.devices.clock.clone();
         let settle = plan.settle;
@@ -719,11 +692,10 @@ impl Engine<'_, '_> {
             .await?;
         let sensor = self.devices.env.info().model;
         self.s
-            .emit(
-                &topics::ENV,
-                reading.acquired_at,
-                &convert::env_reading(&reading, &sensor),
-            )
+            .emit(Capture::Env {
+                reading: &reading,
+                sensor: &sensor,
+            })
             .await?;
         let ctx = CaptureContext {
             scan_id: job.scan_id.clone(),
@@ -739,7 +711,14 @@ impl Engine<'_, '_> {
             let Some(frame) = self.capture_depth(frame_index).await? else {
                 break;
             };
-            self.record_depth(&frame, &ctx, frame_index).await?;
+            self.s
+                .emit(Capture::Depth {
+                    frame: &frame,
+                    ctx: &ctx,
+                    index: frame_index,
+                })
+                .await?;
+            self.s.depth_frames += 1;
         }
         let shape = (
             job.acquisition.adc_channels,
@@ -776,10 +755,14 @@ impl Engine<'_, '_> {
                     })
                 })
                 .await?;
-            let msg =
-                convert::acoustic_recording(&frame, &ctx, r, reading.temperature_c, waveform_msg);
             self.s
-                .emit(&topics::ACOUSTIC, frame.acquired_at, &msg)
+                .emit(Capture::Recording {
+                    frame: &frame,
+                    ctx: &ctx,
+                    index: r,
+                    temperature_c: reading.temperature_c,
+                    waveform: waveform_msg,
+                })
                 .await?;
             self.s.recordings += 1;
             self.s.touch_status();
@@ -787,52 +770,6 @@ impl Engine<'_, '_> {
             // and tasks it wakes would otherwise wait for the engine to yield.
             tokio::task::yield_now().await;
         }
-        Ok(())
-    }
-
-    async fn record_depth(
-        &mut self,
-        frame: &DepthFrame,
-        ctx: &CaptureContext,
-        frame_index: u32,
-    ) -> Result<(), Stop> {
-        let s = &self.s;
-        let t = frame.acquired_at;
-        s.emit(
-            &topics::DEPTH_CAPTURE,
-            t,
-            &convert::depth_capture(frame, ctx, frame_index),
-        )
-        .await?;
-        s.emit(
-            &topics::DEPTH_CALIBRATION,
-            t,
-            &convert::camera_calibration(
-                t,
-                frames::DEPTH_CAMERA,
-                &frame.intrinsics,
-                frame.distortion,
-            ),
-        )
-        .await?;
-        s.emit(&topics::DEPTH_IMAGE, t, &convert::depth_image(frame))
-            .await?;
-        s.emit(
-            &topics::DEPTH_CONFIDENCE,
-            t,
-            &convert::confidence_image(frame),
-        )
-        .await?;
-        if let (Some(img), Some(c)) = (convert::color_image(frame), frame.color.as_ref()) {
-            s.emit(
-                &topics::COLOR_CALIBRATION,
-                t,
-                &convert::camera_calibration(t, frames::COLOR_CAMERA, &c.intrinsics, c.distortion),
-            )
-            .await?;
-            s.emit(&topics::COLOR_IMAGE, t, &img).await?;
-        }
-        self.s.depth_frames += 1;
         Ok(())
     }
 

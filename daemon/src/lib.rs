@@ -13,6 +13,7 @@
 //! | [`fault_policy`] | what each kind of device fault leads to |
 //! | [`scan_run`] | one scan from metadata to a closed file |
 //! | [`rig`] | the running rig: devices, session, one scan at a time |
+//! | [`sinks`] | captures in domain terms, encoded once for the recorder and the live paths |
 //! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
 //! | [`live`], [`drop_queue`] | Zenoh publishers behind drop-oldest queues; schema queryables |
 //! | [`foxglove_ws`] | the live view in Foxglove: a Foxglove WebSocket server |
@@ -34,4 +35,5 @@ pub mod progress;
 pub mod recorder;
 pub mod rig;
 pub mod scan_run;
+pub mod sinks;
 pub mod status_json;

@@ -3,7 +3,7 @@
 
 use crate::config_file::LoadedConfig;
 use crate::devices::Devices;
-use crate::engine::{self, Controls, Outputs, ScanJob};
+use crate::engine::{self, Controls, ScanJob};
 use crate::live::LivePublisher;
 use crate::recorder::Recorder;
 use std::collections::BTreeMap;
@@ -54,10 +54,18 @@ pub async fn record(
             engine::run(
                 devices,
                 job,
-                Outputs {
+                crate::sinks::Sinks {
                     recorder: &recorder,
-                    live,
-                    foxglove,
+                    live: {
+                        let mut v: Vec<&dyn crate::sinks::LiveSink> = Vec::new();
+                        if let Some(l) = live {
+                            v.push(l);
+                        }
+                        if let Some(f) = foxglove {
+                            v.push(f);
+                        }
+                        v
+                    },
                 },
                 controls,
                 status,

@@ -378,7 +378,13 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     assert_eq!(s["status"]["recordings_done"], 6 * 4, "{s}");
     assert_eq!(s["status"]["scan_id"], scan_id.as_str());
     let (ok, v, _) = ctl(&["abort"]);
-    assert!(!ok && v["error"] == "no scan is running", "{v}");
+    assert!(
+        !ok && v["error"]
+            .as_str()
+            .unwrap()
+            .starts_with("no scan is running"),
+        "{v}"
+    );
     // A request applies to the state it arrives in: nothing to resume while running,
     // one pause. The whole default scan takes seconds, long enough to ask.
     let (ok, v, err) = ctl(&["start"]);

@@ -1,0 +1,294 @@
+//! Where captures go. The engine emits each capture once, in domain terms
+//! ([`Capture`]); [`Sinks`] encodes it once into protobuf messages ([`Encoded`]) and hands
+//! them to the recorder, which never drops (it back-pressures the scan), and to every live
+//! path ([`LiveSink`]: Zenoh, the Foxglove WebSocket), which never waits and counts what it
+//! drops. This is the one place where captures become messages.
+
+use crate::recorder::{Recorder, RecorderError};
+use bytes::Bytes;
+use prost::Message;
+use vinescan_protocol::capture::{AcousticFrame, DepthFrame, EnvReading, Extrinsics, Position};
+use vinescan_protocol::convert::{self, CaptureContext};
+use vinescan_protocol::proto::foxglove::LogLevel;
+use vinescan_protocol::proto::v1;
+use vinescan_protocol::time::Timestamp;
+use vinescan_protocol::topics::{self, frames, Stream};
+
+/// One capture of the scan, as the engine sees it.
+#[derive(Debug)]
+pub enum Capture<'a> {
+    /// The rig's static transforms, at the start of a scan.
+    StaticTransforms {
+        /// When.
+        at: Timestamp,
+        /// Depth camera position in the rig frame, mm.
+        camera_mount_mm: [f64; 3],
+        /// The camera's depth-to-colour extrinsics.
+        depth_to_color: &'a Extrinsics,
+    },
+    /// The gantry idle at a point.
+    Pose {
+        /// When.
+        at: Timestamp,
+        /// Where, as the controller reports it.
+        position: &'a Position,
+    },
+    /// A temperature reading.
+    Env {
+        /// The reading.
+        reading: &'a EnvReading,
+        /// The sensor's model.
+        sensor: &'a str,
+    },
+    /// A depth capture (depth, confidence, colour and their calibrations).
+    Depth {
+        /// The frame.
+        frame: &'a DepthFrame,
+        /// Where in the scan.
+        ctx: &'a CaptureContext,
+        /// Index at the point, from 0.
+        index: u32,
+    },
+    /// An acoustic recording.
+    Recording {
+        /// The record.
+        frame: &'a AcousticFrame,
+        /// Where in the scan.
+        ctx: &'a CaptureContext,
+        /// Index at the point, from 0.
+        index: u32,
+        /// The point's air temperature, °C.
+        temperature_c: f64,
+        /// The fired waveform, encoded once per scan.
+        waveform: &'a v1::Waveform,
+    },
+    /// An event for people.
+    Event {
+        /// When.
+        at: Timestamp,
+        /// How serious.
+        level: LogLevel,
+        /// What happened.
+        text: &'a str,
+    },
+    /// The scan's status.
+    Status {
+        /// When.
+        at: Timestamp,
+        /// The status.
+        status: &'a v1::ScanStatus,
+    },
+}
+
+/// One encoded message: its stream, log time (the acquisition time) and payload.
+#[derive(Debug, Clone)]
+pub struct Encoded {
+    /// The stream.
+    pub stream: &'static Stream,
+    /// Log time.
+    pub at: Timestamp,
+    /// Protobuf bytes, the same on every sink.
+    pub payload: Bytes,
+}
+
+fn enc<M: Message>(stream: &'static Stream, at: Timestamp, msg: &M) -> Encoded {
+    Encoded {
+        stream,
+        at,
+        payload: Bytes::from(msg.encode_to_vec()),
+    }
+}
+
+impl Capture<'_> {
+    /// The messages of this capture, in the order they are recorded.
+    pub fn encode(&self) -> Vec<Encoded> {
+        match self {
+            Capture::StaticTransforms {
+                at,
+                camera_mount_mm,
+                depth_to_color,
+            } => convert::static_transforms(*at, *camera_mount_mm, depth_to_color)
+                .iter()
+                .map(|tf| enc(&topics::TF_STATIC, *at, tf))
+                .collect(),
+            Capture::Pose { at, position } => vec![enc(
+                &topics::GANTRY_POSE,
+                *at,
+                &convert::gantry_pose(*at, position),
+            )],
+            Capture::Env { reading, sensor } => vec![enc(
+                &topics::ENV,
+                reading.acquired_at,
+                &convert::env_reading(reading, sensor),
+            )],
+            Capture::Depth { frame, ctx, index } => {
+                let t = frame.acquired_at;
+                let mut v = vec![
+                    enc(
+                        &topics::DEPTH_CAPTURE,
+                        t,
+                        &convert::depth_capture(frame, ctx, *index),
+                    ),
+                    enc(
+                        &topics::DEPTH_CALIBRATION,
+                        t,
+                        &convert::camera_calibration(
+                            t,
+                            frames::DEPTH_CAMERA,
+                            &frame.intrinsics,
+                            frame.distortion,
+                        ),
+                    ),
+                    enc(&topics::DEPTH_IMAGE, t, &convert::depth_image(frame)),
+                    enc(
+                        &topics::DEPTH_CONFIDENCE,
+                        t,
+                        &convert::confidence_image(frame),
+                    ),
+                ];
+                if let (Some(img), Some(c)) = (convert::color_image(frame), frame.color.as_ref()) {
+                    v.push(enc(
+                        &topics::COLOR_CALIBRATION,
+                        t,
+                        &convert::camera_calibration(
+                            t,
+                            frames::COLOR_CAMERA,
+                            &c.intrinsics,
+                            c.distortion,
+                        ),
+                    ));
+                    v.push(enc(&topics::COLOR_IMAGE, t, &img));
+                }
+                v
+            }
+            Capture::Recording {
+                frame,
+                ctx,
+                index,
+                temperature_c,
+                waveform,
+            } => vec![enc(
+                &topics::ACOUSTIC,
+                frame.acquired_at,
+                &convert::acoustic_recording(frame, ctx, *index, *temperature_c, waveform),
+            )],
+            Capture::Event { at, level, text } => vec![enc(
+                &topics::EVENTS,
+                *at,
+                &convert::log(*at, *level, *text, "vinescan.engine"),
+            )],
+            Capture::Status { at, status } => vec![enc(&topics::SCAN_STATUS, *at, *status)],
+        }
+    }
+}
+
+/// A live path: takes every encoded message, never waits, and counts what it drops.
+pub trait LiveSink: Send + Sync {
+    /// Offers a message; returns at once.
+    fn offer(&self, m: &Encoded);
+    /// Messages dropped so far because a consumer was slow.
+    fn dropped(&self) -> u64;
+}
+
+impl LiveSink for crate::live::LivePublisher {
+    fn offer(&self, m: &Encoded) {
+        crate::live::LivePublisher::offer(self, m.stream, m.payload.clone());
+    }
+    fn dropped(&self) -> u64 {
+        crate::live::LivePublisher::dropped(self)
+    }
+}
+
+impl LiveSink for crate::foxglove_ws::FoxgloveServer {
+    fn offer(&self, m: &Encoded) {
+        crate::foxglove_ws::FoxgloveServer::offer(self, m.stream, m.at, m.payload.clone());
+    }
+    fn dropped(&self) -> u64 {
+        crate::foxglove_ws::FoxgloveServer::dropped(self)
+    }
+}
+
+/// The sinks of one scan.
+pub struct Sinks<'a> {
+    /// The MCAP recorder: every message, in order; waits when the disk is slow.
+    pub recorder: &'a Recorder,
+    /// The live paths.
+    pub live: Vec<&'a dyn LiveSink>,
+}
+
+impl Sinks<'_> {
+    /// Encodes `capture` once, records every message, and offers each to the live paths.
+    /// Fails only when the recording fails.
+    pub async fn emit(&self, capture: Capture<'_>) -> Result<(), RecorderError> {
+        for m in capture.encode() {
+            self.recorder
+                .write(m.stream, m.at, m.payload.clone())
+                .await?;
+            for l in &self.live {
+                l.offer(&m);
+            }
+        }
+        Ok(())
+    }
+
+    /// Live messages dropped so far over every live path.
+    pub fn live_dropped(&self) -> u64 {
+        self.live.iter().map(|l| l.dropped()).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vinescan_protocol::capture::Intrinsics;
+
+    #[test]
+    fn a_depth_capture_is_its_images_and_calibrations_at_one_time() {
+        let k = Intrinsics::from_fov(4, 2, 60.0, 40.0);
+        let frame = DepthFrame {
+            acquired_at: Timestamp(7),
+            intrinsics: k,
+            distortion: vinescan_protocol::capture::Distortion::None,
+            depth: vec![0; 8],
+            depth_unit_mm: 1.0,
+            confidence: vec![0; 8],
+            color: Some(vinescan_protocol::capture::ColorImage {
+                intrinsics: k,
+                distortion: vinescan_protocol::capture::Distortion::None,
+                rgb: vec![0; 24],
+            }),
+            depth_to_color: Extrinsics::IDENTITY,
+        };
+        let ctx = CaptureContext {
+            scan_id: "s".into(),
+            phase: "static".into(),
+            phase_index: 0,
+            point: vinescan_protocol::plan::ScanPoint {
+                index: 0,
+                grid_x: 0,
+                grid_y: 0,
+                position: Position::new(1.0, 2.0),
+            },
+            gantry_position: Position::new(1.0, 2.0),
+        };
+        let m = Capture::Depth {
+            frame: &frame,
+            ctx: &ctx,
+            index: 0,
+        }
+        .encode();
+        let names: Vec<_> = m.iter().map(|e| e.stream.name).collect();
+        assert_eq!(
+            names,
+            [
+                "depth/capture",
+                "depth/calibration",
+                "depth/image",
+                "depth/confidence",
+                "color/calibration",
+                "color/image"
+            ]
+        );
+        assert!(m.iter().all(|e| e.at == Timestamp(7)));
+    }
+}
