@@ -23,6 +23,28 @@ pub fn sim_config(listen: Option<String>) -> LoadedConfig {
     loaded
 }
 
+/// Runs one scan of `configs/sim.toml` (no Zenoh) with `overrides` into `out`, in
+/// process, and asserts it finished (within `limit`).
+pub async fn finished_scan(
+    out: &Path,
+    overrides: vinescan_protocol::config::PlanOverrides,
+    limit: Duration,
+) -> vinescan::scan_run::ScanOutcome {
+    let req = vinescan::cli::ScanRequest {
+        loaded: sim_config(None),
+        overrides,
+        out: Some(out.to_owned()),
+        fault_policy: vinescan::engine::FaultPolicy::Abort,
+        progress: false,
+    };
+    let outcome = tokio::time::timeout(limit, vinescan::cli::run_scan(req, std::future::pending()))
+        .await
+        .expect("the scan finishes in time")
+        .expect("the scan runs");
+    assert!(outcome.finished(), "{}", outcome.report.message);
+    outcome
+}
+
 /// A loopback TCP endpoint on a port that was free a moment ago.
 pub fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");

@@ -4,31 +4,13 @@
 //! deadline, everything else by the command deadline), and the reported arrival is
 //! checked against the target.
 
+use crate::devices::within;
 use std::time::Duration;
 use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Gantry, GantryState, GantryStatus};
 use vinescan_protocol::capture::{Envelope, Position};
 
 /// Largest accepted difference between the target and the reported arrival, mm.
 pub const ARRIVAL_TOLERANCE_MM: f64 = 0.1;
-
-/// Awaits `fut` for at most `limit`; past it, a `timeout` error naming the device and
-/// the action.
-async fn within<T>(
-    device: &str,
-    action: &str,
-    limit: Duration,
-    fut: impl std::future::Future<Output = Result<T, DeviceError>>,
-) -> Result<T, DeviceError> {
-    match tokio::time::timeout(limit, fut).await {
-        Ok(r) => r,
-        Err(_) => Err(DeviceError::new(
-            device,
-            action,
-            ErrorKind::Timeout,
-            format!("no answer within {limit:?}"),
-        )),
-    }
-}
 
 /// A gantry with the daemon's safety rules in front of it.
 pub struct SafeGantry {
@@ -187,7 +169,7 @@ impl SafeGantry {
     /// Current status (bounded by the command deadline).
     pub async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
         within(
-            &self.name,
+            self.name.clone(),
             "reading status",
             self.command_timeout,
             self.inner.status(),
@@ -198,7 +180,7 @@ impl SafeGantry {
     /// Feed hold (bounded by the command deadline).
     pub async fn hold(&mut self) -> Result<(), DeviceError> {
         within(
-            &self.name,
+            self.name.clone(),
             "holding",
             self.command_timeout,
             self.inner.hold(),
@@ -209,7 +191,7 @@ impl SafeGantry {
     /// Opens or re-opens the controller (bounded by the command deadline).
     pub async fn open(&mut self) -> Result<(), DeviceError> {
         within(
-            &self.name,
+            self.name.clone(),
             "opening",
             self.command_timeout,
             self.inner.open(),
@@ -220,7 +202,7 @@ impl SafeGantry {
     /// Clears an alarm that kept the position (bounded by the command deadline).
     pub async fn unlock(&mut self) -> Result<(), DeviceError> {
         within(
-            &self.name,
+            self.name.clone(),
             "unlocking",
             self.command_timeout,
             self.inner.unlock(),

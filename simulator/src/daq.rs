@@ -54,6 +54,20 @@ pub const MAX_SAMPLES_PER_CHANNEL: usize = 1 << 20;
 
 const DEVICE: &str = "daq (sim)";
 
+/// What the DT9836 can do, as the simulator models it.
+pub fn board_capabilities() -> DaqCapabilities {
+    DaqCapabilities {
+        base_clock_hz: Some(BOARD_CLOCK_HZ),
+        max_adc_rate_hz: MAX_ADC_RATE_HZ,
+        max_dac_rate_hz: MAX_DAC_RATE_HZ,
+        adc_channels: ADC_CHANNELS,
+        dac_channels: DAC_CHANNELS,
+        adc_ranges_v: vec![RANGE_V],
+        dac_ranges_v: vec![RANGE_V],
+        max_samples_per_channel: MAX_SAMPLES_PER_CHANNEL,
+    }
+}
+
 /// A simulated DT9836 sharing the rig's world and clock.
 #[derive(Debug)]
 pub struct SimDaq {
@@ -175,16 +189,7 @@ impl Daq for SimDaq {
     }
 
     fn capabilities(&self) -> DaqCapabilities {
-        DaqCapabilities {
-            base_clock_hz: Some(BOARD_CLOCK_HZ),
-            max_adc_rate_hz: MAX_ADC_RATE_HZ,
-            max_dac_rate_hz: MAX_DAC_RATE_HZ,
-            adc_channels: ADC_CHANNELS,
-            dac_channels: DAC_CHANNELS,
-            adc_ranges_v: vec![RANGE_V],
-            dac_ranges_v: vec![RANGE_V],
-            max_samples_per_channel: MAX_SAMPLES_PER_CHANNEL,
-        }
+        board_capabilities()
     }
 
     async fn open(&mut self) -> Result<(), DeviceError> {
@@ -276,19 +281,9 @@ impl Daq for SimDaq {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use vinescan_drivers::DaqCapabilities;
 
     fn caps() -> DaqCapabilities {
-        DaqCapabilities {
-            base_clock_hz: Some(BOARD_CLOCK_HZ),
-            max_adc_rate_hz: MAX_ADC_RATE_HZ,
-            max_dac_rate_hz: MAX_DAC_RATE_HZ,
-            adc_channels: ADC_CHANNELS,
-            dac_channels: DAC_CHANNELS,
-            adc_ranges_v: vec![RANGE_V],
-            dac_ranges_v: vec![RANGE_V],
-            max_samples_per_channel: MAX_SAMPLES_PER_CHANNEL,
-        }
+        board_capabilities()
     }
 
     fn setup(adc: f64) -> AcquisitionSetup {

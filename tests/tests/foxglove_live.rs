@@ -47,6 +47,19 @@ async fn next_json(ws: &mut Ws) -> serde_json::Value {
     }
 }
 
+/// Subscribes to every advertised channel, subscription id = channel id + `offset`.
+async fn subscribe_all(ws: &mut Ws, channel_ids: impl Iterator<Item = u64>, offset: u64) {
+    let subs: Vec<_> = channel_ids
+        .map(|id| serde_json::json!({"id": id + offset, "channelId": id}))
+        .collect();
+    ws.send(Message::text(
+        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+    ))
+    .await
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_live_viewer_gets_every_message_or_its_drop_is_counted() {
     let out = tempfile::tempdir().unwrap();
@@ -81,16 +94,7 @@ async fn a_live_viewer_gets_every_message_or_its_drop_is_counted() {
         .collect();
     assert!(topics.values().any(|t| t == "/acoustic"));
     assert!(topics.values().any(|t| t == "/tf_static"));
-    let subs: Vec<_> = topics
-        .keys()
-        .map(|id| serde_json::json!({"id": id + 100, "channelId": id}))
-        .collect();
-    ws.send(Message::text(
-        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
-    ))
-    .await
-    .unwrap();
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    subscribe_all(&mut ws, topics.keys().copied(), 100).await;
     let plan = PlanOverrides {
         width_mm: Some(60.0),
         height_mm: Some(50.0),
@@ -178,18 +182,13 @@ async fn a_stalled_viewer_loses_counted_live_messages_never_recorded_ones() {
     let (mut ws, _) = connect(rig.foxglove_addr().unwrap(), "foxglove.websocket.v1").await;
     next_json(&mut ws).await;
     let adv = next_json(&mut ws).await;
-    let subs: Vec<_> = adv["channels"]
+    let ids: Vec<u64> = adv["channels"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|c| serde_json::json!({"id": c["id"], "channelId": c["id"]}))
+        .map(|c| c["id"].as_u64().unwrap())
         .collect();
-    ws.send(Message::text(
-        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
-    ))
-    .await
-    .unwrap();
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    subscribe_all(&mut ws, ids.into_iter(), 0).await;
     // Never read again: the socket's buffers fill, then the queue drops.
     let plan = PlanOverrides {
         width_mm: Some(200.0),

@@ -10,10 +10,9 @@
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use vinescan::cli::{run_scan, ScanRequest};
 use vinescan::engine::FaultPolicy;
 use vinescan_protocol::config::PlanOverrides;
-use vinescan_system_tests::{repo_root, sim_config};
+use vinescan_system_tests::{finished_scan, repo_root, sim_config};
 
 /// Runs the harness with `args` (screens in `target/foxglove-viewer/<name>`); returns its
 /// findings, having asserted that every check passed.
@@ -128,26 +127,17 @@ async fn a_scan_is_seen_live_in_the_foxglove_web_app() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fresh_recording_opens_in_the_foxglove_web_app() {
     let out = tempfile::tempdir().unwrap();
-    let req = ScanRequest {
-        loaded: sim_config(None),
-        overrides: PlanOverrides {
+    let outcome = finished_scan(
+        out.path(),
+        PlanOverrides {
             width_mm: Some(100.0),
             height_mm: Some(50.0),
             recordings_per_point: Some(3),
             ..Default::default()
         },
-        out: Some(out.path().to_owned()),
-        fault_policy: FaultPolicy::Abort,
-        progress: false,
-    };
-    let outcome = tokio::time::timeout(
         Duration::from_secs(120),
-        run_scan(req, std::future::pending()),
     )
-    .await
-    .unwrap()
-    .unwrap();
-    assert!(outcome.finished(), "{}", outcome.report.message);
+    .await;
     viewer(
         "recording",
         vec!["--mcap".into(), outcome.mcap.display().to_string()],

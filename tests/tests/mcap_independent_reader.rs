@@ -8,7 +8,7 @@ use std::time::Duration;
 use vinescan::cli::{run_scan, ScanRequest};
 use vinescan::engine::FaultPolicy;
 use vinescan_protocol::config::PlanOverrides;
-use vinescan_system_tests::{free_endpoint, run_python, sim_config};
+use vinescan_system_tests::{finished_scan, free_endpoint, run_python, sim_config};
 
 /// Runs `tests/python/read_mcap.py` on `file`; asserts it succeeded.
 async fn read_back(file: &Path, points: u32, recordings: u32) -> (serde_json::Value, String) {
@@ -62,27 +62,18 @@ async fn default_scan_reads_back_with_the_python_mcap_reader() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_phase_scan_records_each_phase_in_full() {
     let out = tempfile::tempdir().unwrap();
-    let req = ScanRequest {
-        loaded: sim_config(None),
-        overrides: PlanOverrides {
+    let outcome = finished_scan(
+        out.path(),
+        PlanOverrides {
             width_mm: Some(100.0),
             height_mm: Some(50.0),
             recordings_per_point: Some(3),
             phases: Some(vec!["static".into(), "agitated".into()]),
             ..Default::default()
         },
-        out: Some(out.path().to_owned()),
-        fault_policy: FaultPolicy::Abort,
-        progress: false,
-    };
-    let outcome = tokio::time::timeout(
         Duration::from_secs(120),
-        run_scan(req, std::future::pending()),
     )
-    .await
-    .unwrap()
-    .unwrap();
-    assert!(outcome.finished(), "{}", outcome.report.message);
+    .await;
     assert_eq!(outcome.report.points_done, 2 * 12);
     let (json, log) = read_back(&outcome.mcap, 24, 3).await;
     assert_eq!(json["points_with_recordings"], 24, "{log}");
