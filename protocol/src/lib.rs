@@ -10,7 +10,8 @@
 //! - [`plan`]: the raster scan plan, validated against the gantry work envelope.
 //! - [`capture`], [`waveform`], [`time`], [`acoustics`]: the domain types that devices
 //!   produce and the scan engine records.
-//! - [`convert`]: domain types to protobuf messages.
+//! - [`convert`]: domain types to protobuf messages; [`decode`]: back, with every field
+//!   checked.
 //!
 //! ```
 //! use vinescan_protocol::{config::ScanConfig, capture::Envelope};
@@ -22,6 +23,7 @@ pub mod acoustics;
 pub mod capture;
 pub mod config;
 pub mod convert;
+pub mod decode;
 pub mod plan;
 pub mod preflight;
 pub mod proto;
