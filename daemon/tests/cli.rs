@@ -289,9 +289,9 @@ fn sigint_closes_the_file_validly_and_says_where_it_stopped() {
         "mcap",
         "closed and renamed: {files:?}"
     );
-    let bytes = std::fs::read(&files[0]).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("valid summary");
-    assert!(summary.stats.unwrap().message_count > 0);
+    // Opens only with a valid summary and statistics that match the messages.
+    let scan = vinescan_recording::ScanFile::open(&files[0]).unwrap();
+    assert!(scan.message_count() > 0);
 }
 
 /// `vinescan daemon` + `vinescan ctl`: start a scan that hits an injected DAQ fault,
@@ -421,14 +421,8 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
         second_file.exists() && !out.join(format!("{second}.mcap.part")).exists(),
         "the interrupted scan's file is closed before the daemon exits"
     );
-    let bytes = std::fs::read(&second_file).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("valid summary");
-    let outcome = summary
-        .metadata_indexes
-        .iter()
-        .find(|m| m.name == "scan_outcome")
-        .map(|m| mcap::read::metadata(&bytes, m).unwrap().metadata)
-        .unwrap();
+    let scan = vinescan_recording::ScanFile::open(&second_file).unwrap();
+    let outcome = scan.scan_outcome().unwrap();
     assert_eq!(outcome["state"], "aborted");
     assert!(
         outcome["message"].contains("terminated (SIGTERM)"),

@@ -4,7 +4,6 @@
 
 #![allow(clippy::unwrap_used)]
 
-use prost::Message;
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::time::Duration;
@@ -12,7 +11,9 @@ use vinescan::cli::{run_scan, ScanRequest};
 use vinescan::engine::{Command, FaultPolicy};
 use vinescan::rig::Rig;
 use vinescan_protocol::config::{PlanOverrides, SimFault};
-use vinescan_protocol::proto::{foxglove, v1};
+use vinescan_protocol::proto::v1;
+use vinescan_protocol::topics;
+use vinescan_recording::ScanFile;
 use vinescan_system_tests::sim_config;
 
 fn small_plan() -> PlanOverrides {
@@ -42,39 +43,19 @@ struct Read {
     outcome: std::collections::BTreeMap<String, String>,
 }
 
+/// Reads a closed recording back with `vinescan-recording` (which also requires its
+/// summary and statistics, and checks the statistics against the messages).
 fn read(path: &Path) -> Read {
-    let bytes = std::fs::read(path).unwrap();
-    let summary = mcap::Summary::read(&bytes)
-        .unwrap()
-        .expect("a closed file has a summary");
-    assert!(summary.stats.is_some());
-    let mut r = Read {
-        recordings: BTreeSet::new(),
-        acoustic: 0,
-        events: vec![],
-        outcome: Default::default(),
-    };
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        match m.channel.topic.as_str() {
-            "/acoustic" => {
-                let a = v1::AcousticRecording::decode(&m.data[..]).unwrap();
-                r.recordings
-                    .insert((a.context.unwrap().point_index, a.recording_index));
-                r.acoustic += 1;
-            }
-            "/events" => r
-                .events
-                .push(foxglove::Log::decode(&m.data[..]).unwrap().message),
-            _ => {}
-        }
+    let scan = ScanFile::open(path).unwrap();
+    Read {
+        recordings: scan
+            .recordings()
+            .map(|a| (a.context.point.index, a.recording_index))
+            .collect(),
+        acoustic: scan.count(&topics::ACOUSTIC) as usize,
+        events: scan.events().iter().map(|e| e.message.clone()).collect(),
+        outcome: scan.scan_outcome().cloned().unwrap_or_default(),
     }
-    for idx in &summary.metadata_indexes {
-        if idx.name == "scan_outcome" {
-            r.outcome = mcap::read::metadata(&bytes, idx).unwrap().metadata;
-        }
-    }
-    r
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
