@@ -30,7 +30,9 @@ async fn within<T>(
     }
 }
 
-/// A gantry with the daemon's safety rules in front of it.
+/// A gantry with the daemon's safety rules in front of it. The driver is a handle
+/// (every [`Gantry`] method takes `&self`); the wrapper keeps `&mut self` so the engine
+/// issues one motion command at a time, and holds after any move it gives up on.
 pub struct SafeGantry {
     inner: Box<dyn Gantry>,
     name: String,
@@ -114,8 +116,8 @@ impl SafeGantry {
     }
 
     /// Refuses to move unless the controller reports `Idle`.
-    async fn require_idle(&mut self, action: &str) -> Result<(), DeviceError> {
-        let status = self.status().await?;
+    async fn require_idle(&self, action: &str) -> Result<(), DeviceError> {
+        let status = self.read_status().await?;
         match status.state {
             GantryState::Idle => Ok(()),
             GantryState::Alarm { code, message } => Err(self.err(
@@ -131,8 +133,22 @@ impl SafeGantry {
         }
     }
 
-    /// Homes the gantry (bounded by the move timeout).
+    /// Homes the gantry (bounded by the move timeout). Homing starts from `Idle` or an
+    /// alarm; a controller in any other state (the hold an aborted or timed-out move
+    /// left behind, a dropped move still running, sleep) is reset first (bounded by the
+    /// command deadline): homing establishes the position the reset may lose.
     pub async fn home(&mut self) -> Result<Position, DeviceError> {
+        let state = self.read_status().await?.state;
+        if !matches!(state, GantryState::Idle | GantryState::Alarm { .. }) {
+            tracing::info!("{}: resetting before homing ({state:?})", self.name);
+            within(
+                &self.name,
+                "resetting before homing",
+                self.command_timeout,
+                self.inner.reset(),
+            )
+            .await?;
+        }
         match tokio::time::timeout(self.move_timeout, self.inner.home()).await {
             Ok(r) => r,
             Err(_) => {
@@ -186,6 +202,10 @@ impl SafeGantry {
 
     /// Current status (bounded by the command deadline).
     pub async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
+        self.read_status().await
+    }
+
+    async fn read_status(&self) -> Result<GantryStatus, DeviceError> {
         within(
             &self.name,
             "reading status",
@@ -233,14 +253,36 @@ impl SafeGantry {
 mod tests {
     use super::*;
     use async_trait::async_trait;
+    use std::sync::{Arc, Mutex};
 
-    /// A scripted gantry: records moves, can be put in alarm or made to stop short.
-    struct Scripted {
+    /// What a [`Scripted`] gantry does and what it was asked, shared with the test.
+    #[derive(Default)]
+    struct Script {
         moves: Vec<Position>,
+        holds: usize,
         alarm: bool,
         short_by: f64,
         pos: Position,
+        /// `status` and `hold` never answer.
         hang: bool,
+        /// `move_to` never ends.
+        endless_moves: bool,
+        /// Reported instead of idle (until a reset, which reports an e-stop alarm).
+        state: Option<GantryState>,
+        resets: usize,
+    }
+
+    /// A scripted gantry: records moves and holds, can be put in alarm, made to stop
+    /// short or to hang.
+    struct Scripted {
+        script: Arc<Mutex<Script>>,
+        status: tokio::sync::watch::Sender<GantryStatus>,
+    }
+
+    impl Scripted {
+        fn script(&self) -> std::sync::MutexGuard<'_, Script> {
+            self.script.lock().unwrap()
+        }
     }
 
     #[async_trait]
@@ -262,20 +304,38 @@ mod tests {
                 y_max_mm: 1000.0,
             }
         }
-        async fn home(&mut self) -> Result<Position, DeviceError> {
-            self.pos = Position::default();
-            Ok(self.pos)
+        fn watch_status(&self) -> tokio::sync::watch::Receiver<GantryStatus> {
+            self.status.subscribe()
         }
-        async fn move_to(&mut self, t: Position, _f: f64) -> Result<Position, DeviceError> {
-            self.moves.push(t);
-            self.pos = Position::new(t.x_mm - self.short_by, t.y_mm);
-            Ok(self.pos)
+        async fn home(&self) -> Result<Position, DeviceError> {
+            let mut s = self.script();
+            s.pos = Position::default();
+            s.state = None;
+            Ok(s.pos)
         }
-        async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
-            if self.hang {
+        async fn move_to(&self, t: Position, _f: f64) -> Result<Position, DeviceError> {
+            let endless = {
+                let mut s = self.script();
+                s.moves.push(t);
+                s.pos = Position::new(t.x_mm - s.short_by, t.y_mm);
+                s.endless_moves
+            };
+            if endless {
                 std::future::pending::<()>().await;
             }
-            let state = if self.alarm {
+            Ok(self.script().pos)
+        }
+        async fn status(&self) -> Result<GantryStatus, DeviceError> {
+            let (hang, alarm, position, state) = {
+                let s = self.script();
+                (s.hang, s.alarm, s.pos, s.state.clone())
+            };
+            if hang {
+                std::future::pending::<()>().await;
+            }
+            let state = if let Some(state) = state {
+                state
+            } else if alarm {
                 GantryState::Alarm {
                     code: vinescan_drivers::AlarmCode::HardLimit,
                     message: "ALARM:1 hard limit".into(),
@@ -283,26 +343,69 @@ mod tests {
             } else {
                 GantryState::Idle
             };
-            Ok(GantryStatus {
-                state,
-                position: self.pos,
-            })
+            Ok(GantryStatus { state, position })
         }
-        async fn hold(&mut self) -> Result<(), DeviceError> {
-            if self.hang {
+        async fn hold(&self) -> Result<(), DeviceError> {
+            let hang = {
+                let mut s = self.script();
+                s.holds += 1;
+                s.hang
+            };
+            if hang {
                 std::future::pending::<()>().await;
             }
             Ok(())
         }
-        async fn open(&mut self) -> Result<(), DeviceError> {
+        async fn cycle_resume(&self) -> Result<(), DeviceError> {
             Ok(())
         }
-        async fn unlock(&mut self) -> Result<(), DeviceError> {
+        async fn jog(&self, _t: Position, _f: f64) -> Result<(), DeviceError> {
             Ok(())
         }
-        async fn reset(&mut self) -> Result<(), DeviceError> {
+        async fn jog_cancel(&self) -> Result<(), DeviceError> {
             Ok(())
         }
+        async fn set_work_offset(&self, _w: Position) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn open(&self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn unlock(&self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn reset(&self) -> Result<(), DeviceError> {
+            let mut s = self.script();
+            s.resets += 1;
+            s.state = Some(GantryState::Alarm {
+                code: vinescan_drivers::AlarmCode::EStop,
+                message: "reset".into(),
+            });
+            Ok(())
+        }
+    }
+
+    fn scripted(script: Script) -> (SafeGantry, Arc<Mutex<Script>>) {
+        let soft = Envelope {
+            x_min_mm: 10.0,
+            x_max_mm: 1400.0,
+            y_min_mm: 10.0,
+            y_max_mm: 900.0,
+        };
+        let script = Arc::new(Mutex::new(script));
+        let g = SafeGantry::new(
+            Box::new(Scripted {
+                script: Arc::clone(&script),
+                status: tokio::sync::watch::Sender::new(GantryStatus {
+                    state: GantryState::Idle,
+                    position: Position::default(),
+                }),
+            }),
+            soft,
+            Duration::from_secs(5),
+            Duration::from_secs(2),
+        );
+        (g, script)
     }
 
     fn guarded(alarm: bool, short_by: f64) -> SafeGantry {
@@ -310,24 +413,13 @@ mod tests {
     }
 
     fn guarded_hanging(alarm: bool, short_by: f64, hang: bool) -> SafeGantry {
-        let soft = Envelope {
-            x_min_mm: 10.0,
-            x_max_mm: 1400.0,
-            y_min_mm: 10.0,
-            y_max_mm: 900.0,
-        };
-        SafeGantry::new(
-            Box::new(Scripted {
-                moves: vec![],
-                alarm,
-                short_by,
-                pos: Position::default(),
-                hang,
-            }),
-            soft,
-            Duration::from_secs(5),
-            Duration::from_secs(2),
-        )
+        scripted(Script {
+            alarm,
+            short_by,
+            hang,
+            ..Script::default()
+        })
+        .0
     }
 
     #[tokio::test]
@@ -387,5 +479,50 @@ mod tests {
             .await
             .unwrap_err();
         assert_eq!(e.kind, ErrorKind::DeviceFault);
+    }
+
+    /// A move that does not end within the move deadline is a timeout, and the gantry
+    /// is held (on paused tokio time).
+    #[tokio::test(start_paused = true)]
+    async fn a_move_past_its_deadline_is_held() {
+        let (mut g, script) = scripted(Script {
+            endless_moves: true,
+            ..Script::default()
+        });
+        let t0 = tokio::time::Instant::now();
+        let e = g
+            .move_to(Position::new(500.0, 500.0), 1000.0)
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Timeout, "{e}");
+        assert!(e.message.contains("held"), "{e}");
+        assert_eq!(t0.elapsed(), Duration::from_secs(5));
+        let s = script.lock().unwrap();
+        assert_eq!((s.moves.len(), s.holds), (1, 1));
+    }
+
+    /// A hold left behind by an aborted move is reset before homing; an idle or
+    /// alarmed controller homes without a reset.
+    #[tokio::test]
+    async fn homing_resets_a_held_controller_first() {
+        let (mut g, script) = scripted(Script {
+            state: Some(GantryState::Hold { complete: true }),
+            ..Script::default()
+        });
+        assert_eq!(g.home().await.unwrap(), Position::default());
+        assert_eq!(script.lock().unwrap().resets, 1);
+        g.home().await.unwrap();
+        assert_eq!(script.lock().unwrap().resets, 1, "idle: no reset");
+        let e = g
+            .move_to(Position::new(500.0, 500.0), 1000.0)
+            .await
+            .map(|_| ());
+        assert!(e.is_ok(), "{e:?}");
+        script.lock().unwrap().state = Some(GantryState::Hold { complete: true });
+        let e = g
+            .move_to(Position::new(500.0, 500.0), 1000.0)
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind, ErrorKind::Busy, "moves only from idle: {e}");
     }
 }

@@ -79,6 +79,10 @@ pub enum SimError {
         /// The state it is in.
         state: String,
     },
+    /// The task playing the simulated gantry's motion is not running: no tokio runtime
+    /// to start it in, or its runtime shut down during the motion.
+    #[error("the gantry's motion task is not running: {0}")]
+    MotionTask(String),
 }
 
 impl DriverError for SimError {
@@ -94,6 +98,7 @@ impl DriverError for SimError {
             SimError::Disconnected => ErrorKind::Disconnected,
             SimError::Alarm { .. } => ErrorKind::Alarm,
             SimError::NotIdle { .. } => ErrorKind::Busy,
+            SimError::MotionTask(_) => ErrorKind::DeviceFault,
         }
     }
 }

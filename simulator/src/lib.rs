@@ -9,7 +9,7 @@
 //! | device | trait | stands in for |
 //! |---|---|---|
 //! | [`SimDaq`] | [`vinescan_drivers::Daq`] | DT9836, echo model in [`echo`] |
-//! | [`SimGantry`] | [`vinescan_drivers::Gantry`] | GRBL 1.1 gantry, trapezoidal moves |
+//! | [`SimGantry`] | [`vinescan_drivers::Gantry`] | GRBL 1.1 gantry, trapezoidal moves played by a task |
 //! | [`SimCamera`] | [`vinescan_drivers::DepthCamera`] | depth camera, ray-cast in [`render`] |
 //! | [`SimEnv`] | [`vinescan_drivers::EnvSensor`] | thermometer/hygrometer |
 //! | [`SimFan`] | [`vinescan_drivers::Fan`] | the foliage fan |
@@ -62,7 +62,7 @@ pub use daq::{
 pub use env::SimEnv;
 pub use error::SimError;
 pub use fan::{SimFan, SPIN_TIME};
-pub use gantry::{trapezoid_move_time, SimGantry, RESOLUTION_MM};
+pub use gantry::{trapezoid_move_time, SimGantry, MOTION_STEP, RESOLUTION_MM};
 pub use geometry::Vec3;
 pub use scene::{Berry, Leaf, Scene};
 pub use world::{lock as lock_world, SharedWorld, Snapshot, World};
@@ -205,6 +205,7 @@ mod tests {
         assert_send::<SimEnv>();
         assert_send::<SimFan>();
         assert_send::<SimRig>();
+        assert_send_sync::<SimGantry>();
         assert_send_sync::<SimClock>();
         assert_send_sync::<SimError>();
     }

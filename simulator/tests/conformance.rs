@@ -17,7 +17,7 @@ fn rig() -> (SimRig, Config) {
 #[tokio::test]
 async fn sim_devices_conform_to_the_driver_traits() {
     let (mut rig, cfg) = rig();
-    conformance::check_gantry(&mut rig.gantry, cfg.devices.gantry.feed_rate_mm_min, 0.1)
+    conformance::check_gantry(&rig.gantry, cfg.devices.gantry.feed_rate_mm_min, 0.1)
         .await
         .unwrap();
     let setup = AcquisitionSetup::from_config(&cfg.acquisition);
@@ -38,4 +38,16 @@ async fn sim_devices_conform_to_the_driver_traits() {
         .unwrap();
     conformance::check_env(&mut rig.env).await.unwrap();
     conformance::check_fan(&mut rig.fan).await.unwrap();
+}
+
+/// The gantry's hold check in simulated real time (time scale 1, on paused tokio time):
+/// the hold lands while the carriage is really under way.
+#[tokio::test(start_paused = true)]
+async fn sim_gantry_conforms_in_real_time() {
+    let mut cfg = Config::with_rig("sim");
+    cfg.sim.time_scale = 1.0;
+    let rig = SimRig::from_config(&cfg).unwrap();
+    conformance::check_gantry(&rig.gantry, cfg.devices.gantry.feed_rate_mm_min, 0.1)
+        .await
+        .unwrap();
 }

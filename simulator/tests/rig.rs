@@ -453,7 +453,7 @@ fn unknown_fault_kind_is_a_config_error() {
 #[tokio::test]
 async fn gantry_limits_timing_alarm_and_homing() {
     let cfg = config();
-    let mut rig = SimRig::from_config(&cfg).expect("valid config");
+    let rig = SimRig::from_config(&cfg).expect("valid config");
     let e = bounded(rig.gantry.move_to(Position::new(1500.0, 10.0), 3000.0))
         .await
         .expect_err("must fail");
@@ -555,7 +555,7 @@ async fn a_reopened_gantry_wants_homing() {
         nth: 1,
         kind: "disconnected".into(),
     }];
-    let mut rig = ready_rig(&cfg).await;
+    let rig = ready_rig(&cfg).await;
     let e = bounded(rig.gantry.move_to(CENTRE, 3000.0))
         .await
         .expect_err("unplugged");

@@ -8,6 +8,7 @@
 
 use crate::{
     AcquisitionSetup, Clock, Daq, DepthCamera, EnvSensor, ErrorKind, Fan, Gantry, GantryState,
+    GantryStatus,
 };
 use std::time::Duration;
 use vinescan_protocol::capture::Position;
@@ -30,11 +31,17 @@ fn fail<T>(device: &str, rule: impl Into<String>) -> Result<T, Nonconformance> {
     })
 }
 
-/// Gantry contract: after opening, homing ends idle; a move inside the travel returns only once idle at
-/// the target (within `tolerance_mm`) and `status` agrees; a target outside the travel
-/// is refused with `limit_violation` without moving; `hold` is idempotent.
+/// Gantry contract: after opening, homing ends idle; a move inside the travel returns
+/// only once idle at the target (within `tolerance_mm`) and `status` agrees; a target
+/// outside the travel is refused with `limit_violation` without moving; a hold during a
+/// move (seen under way through `watch_status`) stops the carriage short of the target in
+/// `Hold { complete: true }`, the position stays put while held, and `cycle_resume` then
+/// takes the pending move to its target; `hold` is idempotent.
+///
+/// The far move of the hold check crosses about 60 % of the travel at `feed_mm_min`:
+/// choose a feed at which it takes a good fraction of a second at least.
 pub async fn check_gantry(
-    g: &mut dyn Gantry,
+    g: &dyn Gantry,
     feed_mm_min: f64,
     tolerance_mm: f64,
 ) -> Result<(), Nonconformance> {
@@ -123,6 +130,11 @@ pub async fn check_gantry(
             ),
         );
     }
+    let far = Position::new(
+        t.x_min_mm + 0.9 * (t.x_max_mm - t.x_min_mm),
+        t.y_min_mm + 0.1 * (t.y_max_mm - t.y_min_mm),
+    );
+    check_hold(g, &name, target, far, feed_mm_min, tolerance_mm).await?;
     for _ in 0..2 {
         g.hold().await.map_err(|e| Nonconformance {
             device: name.clone(),
@@ -130,6 +142,178 @@ pub async fn check_gantry(
         })?;
     }
     Ok(())
+}
+
+/// Bound on each wait of the hold check: the move getting under way, the carriage
+/// coming to rest, the resumed move ending.
+const MOTION_WITHIN: Duration = Duration::from_secs(120);
+
+/// How long a held carriage is watched for creeping.
+const HELD_FOR: Duration = Duration::from_millis(200);
+
+/// What ended a wait on the status watch.
+enum Seen {
+    /// The watch showed a status the wait was for.
+    Status(GantryStatus),
+    /// The move future completed first.
+    MoveEnded(Result<Position, crate::DeviceError>),
+    /// Neither within the bound.
+    TimedOut,
+    /// The driver dropped the watch's sender.
+    Closed,
+}
+
+/// Polls the pending move alongside the status watch until the watch shows a status
+/// `wanted` accepts, the move ends, or `limit` passes.
+async fn until<F>(
+    mv: &mut F,
+    status: &mut tokio::sync::watch::Receiver<GantryStatus>,
+    limit: Duration,
+    wanted: impl Fn(&GantryStatus) -> bool,
+) -> Seen
+where
+    F: std::future::Future<Output = Result<Position, crate::DeviceError>> + Unpin,
+{
+    let deadline = tokio::time::sleep(limit);
+    tokio::pin!(deadline);
+    loop {
+        {
+            let s = status.borrow_and_update();
+            if wanted(&s) {
+                return Seen::Status(s.clone());
+            }
+        }
+        tokio::select! {
+            biased;
+            r = &mut *mv => return Seen::MoveEnded(r),
+            c = status.changed() => if c.is_err() {
+                return Seen::Closed;
+            },
+            _ = &mut deadline => return Seen::TimedOut,
+        }
+    }
+}
+
+/// The hold part of [`check_gantry`]: from idle at `from`, a move to `to` is held once
+/// under way, must stop short and stay put, and is then resumed to its end.
+async fn check_hold(
+    g: &dyn Gantry,
+    name: &str,
+    from: Position,
+    to: Position,
+    feed_mm_min: f64,
+    tolerance_mm: f64,
+) -> Result<(), Nonconformance> {
+    let mut status = g.watch_status();
+    let mut mv = g.move_to(to, feed_mm_min);
+    let under_way = |s: &GantryStatus| {
+        s.state == GantryState::Moving && s.position.distance_to(&from) > tolerance_mm
+    };
+    match until(&mut mv, &mut status, MOTION_WITHIN, under_way).await {
+        Seen::Status(_) => {}
+        Seen::MoveEnded(r) => {
+            return fail(
+                name,
+                format!(
+                    "watch_status must show a move to {to} under way (Moving, away from \
+                     {from}) before it ends; it ended with {r:?}"
+                ),
+            )
+        }
+        Seen::TimedOut => {
+            return fail(
+                name,
+                format!("watch_status showed no move to {to} under way within {MOTION_WITHIN:?}"),
+            )
+        }
+        Seen::Closed => return fail(name, "the status watch closed"),
+    }
+    g.hold().await.map_err(|e| Nonconformance {
+        device: name.to_owned(),
+        rule: format!("hold during a move failed: {e}"),
+    })?;
+    let rest = |s: &GantryStatus| s.state == GantryState::Hold { complete: true };
+    let held = match until(&mut mv, &mut status, MOTION_WITHIN, rest).await {
+        Seen::Status(s) => s,
+        Seen::MoveEnded(Ok(p)) => {
+            return fail(
+                name,
+                format!(
+                    "a hold during a move must stop it short of the target; the move reached {p}"
+                ),
+            )
+        }
+        Seen::MoveEnded(Err(e)) => {
+            return fail(
+                name,
+                format!("a hold must keep the pending move alive (until resume), it failed: {e}"),
+            )
+        }
+        Seen::TimedOut => {
+            return fail(
+                name,
+                format!(
+                    "after hold the status must reach Hold {{ complete: true }} within \
+                     {MOTION_WITHIN:?}, it is {:?}",
+                    status.borrow().state
+                ),
+            )
+        }
+        Seen::Closed => return fail(name, "the status watch closed"),
+    };
+    if held.position.distance_to(&to) <= tolerance_mm {
+        return fail(
+            name,
+            format!(
+                "a hold during a move must stop it short of the target {to}, held at {}",
+                held.position
+            ),
+        );
+    }
+    match until(&mut mv, &mut status, HELD_FOR, |_| false).await {
+        Seen::TimedOut => {}
+        Seen::MoveEnded(r) => {
+            return fail(
+                name,
+                format!("a held move must not end before cycle_resume, ended with {r:?}"),
+            )
+        }
+        Seen::Status(_) | Seen::Closed => return fail(name, "the status watch closed"),
+    }
+    let s = g.status().await.map_err(|e| Nonconformance {
+        device: name.to_owned(),
+        rule: format!("status while held failed: {e}"),
+    })?;
+    if s.state != (GantryState::Hold { complete: true })
+        || s.position.distance_to(&held.position) > tolerance_mm
+    {
+        return fail(
+            name,
+            format!(
+                "the position must stay put while held at {}, status after {HELD_FOR:?}: {s:?}",
+                held.position
+            ),
+        );
+    }
+    g.cycle_resume().await.map_err(|e| Nonconformance {
+        device: name.to_owned(),
+        rule: format!("cycle_resume failed: {e}"),
+    })?;
+    match tokio::time::timeout(MOTION_WITHIN, &mut mv).await {
+        Ok(Ok(p)) if p.distance_to(&to) <= tolerance_mm => Ok(()),
+        Ok(Ok(p)) => fail(
+            name,
+            format!("after cycle_resume the held move must end at {to}, it ended at {p}"),
+        ),
+        Ok(Err(e)) => fail(
+            name,
+            format!("after cycle_resume the held move must end at {to}, it failed: {e}"),
+        ),
+        Err(_) => fail(
+            name,
+            format!("after cycle_resume the held move did not end within {MOTION_WITHIN:?}"),
+        ),
+    }
 }
 
 fn nonconf(device: &str) -> impl Fn(crate::DeviceError) -> Nonconformance + '_ {
@@ -401,13 +585,29 @@ pub async fn check_fan(f: &mut dyn Fan) -> Result<(), Nonconformance> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{DeviceError, DeviceInfo, GantryStatus};
+    use crate::{DeviceError, DeviceInfo};
     use async_trait::async_trait;
     use vinescan_protocol::capture::Envelope;
 
     /// A gantry that goes wherever it is told: the suite must catch it.
     struct Reckless {
-        pos: Position,
+        status: tokio::sync::watch::Sender<GantryStatus>,
+    }
+
+    impl Reckless {
+        fn new() -> Self {
+            Self {
+                status: tokio::sync::watch::Sender::new(GantryStatus {
+                    state: GantryState::Idle,
+                    position: Position::default(),
+                }),
+            }
+        }
+
+        fn go(&self, p: Position) -> Position {
+            self.status.send_modify(|s| s.position = p);
+            p
+        }
     }
 
     #[async_trait]
@@ -424,45 +624,50 @@ mod tests {
         fn travel(&self) -> Envelope {
             Envelope::default()
         }
-        async fn home(&mut self) -> Result<Position, DeviceError> {
-            self.pos = Position::default();
-            Ok(self.pos)
+        fn watch_status(&self) -> tokio::sync::watch::Receiver<GantryStatus> {
+            self.status.subscribe()
         }
-        async fn move_to(&mut self, t: Position, _f: f64) -> Result<Position, DeviceError> {
-            self.pos = t;
-            Ok(t)
+        async fn home(&self) -> Result<Position, DeviceError> {
+            Ok(self.go(Position::default()))
         }
-        async fn status(&mut self) -> Result<GantryStatus, DeviceError> {
-            Ok(GantryStatus {
-                state: GantryState::Idle,
-                position: self.pos,
-            })
+        async fn move_to(&self, t: Position, _f: f64) -> Result<Position, DeviceError> {
+            Ok(self.go(t))
         }
-        async fn hold(&mut self) -> Result<(), DeviceError> {
+        async fn status(&self) -> Result<GantryStatus, DeviceError> {
+            Ok(self.status.borrow().clone())
+        }
+        async fn hold(&self) -> Result<(), DeviceError> {
             Ok(())
         }
-        async fn open(&mut self) -> Result<(), DeviceError> {
+        async fn cycle_resume(&self) -> Result<(), DeviceError> {
             Ok(())
         }
-        async fn unlock(&mut self) -> Result<(), DeviceError> {
+        async fn jog(&self, t: Position, _f: f64) -> Result<(), DeviceError> {
+            self.go(t);
             Ok(())
         }
-        async fn reset(&mut self) -> Result<(), DeviceError> {
+        async fn jog_cancel(&self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn set_work_offset(&self, _w: Position) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn open(&self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn unlock(&self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        async fn reset(&self) -> Result<(), DeviceError> {
             Ok(())
         }
     }
 
     #[tokio::test]
     async fn a_gantry_ignoring_its_travel_does_not_conform() {
-        let e = check_gantry(
-            &mut Reckless {
-                pos: Position::default(),
-            },
-            1000.0,
-            0.1,
-        )
-        .await
-        .unwrap_err();
+        let e = check_gantry(&Reckless::new(), 1000.0, 0.1)
+            .await
+            .unwrap_err();
         assert_eq!(e.device, "gantry (reckless)");
         assert!(e.rule.contains("outside the travel must be refused"), "{e}");
     }

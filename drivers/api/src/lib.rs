@@ -24,8 +24,10 @@
 //!   then calls [`Gantry::hold`].
 //! - Run [`conformance`] in your tests against your device emulator (the simulator runs
 //!   it in `simulator/tests/conformance.rs`).
-//! - Devices are `Send + Sync` (methods take `&mut self`; wrap a non-`Sync` handle in a
-//!   mutex) so the engine can hold them across awaits on a multi-threaded runtime.
+//! - Devices are `Send + Sync` (wrap a non-`Sync` handle in a mutex) so the engine can
+//!   hold them across awaits on a multi-threaded runtime. Most traits take `&mut self`;
+//!   [`Gantry`] takes `&self`: its driver is a handle over a task that owns the port, so
+//!   a hold or reset can be sent while a move is in flight.
 //!
 //! ## For the daemon
 //! Every failure maps to an [`ErrorKind`], so one scan policy decides what happens: the
