@@ -492,6 +492,21 @@ impl Engine<'_, '_> {
                 self.devices.gantry.home().await?;
             } else if matches!(status.state, vinescan_drivers::GantryState::Alarm { .. }) {
                 self.devices.gantry.unlock().await?;
+            } else if status.state != vinescan_drivers::GantryState::Idle {
+                // Held after a move it gave up on (a timeout), or still moving: a new move
+                // starts from Idle only, so stop it and home (SafeGantry::home resets a
+                // controller that is not idle first).
+                self.s
+                    .event(
+                        LogLevel::Info,
+                        format!(
+                            "the gantry is not idle ({:?}); homing before retrying",
+                            status.state
+                        ),
+                    )
+                    .await
+                    .ok();
+                self.devices.gantry.home().await?;
             }
         }
         Ok(())
