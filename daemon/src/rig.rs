@@ -461,3 +461,30 @@ pub fn check_disk(dir: &Path, preflight: &Preflight) -> Result<(), String> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn needing(bytes: u64) -> Preflight {
+        Preflight {
+            points: 1,
+            recordings: 1,
+            depth_frames: 0,
+            rig_time: Duration::ZERO,
+            max_bytes: bytes,
+        }
+    }
+
+    #[test]
+    fn a_scan_that_cannot_fit_on_the_disk_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(check_disk(dir.path(), &needing(1)).is_ok());
+        let e = check_disk(&dir.path().join("not/yet/made"), &needing(u64::MAX)).unwrap_err();
+        assert!(e.contains("may need up to") && e.contains("GB free"), "{e}");
+        let file = dir.path().join("f");
+        std::fs::write(&file, b"x").unwrap();
+        let e = check_disk(&file.join("sub"), &needing(1)).unwrap_err();
+        assert!(e.contains("is not a directory"), "{e}");
+    }
+}
