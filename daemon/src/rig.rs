@@ -370,15 +370,15 @@ impl Rig {
         let Some(a) = guard.as_ref() else {
             return Err("no scan is running".into());
         };
-        if crate::status_json::is_terminal(self.status.borrow().state) {
-            return Err(format!(
-                "no scan is running (scan {} has ended and is closing its recording)",
-                a.scan_id
-            ));
-        }
         if let Some(first) = a.abort.borrow().clone() {
             return Err(format!(
                 "scan {} is already aborting ({first}); its recording is being closed",
+                a.scan_id
+            ));
+        }
+        if crate::status_json::is_terminal(self.status.borrow().state) {
+            return Err(format!(
+                "no scan is running (scan {} has ended and is closing its recording)",
                 a.scan_id
             ));
         }
