@@ -41,6 +41,10 @@ pub struct Deadlines {
     pub env: Duration,
     /// Switching the fan.
     pub fan: Duration,
+    /// One gantry move or homing cycle.
+    pub gantry_move: Duration,
+    /// Every other gantry call (status, hold, unlock, open).
+    pub gantry_command: Duration,
 }
 
 impl Deadlines {
@@ -56,6 +60,8 @@ impl Deadlines {
             camera: d(dev.camera.timeout_s),
             env: d(dev.env.timeout_s),
             fan: d(dev.fan.timeout_s),
+            gantry_move: d(dev.gantry.move_timeout_s),
+            gantry_command: d(dev.gantry.command_timeout_s),
         }
     }
 }
@@ -114,12 +120,11 @@ impl Devices {
         let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
         let clock: Arc<dyn Clock> = sim.clock.clone();
         let deadlines = Deadlines::from_config(cfg);
-        let scale = cfg.sim.time_scale.max(1.0);
         let gantry = SafeGantry::new(
             Box::new(sim.gantry),
             d.gantry.envelope,
-            Duration::from_secs_f64(d.gantry.move_timeout_s * scale),
-            Duration::from_secs_f64(d.gantry.command_timeout_s * scale),
+            deadlines.gantry_move,
+            deadlines.gantry_command,
         );
         let camera: Option<Box<dyn DepthCamera>> = match d.camera.kind {
             CameraKind::Sim => Some(Box::new(sim.camera)),

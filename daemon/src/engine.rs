@@ -132,6 +132,7 @@ pub async fn run(
     status: &watch::Sender<ScanStatus>,
 ) -> ScanReport {
     let dropped_at_start = out.live_dropped();
+    let clock = devices.clock.clone();
     let mut e = Engine {
         devices,
         s: State {
@@ -148,10 +149,9 @@ pub async fn run(
             state: ScanState::Starting,
             fault: None,
             pause_requested: false,
-            clock: None,
+            clock,
         },
     };
-    e.s.clock = Some(e.devices.clock.clone());
     let result = e.scan().await;
     e.finish(result).await
 }
@@ -176,12 +176,12 @@ struct State<'a, 'o> {
     state: ScanState,
     fault: Option<(String, String)>,
     pause_requested: bool,
-    clock: Option<std::sync::Arc<dyn vinescan_drivers::Clock>>,
+    clock: std::sync::Arc<dyn vinescan_drivers::Clock>,
 }
 
 impl State<'_, '_> {
     fn now(&self) -> Timestamp {
-        self.clock.as_ref().map_or(Timestamp(0), |c| c.now())
+        self.clock.now()
     }
 
     fn aborted(&self) -> Option<String> {

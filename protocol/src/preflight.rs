@@ -77,7 +77,7 @@ impl Preflight {
         let recordings = plan.total_recordings();
         let depth_frames = plan.total_depth_frames();
         let a = &cfg.acquisition;
-        let record = Duration::from_secs_f64(a.record_duration_s());
+        let record = Duration::try_from_secs_f64(a.record_duration_s()).unwrap_or(Duration::MAX);
         let frame = Duration::from_nanos(33_333_333);
         let rig_time = moves
             + plan.settle * u32::try_from(points).unwrap_or(u32::MAX)

@@ -271,8 +271,10 @@ impl Daq for SimDaq {
             volts_per_count: setup.adc_range_v / 32768.0,
             samples,
         };
-        let record =
-            Duration::from_secs_f64(setup.samples_per_channel as f64 / setup.adc_sample_rate_hz);
+        let record = Duration::try_from_secs_f64(
+            setup.samples_per_channel as f64 / setup.adc_sample_rate_hz,
+        )
+        .unwrap_or(Duration::ZERO);
         self.clock.advance(record).await;
         Ok(frame)
     }

@@ -394,7 +394,8 @@ pub async fn check_daq(
     )?;
     d.load_waveform(waveform).await.map_err(&err)?;
     let record =
-        Duration::from_secs_f64(setup.samples_per_channel as f64 / setup.adc_sample_rate_hz);
+        Duration::try_from_secs_f64(setup.samples_per_channel as f64 / setup.adc_sample_rate_hz)
+            .unwrap_or(Duration::MAX);
     let mut last = None;
     for i in 0..4 {
         if i == 2 {
