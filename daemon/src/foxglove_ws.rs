@@ -64,7 +64,7 @@ struct Client {
 struct Shared {
     clients: Mutex<HashMap<u64, Client>>,
     /// The latest static transforms, for late subscribers.
-    latched: Mutex<Vec<(u64, Bytes)>>,
+    latched: crate::sinks::TransformLatch,
     queue_depth: usize,
     /// Messages dropped for clients that disconnected (the live ones count in their queue).
     dropped_gone: AtomicU64,
@@ -110,7 +110,7 @@ impl FoxgloveServer {
         let addr = listener.local_addr()?;
         let shared = Arc::new(Shared {
             clients: Mutex::new(HashMap::new()),
-            latched: Mutex::new(Vec::new()),
+            latched: crate::sinks::TransformLatch::default(),
             queue_depth,
             dropped_gone: AtomicU64::new(0),
             delivered: AtomicU64::new(0),
@@ -160,15 +160,7 @@ impl FoxgloveServer {
         let Some(channel) = channel_id(stream) else {
             return;
         };
-        if stream.name == TF_STATIC.name {
-            if let Ok(mut l) = self.shared.latched.lock() {
-                // A new scan's transforms replace the last scan's.
-                if l.first().is_some_and(|(t, _)| *t != at.as_nanos()) {
-                    l.clear();
-                }
-                l.push((at.as_nanos(), payload.clone()));
-            }
-        }
+        self.shared.latched.keep(stream, at, &payload);
         if let Ok(clients) = self.shared.clients.lock() {
             for c in clients.values() {
                 if let Some(sub) = c.subscriptions.get(&channel) {
@@ -331,11 +323,10 @@ fn handle_request(shared: &Shared, id: u64, queue: &DropOldestQueue<Frame>, v: &
                 }
             }
             if let Some(sub) = latched_for {
-                let latched = shared.latched.lock().map(|l| l.clone()).unwrap_or_default();
-                for (t, payload) in latched {
+                for (t, payload) in shared.latched.latest() {
                     queue.push(Frame {
                         subscription: sub,
-                        log_time: t,
+                        log_time: t.as_nanos(),
                         payload,
                     });
                 }

@@ -70,9 +70,8 @@ pub fn encoding_of(stream: &Stream) -> Encoding {
 pub struct LivePublisher {
     queues: HashMap<&'static str, Lane>,
     tasks: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>,
-    /// The latest scan's static transforms (child frame, payload), served to late
-    /// subscribers.
-    latched: Arc<std::sync::Mutex<Vec<(String, Bytes)>>>,
+    /// The latest scan's static transforms, served to late subscribers.
+    latched: Arc<crate::sinks::TransformLatch>,
 }
 
 /// One stream's live path.
@@ -161,7 +160,7 @@ impl LivePublisher {
         // Static transforms are published once per scan: a subscriber that comes later
         // gets them with `get vinescan/<rig>/tf_static/**`, one reply per transform on
         // `vinescan/<rig>/tf_static/<child frame>`.
-        let latched: Arc<std::sync::Mutex<Vec<(String, Bytes)>>> = Arc::default();
+        let latched: Arc<crate::sinks::TransformLatch> = Arc::default();
         {
             use zenoh::Wait;
             let key = topics::TF_STATIC.key_expr(rig);
@@ -177,8 +176,15 @@ impl LivePublisher {
                 .name("tf_static".into())
                 .spawn(move || {
                     while let Ok(query) = queryable.recv() {
-                        let payloads = latched.lock().map(|l| l.clone()).unwrap_or_default();
-                        for (child, p) in payloads {
+                        for (_, p) in latched.latest() {
+                            // Each reply on the key of its child frame, so that a `get`
+                            // with the default consolidation keeps all of them.
+                            let child = <vinescan_protocol::proto::foxglove::FrameTransform as prost::Message>::decode(&p[..])
+                                .map(|t| t.child_frame_id)
+                                .unwrap_or_default();
+                            if vinescan_protocol::topics::validate_rig_name(&child).is_err() {
+                                continue;
+                            }
                             if let Err(e) = query
                                 .reply(format!("{key}/{child}"), p.to_vec())
                                 .encoding(encoding.clone())
@@ -198,25 +204,9 @@ impl LivePublisher {
         })
     }
 
-    /// Offers a payload for live publishing; never waits.
-    pub fn offer(&self, stream: &Stream, payload: Bytes) {
-        if stream.name == topics::TF_STATIC.name {
-            if let Ok(mut l) = self.latched.lock() {
-                // Three transforms per scan: a new scan's replace the last one's.
-                if l.len() >= vinescan_protocol::convert::STATIC_TRANSFORMS {
-                    l.clear();
-                }
-                let child =
-                    <vinescan_protocol::proto::foxglove::FrameTransform as prost::Message>::decode(
-                        &payload[..],
-                    )
-                    .map(|t| t.child_frame_id)
-                    .unwrap_or_default();
-                if vinescan_protocol::topics::validate_rig_name(&child).is_ok() {
-                    l.push((child, payload.clone()));
-                }
-            }
-        }
+    /// Offers a payload (logged at `at`) for live publishing; never waits.
+    pub fn offer(&self, stream: &Stream, at: vinescan_protocol::time::Timestamp, payload: Bytes) {
+        self.latched.keep(stream, at, &payload);
         if let Some(lane) = self.queues.get(stream.name) {
             if lane.subscribed.load(Ordering::Relaxed) {
                 lane.queue.push(payload);

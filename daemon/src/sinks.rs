@@ -182,6 +182,31 @@ impl Capture<'_> {
     }
 }
 
+/// The latest scan's static transforms, kept for live subscribers that come late. A
+/// transform stamped other than the kept ones starts a new set (a new scan's).
+#[derive(Debug, Default)]
+pub struct TransformLatch(std::sync::Mutex<Vec<(Timestamp, Bytes)>>);
+
+impl TransformLatch {
+    /// Keeps `payload` if it is a static transform.
+    pub fn keep(&self, stream: &Stream, at: Timestamp, payload: &Bytes) {
+        if stream.name != topics::TF_STATIC.name {
+            return;
+        }
+        if let Ok(mut l) = self.0.lock() {
+            if l.first().is_some_and(|(t, _)| *t != at) {
+                l.clear();
+            }
+            l.push((at, payload.clone()));
+        }
+    }
+
+    /// The kept transforms, in the order they came.
+    pub fn latest(&self) -> Vec<(Timestamp, Bytes)> {
+        self.0.lock().map(|l| l.clone()).unwrap_or_default()
+    }
+}
+
 /// A live path: takes every encoded message, never waits, and counts what it drops.
 pub trait LiveSink: Send + Sync {
     /// Offers a message; returns at once.
@@ -192,7 +217,7 @@ pub trait LiveSink: Send + Sync {
 
 impl LiveSink for crate::live::LivePublisher {
     fn offer(&self, m: &Encoded) {
-        crate::live::LivePublisher::offer(self, m.stream, m.payload.clone());
+        crate::live::LivePublisher::offer(self, m.stream, m.at, m.payload.clone());
     }
     fn dropped(&self) -> u64 {
         crate::live::LivePublisher::dropped(self)

@@ -212,9 +212,6 @@ pub fn gantry_pose(at: Timestamp, p: &Position) -> foxglove::FrameTransform {
     }
 }
 
-/// How many static transforms [`static_transforms`] gives.
-pub const STATIC_TRANSFORMS: usize = 3;
-
 /// The static transforms of the rig: `rig` → `array` (identity), `rig` →
 /// `depth_camera` at `camera_mount_mm` (optical frame: 180° about x, see
 /// [`crate::topics::frames`]), and `depth_camera` → `color_camera` (the camera's
