@@ -91,7 +91,7 @@ impl GantryState {
 pub struct GantryStatus {
     /// State.
     pub state: GantryState,
-    /// Reported machine position.
+    /// Reported position, rig frame.
     pub position: Position,
 }
 
@@ -110,10 +110,13 @@ pub struct GantryStatus {
 /// state and position, updated while the carriage moves.
 ///
 /// ## Positions
-/// Every position in and out of this trait is a machine position (GRBL `MPos`, relative
-/// to the homed origin), whatever work offset [`Gantry::set_work_offset`] has set: the
-/// offset only matters to G-code sent in work coordinates, which these methods never
-/// send.
+/// Every position in and out of this trait — targets, reports, [`Gantry::travel`] — is
+/// in the rig frame (the config's `devices.gantry.envelope`, 0…1400 mm on the lab rig).
+/// A driver whose controller counts in another machine frame maps between the two
+/// (GRBL homes to a corner and often reports negative machine coordinates: the GRBL
+/// driver subtracts its configured `origin_mm`, the machine position of the rig
+/// frame's origin). The work offset [`Gantry::set_work_offset`] sets only matters to
+/// G-code sent in work coordinates, which these methods never send.
 ///
 /// ## Cancel safety
 /// Each method states it. No method leaves the controller inconsistent when its future
@@ -124,7 +127,7 @@ pub trait Gantry: Send + Sync {
     /// What the device says about itself.
     fn info(&self) -> DeviceInfo;
 
-    /// The controller's travel (machine coordinates).
+    /// The controller's travel (rig frame).
     fn travel(&self) -> Envelope;
 
     /// The latest status, updated as the controller reports it (while moving, at the
@@ -147,7 +150,7 @@ pub trait Gantry: Send + Sync {
     /// future does not stop the cycle; [`Gantry::hold`] or [`Gantry::reset`] does.
     async fn home(&self) -> Result<Position, DeviceError>;
 
-    /// Moves to `target` (machine coordinates) at `feed_mm_min` and returns only once
+    /// Moves to `target` (rig frame) at `feed_mm_min` and returns only once
     /// the controller reports idle at the target, with the position it reports. Refused
     /// with `busy` unless the controller is `Idle`, `alarm` in alarm, `limit_violation`
     /// outside the travel. An alarm or reset during the move is an `alarm` error; a feed
@@ -183,7 +186,7 @@ pub trait Gantry: Send + Sync {
     /// Cancel safety: cancel-safe.
     async fn cycle_resume(&self) -> Result<(), DeviceError>;
 
-    /// Jogs to `target` (machine coordinates, GRBL `$J=G53 X.. Y.. F..`) from `Idle`.
+    /// Jogs to `target` (rig frame; GRBL `$J=G53 X.. Y.. F..`) from `Idle`.
     /// Returns once the controller accepted the jog, not once it ends: the state is
     /// `Jog` until the carriage is idle at the target or where [`Gantry::jog_cancel`]
     /// stopped it. A target outside the travel is refused with `limit_violation`
