@@ -204,7 +204,7 @@ pub trait Gantry: Send + Sync {
 
     /// Sets the work offset (G54, GRBL `G10 L20 P1 X.. Y..`) so that the current machine
     /// position reads as `work_position` in work coordinates. Positions reported by
-    /// this trait stay machine positions; only G-code in work coordinates (not sent by
+    /// this trait stay rig-frame positions; only G-code in work coordinates (not sent by
     /// these methods) is affected. From `Idle` only (`busy` otherwise, `alarm` in alarm).
     ///
     /// Cancel safety: cancel-safe.
