@@ -84,6 +84,8 @@ pub fn load(path: &Path) -> Result<LoadedConfig, ConfigFileError> {
     let config = parse(path, &text)?;
     config
         .validate()
+        .and_then(|()| crate::drivers::Drivers::from_config(&config).map(drop))
+        .and_then(|()| crate::drivers::Emulators::from_config(&config).map(drop))
         .map_err(|e| ConfigFileError::from_validation(path, e))?;
     Ok(LoadedConfig {
         path: path.to_owned(),

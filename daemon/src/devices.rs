@@ -1,6 +1,9 @@
 //! The rig's devices as trait objects, chosen by `kind` in the config, with the
 //! deadline of every call.
 
+use crate::drivers::{
+    CameraDriver, DaqDriver, Drivers, Emulators, EnvDriver, FanDriver, GantryDriver,
+};
 use crate::motion::SafeGantry;
 use anyhow::Context;
 use std::sync::Arc;
@@ -8,7 +11,7 @@ use std::time::Duration;
 use vinescan_drivers::{
     AcquisitionSetup, Clock, Daq, DepthCamera, DeviceError, DeviceInfo, EnvSensor, ErrorKind, Fan,
 };
-use vinescan_protocol::config::{CameraKind, Config, DaqKind, EnvKind, FanKind, GantryKind};
+use vinescan_protocol::config::Config;
 use vinescan_protocol::waveform::Waveform;
 use vinescan_simulator::SimRig;
 
@@ -112,28 +115,28 @@ impl Devices {
     /// simulated world) and opens each one under its deadline.
     pub async fn open(cfg: &Config) -> anyhow::Result<Self> {
         let d = &cfg.devices;
-        // Every kind is `sim` today; real drivers add match arms here and share the
-        // system clock.
-        let DaqKind::Sim = d.daq.kind;
-        let GantryKind::Sim = d.gantry.kind;
-        let EnvKind::Sim = d.env.kind;
+        let drivers = Drivers::from_config(cfg).context("choosing the drivers")?;
+        let Emulators {} = Emulators::from_config(cfg).context("reading [emulators]")?;
         let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
         let clock: Arc<dyn Clock> = sim.clock.clone();
         let deadlines = Deadlines::from_config(cfg);
+        let GantryDriver::Sim = drivers.gantry;
         let gantry = SafeGantry::new(
             Box::new(sim.gantry),
             d.gantry.envelope,
             deadlines.gantry_move,
             deadlines.gantry_command,
         );
-        let camera: Option<Box<dyn DepthCamera>> = match d.camera.kind {
-            CameraKind::Sim => Some(Box::new(sim.camera)),
-            CameraKind::None => None,
+        let camera: Option<Box<dyn DepthCamera>> = match drivers.camera {
+            CameraDriver::Sim => Some(Box::new(sim.camera)),
+            CameraDriver::None => None,
         };
-        let fan: Option<Box<dyn Fan>> = match d.fan.kind {
-            FanKind::Sim => Some(Box::new(sim.fan)),
-            FanKind::None => None,
+        let fan: Option<Box<dyn Fan>> = match drivers.fan {
+            FanDriver::Sim => Some(Box::new(sim.fan)),
+            FanDriver::None => None,
         };
+        let DaqDriver::Sim = drivers.daq;
+        let EnvDriver::Sim = drivers.env;
         let mut devices = Self {
             daq: Box::new(sim.daq),
             gantry,

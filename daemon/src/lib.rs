@@ -25,6 +25,7 @@ pub mod commands;
 pub mod config_file;
 pub mod control;
 pub mod devices;
+pub mod drivers;
 pub mod drop_queue;
 pub mod engine;
 pub mod fault_policy;

@@ -1,7 +1,9 @@
-//! `[devices.*]`: which driver runs each instrument, and the settings the daemon enforces
-//! whatever the driver (soft limits, deadlines).
+//! `[devices.*]`: which driver runs each instrument (`kind`), the settings the daemon
+//! enforces whatever the driver (soft limits, deadlines), and the driver's own keys
+//! ([`super::driver`]).
 
 use super::bounds::{self, FloatRange, COORDINATE_MM, DEADLINE_S};
+use super::driver::{DriverKind, DriverSettings};
 use super::ConfigError;
 use crate::capture::Envelope;
 use serde::{Deserialize, Serialize};
@@ -42,22 +44,12 @@ fn default_true() -> bool {
     true
 }
 
-/// Driver kinds of the DAQ.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DaqKind {
-    /// The simulator.
-    #[default]
-    Sim,
-}
-
 /// `[devices.daq]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct DaqConfig {
-    /// Which driver.
+    /// Which driver: `"sim"` (default) or a driver this build has.
     #[serde(default)]
-    pub kind: DaqKind,
+    pub kind: DriverKind,
     /// Deadline of one acquisition, s (0.001 to 3600): an acquisition not complete by
     /// then is a timeout fault.
     #[serde(default = "default_daq_timeout_s")]
@@ -65,6 +57,10 @@ pub struct DaqConfig {
     /// Deadline of opening, configuring and loading the waveform, s (0.001 to 3600).
     #[serde(default = "default_setup_timeout_s")]
     pub setup_timeout_s: f64,
+    /// Every other key of the table: the settings of the driver `kind` names, parsed
+    /// (and unknown keys rejected) by that driver.
+    #[serde(flatten)]
+    pub driver: DriverSettings,
 }
 
 fn default_daq_timeout_s() -> f64 {
@@ -77,7 +73,8 @@ fn default_setup_timeout_s() -> f64 {
 impl Default for DaqConfig {
     fn default() -> Self {
         Self {
-            kind: DaqKind::Sim,
+            kind: DriverKind::sim(),
+            driver: DriverSettings::new(),
             timeout_s: default_daq_timeout_s(),
             setup_timeout_s: default_setup_timeout_s(),
         }
@@ -97,15 +94,6 @@ impl DaqConfig {
     }
 }
 
-/// Driver kinds of the gantry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum GantryKind {
-    /// The simulator.
-    #[default]
-    Sim,
-}
-
 /// Feed rates the daemon accepts, mm/min.
 pub const FEED_RATE_MM_MIN: FloatRange = FloatRange::closed(1.0, 20_000.0, "mm/min");
 /// Accelerations the simulator accepts, mm/s².
@@ -113,11 +101,10 @@ pub const ACCELERATION_MM_S2: FloatRange = FloatRange::closed(1.0, 10_000.0, "mm
 
 /// `[devices.gantry]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct GantryConfig {
-    /// Which driver.
+    /// Which driver: `"sim"` (default) or a driver this build has.
     #[serde(default)]
-    pub kind: GantryKind,
+    pub kind: DriverKind,
     /// Feed rate for moves between points, mm/min (1 to 20000).
     #[serde(default = "default_feed")]
     pub feed_rate_mm_min: f64,
@@ -138,6 +125,10 @@ pub struct GantryConfig {
     /// Deadline of every other gantry call (status, hold, unlock), s (0.001 to 3600).
     #[serde(default = "default_command_timeout_s")]
     pub command_timeout_s: f64,
+    /// Every other key of the table: the settings of the driver `kind` names, parsed
+    /// (and unknown keys rejected) by that driver.
+    #[serde(flatten)]
+    pub driver: DriverSettings,
 }
 
 fn default_feed() -> f64 {
@@ -156,7 +147,8 @@ fn default_command_timeout_s() -> f64 {
 impl Default for GantryConfig {
     fn default() -> Self {
         Self {
-            kind: GantryKind::Sim,
+            kind: DriverKind::sim(),
+            driver: DriverSettings::new(),
             feed_rate_mm_min: default_feed(),
             acceleration_mm_s2: default_accel(),
             envelope: Envelope::default(),
@@ -211,17 +203,6 @@ impl GantryConfig {
     }
 }
 
-/// Driver kinds of the depth camera.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CameraKind {
-    /// The simulator.
-    #[default]
-    Sim,
-    /// No camera: scans take no depth frames (`scan.depth_frames_per_point` must be 0).
-    None,
-}
-
 /// Largest image side the daemon accepts, px.
 pub const MAX_IMAGE_SIDE_PX: u32 = 4096;
 /// Fields of view the daemon accepts, degrees.
@@ -229,11 +210,11 @@ pub const FIELD_OF_VIEW_DEG: FloatRange = FloatRange::closed(1.0, 179.0, "°");
 
 /// `[devices.camera]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct CameraConfig {
-    /// Which driver.
+    /// Which driver: `"sim"` (default), `"none"` (no camera: scans take no depth frames,
+    /// `scan.depth_frames_per_point` must be 0) or a driver this build has.
     #[serde(default)]
-    pub kind: CameraKind,
+    pub kind: DriverKind,
     /// Depth image width, px (1 to 4096).
     #[serde(default = "default_width")]
     pub width: u32,
@@ -257,6 +238,10 @@ pub struct CameraConfig {
     /// Recorded as the static transform `rig` → `depth_camera`.
     #[serde(default = "default_mount")]
     pub mount_mm: [f64; 3],
+    /// Every other key of the table: the settings of the driver `kind` names, parsed
+    /// (and unknown keys rejected) by that driver.
+    #[serde(flatten)]
+    pub driver: DriverSettings,
 }
 
 fn default_mount() -> [f64; 3] {
@@ -282,7 +267,8 @@ fn default_device_timeout_s() -> f64 {
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
-            kind: CameraKind::Sim,
+            kind: DriverKind::sim(),
+            driver: DriverSettings::new(),
             width: default_width(),
             height: default_height(),
             hfov_deg: default_hfov(),
@@ -309,31 +295,26 @@ impl CameraConfig {
     }
 }
 
-/// Driver kinds of the environment sensor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EnvKind {
-    /// The simulator.
-    #[default]
-    Sim,
-}
-
 /// `[devices.env]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct EnvConfig {
-    /// Which driver.
+    /// Which driver: `"sim"` (default) or a driver this build has.
     #[serde(default)]
-    pub kind: EnvKind,
+    pub kind: DriverKind,
     /// Deadline of one reading, s (0.001 to 3600).
     #[serde(default = "default_device_timeout_s")]
     pub timeout_s: f64,
+    /// Every other key of the table: the settings of the driver `kind` names, parsed
+    /// (and unknown keys rejected) by that driver.
+    #[serde(flatten)]
+    pub driver: DriverSettings,
 }
 
 impl Default for EnvConfig {
     fn default() -> Self {
         Self {
-            kind: EnvKind::Sim,
+            kind: DriverKind::sim(),
+            driver: DriverSettings::new(),
             timeout_s: default_device_timeout_s(),
         }
     }
@@ -347,28 +328,21 @@ impl EnvConfig {
     }
 }
 
-/// Driver kinds of the fan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FanKind {
-    /// The simulator (agitates the simulated foliage).
-    #[default]
-    Sim,
-    /// No fan: every phase must have `fan = false`.
-    None,
-}
-
 /// `[devices.fan]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct FanConfig {
-    /// Which driver.
+    /// Which driver: `"sim"` (default), `"none"` (no fan: every phase must have
+    /// `fan = false`) or a driver this build has.
     #[serde(default)]
-    pub kind: FanKind,
+    pub kind: DriverKind,
     /// Deadline of switching the fan (until the airflow is established), s (0.001 to
     /// 3600).
     #[serde(default = "default_fan_timeout_s")]
     pub timeout_s: f64,
+    /// Every other key of the table: the settings of the driver `kind` names, parsed
+    /// (and unknown keys rejected) by that driver.
+    #[serde(flatten)]
+    pub driver: DriverSettings,
 }
 
 fn default_fan_timeout_s() -> f64 {
@@ -378,7 +352,8 @@ fn default_fan_timeout_s() -> f64 {
 impl Default for FanConfig {
     fn default() -> Self {
         Self {
-            kind: FanKind::Sim,
+            kind: DriverKind::sim(),
+            driver: DriverSettings::new(),
             timeout_s: default_fan_timeout_s(),
         }
     }

@@ -1,7 +1,9 @@
 //! The daemon configuration, as written in `configs/*.toml`, one module per table.
 //!
 //! Every table rejects unknown keys, so a typo is an error naming the key rather than a
-//! silently ignored setting. Devices are chosen by `kind` (`"sim"` for now). Every number
+//! silently ignored setting. Devices are chosen by `kind`; the keys of a device table
+//! that are not the daemon's belong to that driver and are checked by it ([`driver`]),
+//! as are the tables of `[emulators]`. Every number
 //! has a documented, finite range ([`bounds`]); [`Config::validate`] checks them all, and
 //! the plan against the envelope, before anything is opened, and names the key at fault.
 //! Plans with overrides (flags, `control/start`) go through [`Config::plan_for`], the
@@ -10,6 +12,7 @@
 pub mod acquisition;
 pub mod bounds;
 pub mod devices;
+pub mod driver;
 mod error;
 pub mod foxglove;
 pub mod recording;
@@ -18,10 +21,8 @@ pub mod sim;
 pub mod zenoh;
 
 pub use acquisition::AcquisitionConfig;
-pub use devices::{
-    CameraConfig, CameraKind, DaqConfig, DaqKind, DevicesConfig, EnvConfig, EnvKind, FanConfig,
-    FanKind, GantryConfig, GantryKind,
-};
+pub use devices::{CameraConfig, DaqConfig, DevicesConfig, EnvConfig, FanConfig, GantryConfig};
+pub use driver::{DriverKind, DriverSettings};
 pub use error::ConfigError;
 pub use foxglove::FoxgloveConfig;
 pub use recording::{Compression, RecordingConfig};
@@ -60,6 +61,12 @@ pub struct Config {
     /// The live view in Foxglove (off unless `listen` is set).
     #[serde(default)]
     pub foxglove: FoxgloveConfig,
+    /// Device emulators the daemon starts in-process before opening the devices, by
+    /// name (`[emulators.grbl]`: a GRBL board on a pseudo-terminal). Each table's keys
+    /// belong to its emulator, which checks them. Remove the table and the same
+    /// `[devices.*]` settings drive whatever is really there.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub emulators: std::collections::BTreeMap<String, DriverSettings>,
 }
 
 /// `[rig]`.
@@ -83,6 +90,7 @@ impl Config {
             recording: RecordingConfig::default(),
             zenoh: ZenohConfig::default(),
             foxglove: FoxgloveConfig::default(),
+            emulators: Default::default(),
         }
     }
 
@@ -105,7 +113,7 @@ impl Config {
     /// without a fan, depth frames without a camera.
     pub fn plan_for(&self, scan: &ScanConfig) -> Result<ScanPlan, ConfigError> {
         let plan = scan.plan(&self.devices.gantry.envelope)?;
-        if self.devices.fan.kind == FanKind::None {
+        if self.devices.fan.kind.is_none() {
             if let Some((i, p)) = scan.phases.iter().enumerate().find(|(_, p)| p.fan) {
                 return Err(ConfigError::new(
                     format!("scan.phases[{i}].fan"),
@@ -116,7 +124,7 @@ impl Config {
                 ));
             }
         }
-        if self.devices.camera.kind == CameraKind::None && scan.depth_frames_per_point > 0 {
+        if self.devices.camera.kind.is_none() && scan.depth_frames_per_point > 0 {
             return Err(ConfigError::new(
                 "scan.depth_frames_per_point",
                 "must be 0 when devices.camera.kind is \"none\"",
@@ -150,7 +158,7 @@ mod tests {
     #[test]
     fn fan_phase_without_fan_is_rejected() {
         let mut c = base();
-        c.devices.fan.kind = FanKind::None;
+        c.devices.fan.kind = DriverKind::none();
         c.scan.phases.push(Phase {
             name: "agitated".into(),
             fan: true,

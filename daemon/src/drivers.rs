@@ -1,0 +1,272 @@
+//! The driver registry: which drivers this build has for each role, chosen by the device
+//! table's `kind`, each with its settings parsed from the table's driver keys; and which
+//! emulators `[emulators]` asks for.
+//!
+//! Adding a driver: a crate under `drivers/` owning its config struct (serde, unknown
+//! keys rejected, `validate` naming `devices.<role>.<key>`), a variant here, and its arm
+//! in [`crate::devices::Devices::open`]. Adding an emulator: its config struct in
+//! `simulator/`, a field of [`Emulators`], and its start in `Devices::open`.
+
+use serde::de::DeserializeOwned;
+use vinescan_protocol::config::{Config, ConfigError, DriverKind, DriverSettings};
+
+/// The DAQ's driver.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DaqDriver {
+    /// The simulated DT9836.
+    Sim,
+}
+
+/// The gantry's driver.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GantryDriver {
+    /// The simulated gantry.
+    Sim,
+}
+
+/// The depth camera's driver.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraDriver {
+    /// The simulated camera.
+    Sim,
+    /// No camera.
+    None,
+}
+
+/// The environment sensor's driver.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EnvDriver {
+    /// The simulated thermometer.
+    Sim,
+}
+
+/// The fan's driver.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FanDriver {
+    /// The simulated fan.
+    Sim,
+    /// No fan.
+    None,
+}
+
+/// The driver of every role, with its settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Drivers {
+    /// `[devices.daq]`.
+    pub daq: DaqDriver,
+    /// `[devices.gantry]`.
+    pub gantry: GantryDriver,
+    /// `[devices.camera]`.
+    pub camera: CameraDriver,
+    /// `[devices.env]`.
+    pub env: EnvDriver,
+    /// `[devices.fan]`.
+    pub fan: FanDriver,
+}
+
+/// The emulators `[emulators]` starts, with their settings.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Emulators {}
+
+/// Emulator names this build has.
+pub const EMULATORS: [&str; 0] = [];
+
+impl Drivers {
+    /// Chooses every role's driver by its `kind` and parses the driver's keys. An
+    /// unknown `kind` names the ones this build has; a key neither the daemon nor the
+    /// driver knows, or a driver value out of range, names the key.
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
+        let d = &cfg.devices;
+        let daq = match d.daq.kind.as_str() {
+            DriverKind::SIM => {
+                no_settings("devices.daq", &d.daq.kind, &d.daq.driver).map(|()| DaqDriver::Sim)?
+            }
+            _ => return Err(unknown_kind("devices.daq", &d.daq.kind, &["sim"])),
+        };
+        let gantry = match d.gantry.kind.as_str() {
+            DriverKind::SIM => no_settings("devices.gantry", &d.gantry.kind, &d.gantry.driver)
+                .map(|()| GantryDriver::Sim)?,
+            _ => return Err(unknown_kind("devices.gantry", &d.gantry.kind, &["sim"])),
+        };
+        let camera = match d.camera.kind.as_str() {
+            DriverKind::SIM => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
+                .map(|()| CameraDriver::Sim)?,
+            DriverKind::NONE => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
+                .map(|()| CameraDriver::None)?,
+            _ => {
+                return Err(unknown_kind(
+                    "devices.camera",
+                    &d.camera.kind,
+                    &["sim", "none"],
+                ))
+            }
+        };
+        let env = match d.env.kind.as_str() {
+            DriverKind::SIM => {
+                no_settings("devices.env", &d.env.kind, &d.env.driver).map(|()| EnvDriver::Sim)?
+            }
+            _ => return Err(unknown_kind("devices.env", &d.env.kind, &["sim"])),
+        };
+        let fan =
+            match d.fan.kind.as_str() {
+                DriverKind::SIM => no_settings("devices.fan", &d.fan.kind, &d.fan.driver)
+                    .map(|()| FanDriver::Sim)?,
+                DriverKind::NONE => no_settings("devices.fan", &d.fan.kind, &d.fan.driver)
+                    .map(|()| FanDriver::None)?,
+                _ => return Err(unknown_kind("devices.fan", &d.fan.kind, &["sim", "none"])),
+            };
+        Ok(Self {
+            daq,
+            gantry,
+            camera,
+            env,
+            fan,
+        })
+    }
+}
+
+impl Emulators {
+    /// Parses every `[emulators.<name>]` table; an unknown name names the ones this
+    /// build has.
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
+        if let Some(name) = cfg.emulators.keys().next() {
+            return Err(ConfigError::new(
+                format!("emulators.{name}"),
+                format!("no such emulator; this build has: {}", list(&EMULATORS)),
+            ));
+        }
+        Ok(Self {})
+    }
+}
+
+fn list(names: &[&str]) -> String {
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
+}
+
+fn unknown_kind(table: &str, kind: &DriverKind, known: &[&str]) -> ConfigError {
+    ConfigError::new(
+        format!("{table}.kind"),
+        format!(
+            "no driver `{}`; this build has: {}",
+            kind.as_str().escape_debug(),
+            list(known)
+        ),
+    )
+}
+
+/// A driver without settings of its own: any key left over is unknown.
+fn no_settings(table: &str, kind: &DriverKind, s: &DriverSettings) -> Result<(), ConfigError> {
+    match s.keys().next() {
+        None => Ok(()),
+        Some(key) => Err(ConfigError::new(
+            format!("{table}.{}", key.escape_debug()),
+            format!("unknown key (neither the table's nor one of the `{kind}` driver's, which has none)"),
+        )),
+    }
+}
+
+/// Parses a driver's keys into its config struct; an error names the key.
+#[allow(dead_code)] // the first real driver uses it
+pub fn settings<T: DeserializeOwned>(
+    table: &str,
+    kind: &DriverKind,
+    s: &DriverSettings,
+) -> Result<T, ConfigError> {
+    let value = serde_json::Value::Object(s.clone().into_iter().collect());
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let key = if path == "." {
+            table.to_owned()
+        } else {
+            format!("{table}.{path}")
+        };
+        let reason = e.inner().to_string();
+        let reason = match reason.strip_prefix("unknown field") {
+            Some(rest) => format!(
+                "unknown key{rest} (those are the `{kind}` driver's; the table's own keys are documented in configs/sim.toml)"
+            ),
+            None => reason,
+        };
+        ConfigError::new(key, reason)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(f: impl FnOnce(&mut Config)) -> Result<Drivers, ConfigError> {
+        let mut c = Config::with_rig("t");
+        f(&mut c);
+        Drivers::from_config(&c)
+    }
+
+    #[test]
+    fn the_defaults_are_simulated() {
+        let d = cfg(|_| {}).unwrap();
+        assert_eq!(d.gantry, GantryDriver::Sim);
+        assert_eq!(d.camera, CameraDriver::Sim);
+    }
+
+    #[test]
+    fn an_unknown_kind_names_the_known_ones() {
+        let e = cfg(|c| c.devices.daq.kind = "dt9999".into()).unwrap_err();
+        assert_eq!(e.key, "devices.daq.kind");
+        assert!(
+            e.reason.contains("dt9999") && e.reason.contains("sim"),
+            "{e}"
+        );
+        let e = cfg(|c| c.devices.fan.kind = "fast".into()).unwrap_err();
+        assert!(e.reason.contains("sim, none"), "{e}");
+    }
+
+    #[test]
+    fn a_key_the_sim_driver_does_not_have_is_named() {
+        let e = cfg(|c| {
+            c.devices
+                .gantry
+                .driver
+                .insert("port".into(), serde_json::json!("/dev/ttyACM0"));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.gantry.port");
+        assert!(e.reason.contains("`sim`"), "{e}");
+    }
+
+    #[test]
+    fn an_unknown_emulator_is_named() {
+        let mut c = Config::with_rig("t");
+        c.emulators.insert("nonesuch".into(), DriverSettings::new());
+        let e = Emulators::from_config(&c).unwrap_err();
+        assert_eq!(e.key, "emulators.nonesuch");
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Port {
+        port: String,
+        #[serde(default)]
+        baud: u32,
+    }
+
+    #[test]
+    fn driver_settings_errors_name_the_key() {
+        let mut s = DriverSettings::new();
+        s.insert("port".into(), serde_json::json!("/dev/x"));
+        s.insert("baud".into(), serde_json::json!("fast"));
+        let e = settings::<Port>("devices.gantry", &"grbl".into(), &s).unwrap_err();
+        assert_eq!(e.key, "devices.gantry.baud", "{e}");
+        s.remove("baud");
+        s.insert("bauds".into(), serde_json::json!(1));
+        let e = settings::<Port>("devices.gantry", &"grbl".into(), &s).unwrap_err();
+        assert!(
+            e.reason.contains("bauds") && e.reason.contains("grbl"),
+            "{e}"
+        );
+    }
+}
