@@ -1,4 +1,4 @@
-//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench`.
+//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -9,6 +9,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use std::sync::Arc;
 use vinescan_protocol::config::PlanOverrides;
+use vinescan_protocol::gantry_control::{GantryOp, JogRequest, MoveRequest};
 use vinescan_protocol::plan::Order;
 
 /// vinescan: scan vines with an ultrasonic array and a depth camera, record to MCAP,
@@ -34,6 +35,94 @@ pub enum CliCommand {
     Plan(PlanArgs),
     /// Run the scan and report throughput (MB/s to MCAP) and peak memory.
     Bench(ScanArgs),
+    /// Operate the gantry directly: status, home, unlock, move, jog, hold, resume,
+    /// estop. Opens only the gantry (the port must be free: with a daemon running, use
+    /// `vinescan ctl gantry …`).
+    Gantry(GantryArgs),
+}
+
+/// `vinescan gantry`.
+#[derive(Debug, Args, Clone)]
+pub struct GantryArgs {
+    /// Configuration file (the gantry's `[devices.gantry]`, and `[emulators]`).
+    #[arg(long, short, default_value = "configs/sim.toml")]
+    pub config: PathBuf,
+    /// Override `sim.time_scale` (0 = as fast as possible).
+    #[arg(long)]
+    pub time_scale: Option<f64>,
+    /// Print one JSON object instead of a line of text.
+    #[arg(long)]
+    pub json: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: GantryCommand,
+}
+
+/// The gantry commands, for `vinescan gantry` and `vinescan ctl gantry`.
+#[derive(Debug, Subcommand, Clone)]
+pub enum GantryCommand {
+    /// Print the controller's state and position.
+    Status,
+    /// Run the homing cycle.
+    Home,
+    /// Clear an alarm that kept the position (one that lost it needs `home`).
+    Unlock,
+    /// Move to X Y (rig frame, mm) and wait until idle there.
+    Move {
+        /// Target x, mm.
+        #[arg(allow_negative_numbers = true)]
+        x_mm: f64,
+        /// Target y, mm.
+        #[arg(allow_negative_numbers = true)]
+        y_mm: f64,
+        /// Feed rate, mm/min (default: `devices.gantry.feed_rate_mm_min`).
+        #[arg(long)]
+        feed: Option<f64>,
+    },
+    /// Jog by DX DY (mm) and wait until the jog ends.
+    Jog {
+        /// Distance in x, mm.
+        #[arg(allow_negative_numbers = true)]
+        dx_mm: f64,
+        /// Distance in y, mm.
+        #[arg(allow_negative_numbers = true)]
+        dy_mm: f64,
+        /// Feed rate, mm/min (default: `devices.gantry.feed_rate_mm_min`).
+        #[arg(long)]
+        feed: Option<f64>,
+    },
+    /// Feed hold: stop along the path, position kept.
+    Hold,
+    /// Continue a held motion.
+    Resume,
+    /// Emergency stop: feed hold, then reset; re-home before moving again.
+    Estop,
+}
+
+impl GantryCommand {
+    /// The operation, with its numbers checked (exit 2 otherwise).
+    pub fn op(&self) -> Result<GantryOp, CliError> {
+        let op = match *self {
+            GantryCommand::Status => GantryOp::Status,
+            GantryCommand::Home => GantryOp::Home,
+            GantryCommand::Unlock => GantryOp::Unlock,
+            GantryCommand::Move { x_mm, y_mm, feed } => GantryOp::Move(MoveRequest {
+                x_mm,
+                y_mm,
+                feed_mm_min: feed,
+            }),
+            GantryCommand::Jog { dx_mm, dy_mm, feed } => GantryOp::Jog(JogRequest {
+                dx_mm,
+                dy_mm,
+                feed_mm_min: feed,
+            }),
+            GantryCommand::Hold => GantryOp::Hold,
+            GantryCommand::Resume => GantryOp::Resume,
+            GantryCommand::Estop => GantryOp::EStop,
+        };
+        op.validate().map_err(|e| CliError::Input(e.to_string()))?;
+        Ok(op)
+    }
 }
 
 /// Flags shared by commands that read a config.
@@ -200,6 +289,12 @@ pub enum CtlVerb {
     Abort,
     /// Print the status.
     Status,
+    /// Operate the gantry of the running daemon (hold and estop act during a scan too).
+    Gantry {
+        /// What to do.
+        #[command(subcommand)]
+        command: GantryCommand,
+    },
 }
 
 /// `vinescan plan`.

@@ -1,8 +1,8 @@
 //! What each subcommand does.
 
 use crate::cli::{
-    summary_json, CliError, CtlArgs, CtlVerb, DaemonArgs, OnFault, PlanArgs, ScanArgs, ScanRequest,
-    Signal,
+    summary_json, CliError, CtlArgs, CtlVerb, DaemonArgs, GantryArgs, OnFault, PlanArgs, ScanArgs,
+    ScanRequest, Signal,
 };
 use crate::engine::FaultPolicy;
 use crate::live::zerr;
@@ -229,6 +229,63 @@ pub fn plan(args: PlanArgs) -> Result<ExitCode, CliError> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `vinescan gantry`: opens only the gantry, carries out one command and prints the
+/// controller's state and position. Exit 0 when it worked, 2 for bad input (a target
+/// outside the limits is refused before anything is sent), 1 when the gantry failed.
+pub async fn gantry(args: GantryArgs) -> Result<ExitCode, CliError> {
+    let op = args.command.op()?;
+    let mut loaded = crate::config_file::load(&args.config).map_err(CliError::Config)?;
+    if let Some(t) = args.time_scale {
+        loaded.config.sim.time_scale = t;
+        loaded
+            .config
+            .validate()
+            .map_err(|e| CliError::Input(format!("--time-scale: {}", e.reason)))?;
+    }
+    let cfg = &loaded.config;
+    let mut devices = crate::devices::Devices::build(cfg)?;
+    devices
+        .reopen(crate::devices::Role::Gantry)
+        .await
+        .map_err(|e| CliError::Other(anyhow::anyhow!("{e}")))?;
+    let feed = cfg.devices.gantry.feed_rate_mm_min;
+    let done = crate::gantry_ops::perform(&mut devices.gantry, op, feed).await;
+    let status = devices.gantry.status().await;
+    let ok = done.is_ok();
+    let refused_input = matches!(
+        &done,
+        Err(e) if matches!(e.kind, vinescan_drivers::ErrorKind::LimitViolation | vinescan_drivers::ErrorKind::InvalidArgument)
+    );
+    if args.json {
+        let mut v = serde_json::json!({"ok": ok});
+        match &done {
+            Ok(m) if !m.is_empty() => v["message"] = m.clone().into(),
+            Ok(_) => {}
+            Err(e) => v["error"] = e.to_string().into(),
+        }
+        match &status {
+            Ok(s) => v["gantry"] = crate::gantry_ops::status_json(s),
+            Err(e) => v["status_error"] = e.to_string().into(),
+        }
+        println!("{v}");
+    } else {
+        match &done {
+            Ok(m) if !m.is_empty() => println!("{m}"),
+            Ok(_) => {}
+            Err(e) => eprintln!("error: {e}"),
+        }
+        match &status {
+            Ok(s) => println!("{}", crate::gantry_ops::status_line(s)),
+            Err(e) => eprintln!("error: reading the status afterwards: {e}"),
+        }
+    }
+    Ok(match (ok, refused_input) {
+        (true, _) => ExitCode::SUCCESS,
+        (false, true) => ExitCode::from(2),
+        (false, false) => ExitCode::FAILURE,
+    })
+}
+
 /// `vinescan ctl`.
 pub async fn ctl(args: CtlArgs) -> Result<ExitCode, CliError> {
     let (rig, endpoint) = match (&args.rig, &args.connect, &args.config) {
@@ -264,20 +321,35 @@ pub async fn ctl(args: CtlArgs) -> Result<ExitCode, CliError> {
         multicast_scouting: false,
         live_queue_depth: 1,
     };
+    let (key, body) = match &args.verb {
+        CtlVerb::Start(p) => (
+            ControlVerb::Start.key_expr(&rig),
+            serde_json::to_vec(&p.overrides()).map_err(anyhow::Error::from)?,
+        ),
+        CtlVerb::Pause => (ControlVerb::Pause.key_expr(&rig), vec![]),
+        CtlVerb::Resume => (ControlVerb::Resume.key_expr(&rig), vec![]),
+        CtlVerb::Abort => (ControlVerb::Abort.key_expr(&rig), vec![]),
+        CtlVerb::Status => (ControlVerb::Status.key_expr(&rig), vec![]),
+        CtlVerb::Gantry { command } => {
+            let op = command.op()?;
+            (op.verb().key_expr(&rig), op.body())
+        }
+    };
     let session = crate::live::open_session(&client).await.with_context(|| {
         format!("no vinescan daemon or scan reachable at {endpoint} for rig `{rig}`")
     })?;
-    let (verb, body) = match &args.verb {
-        CtlVerb::Start(p) => (
-            ControlVerb::Start,
-            serde_json::to_vec(&p.overrides()).map_err(anyhow::Error::from)?,
-        ),
-        CtlVerb::Pause => (ControlVerb::Pause, vec![]),
-        CtlVerb::Resume => (ControlVerb::Resume, vec![]),
-        CtlVerb::Abort => (ControlVerb::Abort, vec![]),
-        CtlVerb::Status => (ControlVerb::Status, vec![]),
-    };
-    let key = verb.key_expr(&rig);
+    query(&args, &rig, &endpoint, session, key, body).await
+}
+
+/// Sends one control query and prints the reply (exit 1 unless it says `ok`).
+async fn query(
+    args: &CtlArgs,
+    rig: &str,
+    endpoint: &str,
+    session: zenoh::Session,
+    key: String,
+    body: Vec<u8>,
+) -> Result<ExitCode, CliError> {
     let replies = session
         .get(key.clone())
         .payload(body)

@@ -1,4 +1,6 @@
-//! The control plane: Zenoh queryables `vinescan/<rig>/control/{start,pause,resume,abort,status}`.
+//! The control plane: Zenoh queryables `vinescan/<rig>/control/{start,pause,resume,abort,status}`
+//! and the gantry's `vinescan/<rig>/control/gantry/{status,home,unlock,move,jog,hold,resume,estop}`
+//! ([`vinescan_protocol::gantry_control`]).
 //!
 //! Requests and replies are JSON. `start` takes an optional body of plan overrides (the
 //! keys of `[scan]`, `phases` as a list of names; at most 64 KiB). Every reply is an
@@ -19,6 +21,7 @@ use serde_json::{json, Value};
 use std::sync::Arc;
 use vinescan_protocol::config::scan::MAX_REQUEST_BYTES;
 use vinescan_protocol::config::PlanOverrides;
+use vinescan_protocol::gantry_control::{GantryOp, GantryVerb};
 use vinescan_protocol::topics::ControlVerb;
 use zenoh::bytes::Encoding;
 use zenoh::Wait;
@@ -33,37 +36,80 @@ pub fn serve(rig: Arc<Rig>) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> 
     let runtime = tokio::runtime::Handle::current();
     let mut threads = Vec::new();
     for verb in ControlVerb::ALL {
-        let key = verb.key_expr(&name);
-        let queryable = session
-            .declare_queryable(key.clone())
-            .wait()
-            .map_err(zerr)
-            .with_context(|| format!("declaring zenoh queryable {key}"))?;
         let rig = rig.clone();
-        let runtime = runtime.clone();
-        let t = std::thread::Builder::new()
-            .name(format!("control {}", verb.name()))
-            .spawn(move || {
-                while let Ok(query) = queryable.recv() {
-                    let body = query
-                        .payload()
-                        .map(|p| p.to_bytes().into_owned())
-                        .unwrap_or_default();
-                    let reply = runtime.block_on(handle(&rig, verb, &body));
-                    let bytes = serde_json::to_vec(&reply).unwrap_or_default();
-                    if let Err(e) = query
-                        .reply(query.key_expr().clone(), bytes)
-                        .encoding(Encoding::APPLICATION_JSON)
-                        .wait()
-                    {
-                        tracing::debug!("control reply failed: {e}");
-                    }
-                }
-            })
-            .with_context(|| format!("starting the thread serving {key}"))?;
-        threads.push(t);
+        let handler = move |body: &[u8]| {
+            let rig = rig.clone();
+            let body = body.to_vec();
+            async move { handle(&rig, verb, &body).await }
+        };
+        threads.push(serve_one(session, verb.key_expr(&name), &runtime, handler)?);
+    }
+    for verb in GantryVerb::ALL {
+        let key = verb.key_expr(&name);
+        let rig = rig.clone();
+        let handler = move |body: &[u8]| {
+            let rig = rig.clone();
+            let body = body.to_vec();
+            async move { handle_gantry(&rig, verb, &body).await }
+        };
+        threads.push(serve_one(session, key, &runtime, handler)?);
     }
     Ok(threads)
+}
+
+/// Declares a queryable on `key` and answers it on a thread of its own with `handler`.
+fn serve_one<F, Fut>(
+    session: &zenoh::Session,
+    key: String,
+    runtime: &tokio::runtime::Handle,
+    handler: F,
+) -> anyhow::Result<std::thread::JoinHandle<()>>
+where
+    F: Fn(&[u8]) -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = Value>,
+{
+    let queryable = session
+        .declare_queryable(key.clone())
+        .wait()
+        .map_err(zerr)
+        .with_context(|| format!("declaring zenoh queryable {key}"))?;
+    let runtime = runtime.clone();
+    std::thread::Builder::new()
+        .name(format!("control {key}"))
+        .spawn(move || {
+            while let Ok(query) = queryable.recv() {
+                let body = query
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
+                let reply = runtime.block_on(handler(&body));
+                let bytes = serde_json::to_vec(&reply).unwrap_or_default();
+                if let Err(e) = query
+                    .reply(query.key_expr().clone(), bytes)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait()
+                {
+                    tracing::debug!("control reply failed: {e}");
+                }
+            }
+        })
+        .with_context(|| format!("starting the thread serving {key}"))
+}
+
+/// Handles one gantry request.
+pub async fn handle_gantry(rig: &Arc<Rig>, verb: GantryVerb, body: &[u8]) -> Value {
+    let op = match GantryOp::parse(verb, body) {
+        Ok(op) => op,
+        Err(e) => return json!({"ok": false, "error": e.to_string()}),
+    };
+    match rig.gantry(op).await {
+        Ok((message, status)) => json!({
+            "ok": true,
+            "message": message,
+            "gantry": crate::gantry_ops::status_json(&status),
+        }),
+        Err(e) => json!({"ok": false, "error": e}),
+    }
 }
 
 /// Handles one control request.

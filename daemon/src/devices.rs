@@ -111,9 +111,22 @@ fn name(info: &DeviceInfo) -> String {
 }
 
 impl Devices {
-    /// Builds the devices the config names (every `kind = "sim"` device shares one
-    /// simulated world) and opens each one under its deadline.
+    /// Builds the devices the config names and opens each one under its deadline.
     pub async fn open(cfg: &Config) -> anyhow::Result<Self> {
+        let mut devices = Self::build(cfg)?;
+        for role in [Role::Daq, Role::Gantry, Role::Camera, Role::Env, Role::Fan] {
+            devices
+                .reopen(role)
+                .await
+                .with_context(|| format!("opening the {role:?} device").to_lowercase())?;
+        }
+        Ok(devices)
+    }
+
+    /// Builds the devices the config names (every `kind = "sim"` device shares one
+    /// simulated world) and starts the emulators `[emulators]` asks for, opening
+    /// nothing: [`Devices::reopen`] opens a role.
+    pub fn build(cfg: &Config) -> anyhow::Result<Self> {
         let d = &cfg.devices;
         let drivers = Drivers::from_config(cfg).context("choosing the drivers")?;
         let Emulators {} = Emulators::from_config(cfg).context("reading [emulators]")?;
@@ -137,7 +150,7 @@ impl Devices {
         };
         let DaqDriver::Sim = drivers.daq;
         let EnvDriver::Sim = drivers.env;
-        let mut devices = Self {
+        Ok(Self {
             daq: Box::new(sim.daq),
             gantry,
             camera,
@@ -145,14 +158,7 @@ impl Devices {
             fan,
             clock,
             deadlines,
-        };
-        for role in [Role::Daq, Role::Gantry, Role::Camera, Role::Env, Role::Fan] {
-            devices
-                .reopen(role)
-                .await
-                .with_context(|| format!("opening the {role:?} device").to_lowercase())?;
-        }
-        Ok(devices)
+        })
     }
 
     /// Opens (or re-opens after a disconnect) the device of `role`, under its deadline.

@@ -702,6 +702,26 @@ impl Engine<'_, '_> {
             })
             .await?
             .map_err(Stop::Fault)?;
+        // The carriage must still be idle where it arrived: a drift, an alarm or a
+        // controller that stopped answering since the move suspends the scan. Retried
+        // after a resume by moving back and settling again (the operator asked for it).
+        let target = point.position;
+        let mut retried = false;
+        self.step(
+            Role::Gantry,
+            &format!("checking the carriage is still at {target}"),
+            move |d| {
+                let again = std::mem::replace(&mut retried, true);
+                Box::pin(async move {
+                    if again {
+                        d.gantry.move_to(target, feed).await?;
+                        d.clock.sleep(settle).await;
+                    }
+                    d.gantry.confirm_at(target).await
+                })
+            },
+        )
+        .await?;
         let reading = self
             .step(Role::Env, "reading the temperature", |d| d.env.read())
             .await?;

@@ -30,6 +30,7 @@ pub mod drop_queue;
 pub mod engine;
 pub mod fault_policy;
 pub mod foxglove_ws;
+pub mod gantry_ops;
 pub mod live;
 pub mod motion;
 pub mod progress;

@@ -36,6 +36,7 @@ fn main() -> ExitCode {
             CliCommand::Daemon(a) => commands::daemon(a).await,
             CliCommand::Ctl(a) => commands::ctl(a).await,
             CliCommand::Plan(a) => commands::plan(a),
+            CliCommand::Gantry(a) => commands::gantry(a).await,
         }
     });
     // Don't wait for zenoh's background tasks.

@@ -5,6 +5,7 @@
 //! checked against the target.
 
 use crate::devices::within;
+use std::sync::Arc;
 use std::time::Duration;
 use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Gantry, GantryState, GantryStatus};
 use vinescan_protocol::capture::{Envelope, Position};
@@ -16,7 +17,7 @@ pub const ARRIVAL_TOLERANCE_MM: f64 = 0.1;
 /// (every [`Gantry`] method takes `&self`); the wrapper keeps `&mut self` so the engine
 /// issues one motion command at a time, and holds after any move it gives up on.
 pub struct SafeGantry {
-    inner: Box<dyn Gantry>,
+    inner: Arc<dyn Gantry>,
     name: String,
     soft_limits: Envelope,
     move_timeout: Duration,
@@ -36,7 +37,7 @@ impl SafeGantry {
         let info = inner.info();
         Self {
             name: format!("gantry ({})", info.kind),
-            inner,
+            inner: Arc::from(inner),
             soft_limits,
             move_timeout,
             command_timeout,
@@ -154,20 +155,26 @@ impl SafeGantry {
         self.check_target(target)?;
         let action = format!("moving to {target}");
         self.require_idle(&action).await?;
-        let reached =
-            match tokio::time::timeout(self.move_timeout, self.inner.move_to(target, feed_mm_min))
-                .await
-            {
-                Ok(r) => r?,
-                Err(_) => {
-                    let _ = self.hold().await;
-                    return Err(self.err(
-                        &action,
-                        ErrorKind::Timeout,
-                        format!("not idle after {:?}; held", self.move_timeout),
-                    ));
-                }
-            };
+        let reached = match self.move_watching_holds(target, feed_mm_min).await {
+            Ok(r) => r?,
+            Err(MoveStopped::Deadline) => {
+                let _ = self.hold().await;
+                return Err(self.err(
+                    &action,
+                    ErrorKind::Timeout,
+                    format!("not idle after {:?}; held", self.move_timeout),
+                ));
+            }
+            Err(MoveStopped::HeldByOthers) => {
+                return Err(self.err(
+                    &action,
+                    ErrorKind::DeviceFault,
+                    "the controller went into a feed hold the scan did not ask for (an \
+                     operator's hold, or the controller's hold button); it stays held"
+                        .into(),
+                ));
+            }
+        };
         if reached.distance_to(&target) > ARRIVAL_TOLERANCE_MM {
             let _ = self.hold().await;
             return Err(self.err(
@@ -180,6 +187,151 @@ impl SafeGantry {
             ));
         }
         Ok(reached)
+    }
+
+    /// Awaits the driver's move within the move deadline, watching the status for a
+    /// feed hold nobody here asked for (during a move this wrapper never holds).
+    async fn move_watching_holds(
+        &self,
+        target: Position,
+        feed_mm_min: f64,
+    ) -> Result<Result<Position, DeviceError>, MoveStopped> {
+        let mut status = self.inner.watch_status();
+        status.mark_unchanged();
+        let moving = self.inner.move_to(target, feed_mm_min);
+        tokio::pin!(moving);
+        let deadline = tokio::time::sleep(self.move_timeout);
+        tokio::pin!(deadline);
+        let mut watching = true;
+        loop {
+            tokio::select! {
+                r = &mut moving => return Ok(r),
+                () = &mut deadline => return Err(MoveStopped::Deadline),
+                changed = status.changed(), if watching => {
+                    if changed.is_err() {
+                        watching = false; // the driver dropped its sender: rely on the move
+                    } else if matches!(status.borrow_and_update().state, GantryState::Hold { .. }) {
+                        return Err(MoveStopped::HeldByOthers);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Checks, by asking the controller, that it is idle where the scan left it (within
+    /// the arrival tolerance): a carriage that drifted, a controller that stopped
+    /// answering or went into alarm between the move and the recording is a fault.
+    pub async fn confirm_at(&mut self, target: Position) -> Result<Position, DeviceError> {
+        let action = format!("checking the carriage is still at {target}");
+        let status = self.read_status().await?;
+        match status.state {
+            GantryState::Idle => {}
+            GantryState::Alarm { code, message } => {
+                return Err(self.err(
+                    &action,
+                    ErrorKind::Alarm,
+                    format!("controller in alarm ({code:?}): {message}"),
+                ))
+            }
+            other => {
+                return Err(self.err(
+                    &action,
+                    ErrorKind::DeviceFault,
+                    format!("controller is {other:?}, not idle, without being asked to move"),
+                ))
+            }
+        }
+        let off = status.position.distance_to(&target);
+        if off > ARRIVAL_TOLERANCE_MM {
+            let _ = self.hold().await;
+            return Err(self.err(
+                &action,
+                ErrorKind::DeviceFault,
+                format!(
+                    "the carriage drifted to {} ({off:.3} mm away) without being asked to move; held",
+                    status.position
+                ),
+            ));
+        }
+        Ok(status.position)
+    }
+
+    /// Jogs to `target` if it is inside the limits and the controller is idle; returns
+    /// once the jog has ended (idle again), bounded by the move deadline.
+    pub async fn jog(
+        &mut self,
+        target: Position,
+        feed_mm_min: f64,
+    ) -> Result<GantryStatus, DeviceError> {
+        self.check_target(target)?;
+        let action = format!("jogging to {target}");
+        self.require_idle(&action).await?;
+        let mut status = self.inner.watch_status();
+        within(
+            self.name.clone(),
+            &action,
+            self.command_timeout,
+            self.inner.jog(target, feed_mm_min),
+        )
+        .await?;
+        // Ended: not jogging any more, once the jog was seen under way or the carriage
+        // is at the target (a fast controller may finish before its first report).
+        let mut seen_jog = false;
+        let ended = tokio::time::timeout(
+            self.move_timeout,
+            status.wait_for(|s| match s.state {
+                GantryState::Jog | GantryState::Moving => {
+                    seen_jog = true;
+                    false
+                }
+                GantryState::Idle => {
+                    seen_jog || s.position.distance_to(&target) <= ARRIVAL_TOLERANCE_MM
+                }
+                _ => true,
+            }),
+        )
+        .await;
+        match ended {
+            Ok(_) => self.read_status().await,
+            Err(_) => {
+                let _ = within(
+                    self.name.clone(),
+                    "cancelling the jog",
+                    self.command_timeout,
+                    self.inner.jog_cancel(),
+                )
+                .await;
+                Err(self.err(
+                    &action,
+                    ErrorKind::Timeout,
+                    format!(
+                        "the jog had not ended after {:?}; cancelled",
+                        self.move_timeout
+                    ),
+                ))
+            }
+        }
+    }
+
+    /// Cycle resume after a hold (bounded by the command deadline).
+    pub async fn cycle_resume(&mut self) -> Result<(), DeviceError> {
+        within(
+            self.name.clone(),
+            "resuming",
+            self.command_timeout,
+            self.inner.cycle_resume(),
+        )
+        .await
+    }
+
+    /// A handle that can hold or e-stop the gantry while something else (a scan) is
+    /// using this wrapper.
+    pub fn emergency(&self) -> GantryEmergency {
+        GantryEmergency {
+            inner: Arc::clone(&self.inner),
+            name: self.name.clone(),
+            command_timeout: self.command_timeout,
+        }
     }
 
     /// Current status (bounded by the command deadline).
@@ -228,6 +380,60 @@ impl SafeGantry {
             self.inner.unlock(),
         )
         .await
+    }
+}
+
+/// Why [`SafeGantry::move_watching_holds`] gave up on a move.
+enum MoveStopped {
+    /// The move deadline passed.
+    Deadline,
+    /// A feed hold appeared that this wrapper did not send.
+    HeldByOthers,
+}
+
+/// Hold and emergency stop, usable while a scan owns the [`SafeGantry`]: both act at
+/// once on the controller, whatever the scan is doing (the scan then sees a hold or an
+/// alarm it did not ask for and suspends).
+#[derive(Clone)]
+pub struct GantryEmergency {
+    inner: Arc<dyn Gantry>,
+    name: String,
+    command_timeout: Duration,
+}
+
+impl GantryEmergency {
+    /// Feed hold (bounded by the command deadline).
+    pub async fn hold(&self) -> Result<(), DeviceError> {
+        within(
+            self.name.clone(),
+            "holding",
+            self.command_timeout,
+            self.inner.hold(),
+        )
+        .await
+    }
+
+    /// Emergency stop: a feed hold, then a reset (each bounded by the command
+    /// deadline). The reset is sent even if the hold failed. The controller is then in
+    /// alarm until an operator re-homes it (or unlocks it, if it kept its position).
+    pub async fn estop(&self) -> Result<(), DeviceError> {
+        let held = self.hold().await;
+        within(
+            self.name.clone(),
+            "resetting (emergency stop)",
+            self.command_timeout,
+            self.inner.reset(),
+        )
+        .await?;
+        if let Err(e) = held {
+            tracing::warn!("emergency stop: the hold before the reset failed: {e}");
+        }
+        Ok(())
+    }
+
+    /// The latest status the driver has, without asking the controller.
+    pub fn latest(&self) -> GantryStatus {
+        self.inner.watch_status().borrow().clone()
     }
 }
 

@@ -6,14 +6,16 @@ use crate::config_file::{ConfigFileError, LoadedConfig};
 use crate::devices::Devices;
 use crate::engine::{self, Command, Controls, FaultPolicy, Request, ScanJob};
 use crate::live::{self, LivePublisher};
+use crate::motion::GantryEmergency;
 use crate::recorder::Recorder;
 use crate::scan_run::{self, ScanOutcome};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
-use vinescan_drivers::{AcquisitionSetup, ErrorKind};
+use vinescan_drivers::{AcquisitionSetup, ErrorKind, GantryStatus};
 use vinescan_protocol::config::{ConfigError, PlanOverrides};
+use vinescan_protocol::gantry_control::GantryOp;
 use vinescan_protocol::preflight::Preflight;
 use vinescan_protocol::proto::v1::{ScanState, ScanStatus};
 
@@ -73,6 +75,8 @@ pub struct Rig {
     status: watch::Sender<ScanStatus>,
     out_dir: PathBuf,
     fault_policy: FaultPolicy,
+    /// Hold and e-stop, which act even while a scan owns the devices.
+    emergency: GantryEmergency,
 }
 
 impl Rig {
@@ -85,6 +89,7 @@ impl Rig {
     ) -> anyhow::Result<Arc<Self>> {
         let cfg = &loaded.config;
         let devices = Devices::open(cfg).await?;
+        let emergency = devices.gantry.emergency();
         let (session, live) = if cfg.zenoh.enabled {
             let session = live::open_session(&cfg.zenoh).await?;
             let publisher =
@@ -121,6 +126,7 @@ impl Rig {
             status: watch::Sender::new(idle),
             out_dir,
             fault_policy,
+            emergency,
         }))
     }
 
@@ -387,6 +393,51 @@ impl Rig {
             "scan {}: aborting; closing its recording",
             a.scan_id
         ))
+    }
+
+    /// Carries out an operator's gantry command and returns what happened with the
+    /// controller's status. While a scan runs only `status` (the latest report, without
+    /// asking the controller), `hold` and `estop` act; they always do.
+    pub async fn gantry(&self, op: GantryOp) -> Result<(String, GantryStatus), String> {
+        let verb = op.verb();
+        let running = self.active_id();
+        match (op, running) {
+            (GantryOp::Hold, _) => {
+                self.emergency.hold().await.map_err(|e| e.to_string())?;
+                Ok(("feed hold sent".into(), self.emergency.latest()))
+            }
+            (GantryOp::EStop, _) => {
+                self.emergency.estop().await.map_err(|e| e.to_string())?;
+                Ok((
+                    crate::gantry_ops::ESTOP_DONE.into(),
+                    self.emergency.latest(),
+                ))
+            }
+            (GantryOp::Status, Some(_)) => Ok((String::new(), self.emergency.latest())),
+            (_, Some(id)) => Err(format!(
+                "scan {id} is running: only status, hold and estop act during a scan \
+                 (`{}` refused); abort the scan first",
+                verb.name()
+            )),
+            (op, None) => {
+                let mut slot = self.devices.lock().await;
+                let Some(devices) = slot.as_mut() else {
+                    return Err(
+                        "the devices are busy with a scan that is starting or closing".into(),
+                    );
+                };
+                let feed = self.loaded.config.devices.gantry.feed_rate_mm_min;
+                let said = crate::gantry_ops::perform(&mut devices.gantry, op, feed)
+                    .await
+                    .map_err(|e| e.to_string())?;
+                let status = devices
+                    .gantry
+                    .status()
+                    .await
+                    .unwrap_or_else(|_| self.emergency.latest());
+                Ok((said, status))
+            }
+        }
     }
 
     /// Aborts the running scan, if any, and waits until its file is closed.

@@ -5,6 +5,7 @@
 //! - [`proto`]: the protobuf messages generated from the versioned `.proto` files under
 //!   `protocol/proto/` (`vinescan.v1.*` and the Foxglove well-known schemas), and
 //!   [`schema`], their embedded `FileDescriptorSet` for self-describing recordings.
+//! - [`gantry_control`]: operator commands for the gantry (control plane and CLI).
 //! - [`topics`]: MCAP topic names and Zenoh key expressions (`vinescan/<rig>/<stream>`).
 //! - [`config`]: the daemon configuration (`configs/*.toml`) and its validation.
 //! - [`plan`]: the raster scan plan, validated against the gantry work envelope.
@@ -24,6 +25,7 @@ pub mod capture;
 pub mod config;
 pub mod convert;
 pub mod decode;
+pub mod gantry_control;
 pub mod plan;
 pub mod preflight;
 pub mod proto;
