@@ -91,3 +91,27 @@ pub fn run_python(
         format!("stdout: {stdout}\nstderr: {stderr}"),
     )
 }
+
+/// Waits (at most `limit`) until the rig's scan status reaches `state`; panics otherwise.
+pub async fn wait_state(
+    rig: &vinescan::rig::Rig,
+    state: vinescan_protocol::proto::v1::ScanState,
+    limit: Duration,
+) -> vinescan_protocol::proto::v1::ScanStatus {
+    let mut status = rig.status();
+    tokio::time::timeout(limit, async {
+        loop {
+            {
+                let s = status.borrow_and_update();
+                if s.state == state as i32 {
+                    return s.clone();
+                }
+            }
+            if status.changed().await.is_err() {
+                panic!("the rig went away before {state:?}");
+            }
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("never reached {state:?}"))
+}

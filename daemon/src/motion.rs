@@ -10,6 +10,10 @@ use std::time::Duration;
 use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Gantry, GantryState, GantryStatus};
 use vinescan_protocol::capture::{Envelope, Position};
 
+/// What a feed hold the daemon did not send is called, wherever it is found.
+pub const HELD_BY_OTHERS: &str = "the controller is in a feed hold the scan did not ask for \
+    (an operator's hold, or the controller's hold button); it stays held";
+
 /// Largest accepted difference between the target and the reported arrival, mm.
 pub const ARRIVAL_TOLERANCE_MM: f64 = 0.1;
 
@@ -108,6 +112,19 @@ impl SafeGantry {
                 ErrorKind::Alarm,
                 format!("controller in alarm ({code:?}): {message}"),
             )),
+            GantryState::Hold { .. } => {
+                Err(self.err(action, ErrorKind::DeviceFault, HELD_BY_OTHERS.into()))
+            }
+            GantryState::Door => Err(self.err(
+                action,
+                ErrorKind::NotReady,
+                "the controller reports its safety door open; refusing to move".into(),
+            )),
+            other @ (GantryState::Sleep | GantryState::Check) => Err(self.err(
+                action,
+                ErrorKind::DeviceFault,
+                format!("controller is {other:?} and will not move until reset; refusing to move"),
+            )),
             other => Err(self.err(
                 action,
                 ErrorKind::Busy,
@@ -166,13 +183,7 @@ impl SafeGantry {
                 ));
             }
             Err(MoveStopped::HeldByOthers) => {
-                return Err(self.err(
-                    &action,
-                    ErrorKind::DeviceFault,
-                    "the controller went into a feed hold the scan did not ask for (an \
-                     operator's hold, or the controller's hold button); it stays held"
-                        .into(),
-                ));
+                return Err(self.err(&action, ErrorKind::DeviceFault, HELD_BY_OTHERS.into()));
             }
         };
         if reached.distance_to(&target) > ARRIVAL_TOLERANCE_MM {
@@ -232,6 +243,9 @@ impl SafeGantry {
                     ErrorKind::Alarm,
                     format!("controller in alarm ({code:?}): {message}"),
                 ))
+            }
+            GantryState::Hold { .. } => {
+                return Err(self.err(&action, ErrorKind::DeviceFault, HELD_BY_OTHERS.into()))
             }
             other => {
                 return Err(self.err(

@@ -14,7 +14,7 @@ use vinescan_protocol::config::{PlanOverrides, SimFault};
 use vinescan_protocol::proto::v1;
 use vinescan_protocol::topics;
 use vinescan_recording::ScanFile;
-use vinescan_system_tests::sim_config;
+use vinescan_system_tests::{sim_config, wait_state};
 
 fn small_plan() -> PlanOverrides {
     PlanOverrides {
@@ -202,23 +202,6 @@ async fn resume_to_the_end(
         .unwrap();
     assert!(outcome.finished(), "{}", outcome.report.message);
     outcome
-}
-
-async fn wait_state(rig: &Rig, state: v1::ScanState, limit: Duration) -> v1::ScanStatus {
-    let mut status = rig.status();
-    tokio::time::timeout(limit, async {
-        loop {
-            {
-                let s = status.borrow_and_update();
-                if s.state == state as i32 {
-                    return s.clone();
-                }
-            }
-            status.changed().await.unwrap();
-        }
-    })
-    .await
-    .unwrap_or_else(|_| panic!("never reached {state:?}"))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
