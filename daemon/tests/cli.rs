@@ -342,6 +342,19 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
         std::thread::sleep(Duration::from_millis(200));
     };
     assert_eq!(status["status"]["state"], "idle", "{status}");
+    // The gantry over the control plane: status, a move outside the limits refused with
+    // them named, a move inside done.
+    let (ok, v, err) = ctl(&["gantry", "status"]);
+    assert!(ok, "{v} {err}");
+    assert_eq!(v["gantry"]["state"], "idle", "{v}");
+    let (ok, v, _) = ctl(&["gantry", "move", "--", "-5", "10"]);
+    assert!(
+        !ok && v["error"].as_str().unwrap().contains("soft limits x 0..1400"),
+        "{v}"
+    );
+    let (ok, v, err) = ctl(&["gantry", "move", "30", "40"]);
+    assert!(ok, "{v} {err}");
+    assert_eq!(v["gantry"]["x_mm"], 30.0, "{v}");
     let (ok, v, err) = ctl(&[
         "start",
         "--width-mm",
@@ -370,6 +383,11 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     let (ok, v, _) = ctl(&["start"]);
     assert!(
         !ok && v["error"].as_str().unwrap().contains("already running"),
+        "{v}"
+    );
+    let (ok, v, _) = ctl(&["gantry", "home"]);
+    assert!(
+        !ok && v["error"].as_str().unwrap().contains("only status, hold and estop"),
         "{v}"
     );
     let (ok, v, _) = ctl(&["resume"]);
@@ -447,6 +465,36 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
         "no colour codes: {daemon_err}"
     );
     drop(dir);
+}
+
+/// `vinescan gantry`: a target outside the limits or out of range exits 2 naming them
+/// before anything moves; a move inside prints where the carriage is; `--json` is one
+/// object.
+#[test]
+fn gantry_commands_refuse_bad_targets_and_report_the_controller() {
+    let gantry = |args: &[&str]| {
+        let mut c = bin();
+        c.args(["gantry", "--time-scale", "0"]).args(args);
+        run(c, Duration::from_secs(30))
+    };
+    let o = gantry(&["move", "1400.5", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("soft limits x 0..1400"), "{}", stderr(&o));
+    let o = gantry(&["move", "1e400", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("gantry move.x_mm"), "{}", stderr(&o));
+    let o = gantry(&["jog", "1", "1", "--feed", "1e-300"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("feed_mm_min"), "{}", stderr(&o));
+    let o = gantry(&["move", "250", "125.5"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("idle at (x 250.000 mm, y 125.500 mm)"), "{text}");
+    let o = gantry(&["--json", "status"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["gantry"]["state"], "idle");
 }
 
 /// Numbers from outside that once panicked, saturated the clock or made an endless
