@@ -175,7 +175,7 @@ pub async fn daemon(args: DaemonArgs) -> Result<ExitCode, CliError> {
     }
     if !open.is_empty() {
         eprintln!(
-            "vinescan daemon: WARNING: listening beyond this machine ({open}); the control plane is not authenticated, so anyone who can reach it can start, pause and abort scans"
+            "vinescan daemon: WARNING: listening beyond this machine ({open}); the control plane is not authenticated, so anyone who can reach it can start, pause and abort scans and move the gantry"
         );
     }
     let signal = crate::cli::shutdown_signal().await;

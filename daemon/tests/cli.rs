@@ -467,6 +467,46 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     drop(dir);
 }
 
+/// A daemon listening beyond loopback says, before anything else, that its
+/// unauthenticated control plane can be reached from elsewhere.
+#[test]
+fn a_daemon_listening_beyond_loopback_warns() {
+    let port = free_endpoint().rsplit(':').next().unwrap().to_owned();
+    let out = tempfile::tempdir().unwrap();
+    let mut d = bin();
+    d.args(["daemon", "--listen", &format!("tcp/0.0.0.0:{port}"), "--out"])
+        .arg(out.path());
+    let mut daemon = d
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = daemon.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let warned = loop {
+        match rx.recv_timeout(Duration::from_secs(30)) {
+            Ok(line) if line.contains("WARNING") => break line,
+            Ok(_) => {}
+            Err(_) => break String::new(),
+        }
+    };
+    let _ = Command::new("kill")
+        .args(["-TERM", &daemon.id().to_string()])
+        .status();
+    let _ = daemon.wait();
+    assert!(
+        warned.contains(&format!("tcp/0.0.0.0:{port}")) && warned.contains("not authenticated"),
+        "{warned:?}"
+    );
+    assert!(warned.contains("move the gantry"), "{warned}");
+}
+
 /// `vinescan gantry`: a target outside the limits or out of range exits 2 naming them
 /// before anything moves; a move inside prints where the carriage is; `--json` is one
 /// object.
