@@ -160,7 +160,11 @@ impl GrblError {
     pub(crate) fn open(port: &str, e: &serialport::Error) -> Self {
         use serialport::ErrorKind as K;
         let (reason, kind) = match e.kind() {
-            K::NoDevice => ("no such device".to_owned(), ErrorKind::Disconnected),
+            // serialport's word for EBUSY or a lock held by another opener.
+            K::NoDevice => (
+                "in use by another program (locked)".to_owned(),
+                ErrorKind::Busy,
+            ),
             K::InvalidInput => (
                 format!("invalid setting ({})", e.description),
                 ErrorKind::InvalidArgument,

@@ -51,6 +51,8 @@ mod error;
 mod gantry;
 pub mod link;
 pub mod report;
+#[cfg(test)]
+mod test_peer;
 
 pub use config::{ExpectedSettings, GrblConfig};
 pub use error::GrblError;
