@@ -374,7 +374,8 @@ mod tests {
     #[test]
     fn every_number_is_bounded_by_its_full_key() {
         let ok = GrblConfig::new("/dev/ttyACM0");
-        let cases: Vec<(&str, Box<dyn Fn(&mut GrblConfig)>)> = vec![
+        type Change = Box<dyn Fn(&mut GrblConfig)>;
+        let cases: Vec<(&str, Change)> = vec![
             ("devices.gantry.baud", Box::new(|c| c.baud = 0)),
             (
                 "devices.gantry.origin_mm[1]",

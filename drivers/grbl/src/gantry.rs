@@ -38,11 +38,16 @@ struct Motion {
 /// (GRBL starts motion within milliseconds of its `ok`).
 const IDLE_GRACE: Duration = Duration::from_millis(1000);
 
+/// How long closing the port may take before a re-open goes ahead anyway.
+const CLOSE_WITHIN: Duration = Duration::from_secs(1);
+
 /// What the pump saw, for the calls waiting on it.
 #[derive(Debug, Clone, Default)]
 struct Seen {
     /// Incremented on every status report.
     status_seq: u64,
+    /// Link line number of the last status report.
+    status_line: u64,
     /// The last report's state.
     state: Option<MachineState>,
     /// The last known machine position.
@@ -284,6 +289,12 @@ impl GrblGantry {
 
     /// Asks for a status report and waits for it.
     async fn fresh_status(&self) -> Result<GantryStatus, GrblError> {
+        self.status_after(0).await
+    }
+
+    /// Asks for a status report and waits for one received after link line `after`
+    /// (a reply's [`Reply::line`]) as well as after the call.
+    async fn status_after(&self, after: u64) -> Result<GantryStatus, GrblError> {
         let link = self.link()?;
         let base = self.inner.seen.borrow().status_seq;
         link.realtime(realtime::STATUS)?;
@@ -299,7 +310,7 @@ impl GrblGantry {
                 if let Some(e) = &s.closed {
                     return Some(Err(e.clone()));
                 }
-                (s.status_seq > base).then_some(Ok(()))
+                (s.status_seq > base && s.status_line > after).then_some(Ok(()))
             },
         )
         .await?;
@@ -309,6 +320,10 @@ impl GrblGantry {
     async fn do_open(&self) -> Result<(), GrblError> {
         let _serial = self.inner.open_lock.lock().await;
         let cfg = &self.inner.cfg;
+        let old = lock(&self.inner.shared).link.take();
+        if let Some(old) = old {
+            old.close(CLOSE_WITHIN).await;
+        }
         let session = {
             let mut sh = lock(&self.inner.shared);
             sh.link = None;
@@ -341,11 +356,14 @@ impl GrblGantry {
         ));
         let r = self.handshake(&link).await;
         if r.is_err() {
-            let mut sh = lock(&self.inner.shared);
-            if sh.session == session {
-                sh.link = None;
-                sh.session += 1;
+            {
+                let mut sh = lock(&self.inner.shared);
+                if sh.session == session {
+                    sh.link = None;
+                    sh.session += 1;
+                }
             }
+            link.close(CLOSE_WITHIN).await;
         }
         r
     }
@@ -424,7 +442,12 @@ impl GrblGantry {
     }
 
     /// Waits for the pending move to `target` (machine) to end idle there.
-    async fn arrive(&self, target: [f64; 2], bound: Duration) -> Result<Position, GrblError> {
+    async fn arrive(
+        &self,
+        target: [f64; 2],
+        after: u64,
+        bound: Duration,
+    ) -> Result<Position, GrblError> {
         let base = self.inner.seen.borrow().clone();
         let tol = self.inner.cfg.arrival_tolerance_mm;
         let at = |m: [f64; 2]| (m[0] - target[0]).hypot(m[1] - target[1]) <= tol;
@@ -451,7 +474,7 @@ impl GrblGantry {
                     waited,
                 });
             }
-            if s.status_seq > base.status_seq && s.state == Some(MachineState::Idle) {
+            if s.status_line > after && s.state == Some(MachineState::Idle) {
                 match s.machine {
                     Some(m) if at(m) => return Ok(self.to_rig(m)),
                     Some(m) if s.motion_seq != base.motion_seq => {
@@ -508,14 +531,17 @@ impl GrblGantry {
         let dist = (m[0] - from[0]).hypot(m[1] - from[1]);
         let bound = secs(dist / feed * 60.0 * 3.0 + 30.0);
         self.begin_motion(Some(m));
-        if let Err(e) = self
+        let reply = match self
             .command(&line, secs(self.inner.cfg.reply_timeout_s))
             .await
         {
-            self.end_motion();
-            return Err(e);
-        }
-        self.arrive(m, bound).await
+            Ok(r) => r,
+            Err(e) => {
+                self.end_motion();
+                return Err(e);
+            }
+        };
+        self.arrive(m, reply.line, bound).await
     }
 
     async fn do_home(&self) -> Result<Position, GrblError> {
@@ -545,14 +571,14 @@ impl GrblGantry {
             sh.motion = None;
             sh.alarm = None;
         }
-        r.map_err(|e| match e {
+        let reply = r.map_err(|e| match e {
             GrblError::Flushed { .. } => GrblError::Alarm {
                 code: AlarmCode::HomingFail,
                 message: "controller reset during homing".into(),
             },
             e => e,
         })?;
-        let s = self.fresh_status().await?;
+        let s = self.status_after(reply.line).await?;
         match s.state {
             GantryState::Idle => Ok(s.position),
             GantryState::Alarm { code, message } => Err(GrblError::Alarm { code, message }),
@@ -739,11 +765,11 @@ async fn pump(
                 return;
             }
             Some(Event::Unreadable(_)) => {}
-            Some(Event::Report(Report::Status(r))) => {
+            Some(Event::Report(line, Report::Status(r))) => {
                 last_report = Instant::now();
-                on_status(&inner, &r);
+                on_status(&inner, line, &r);
             }
-            Some(Event::Report(Report::Alarm(n))) => {
+            Some(Event::Report(_, Report::Alarm(n))) => {
                 let homing_enabled = {
                     let mut sh = lock(&inner.shared);
                     sh.alarm = Some(n);
@@ -760,7 +786,7 @@ async fn pump(
                     s.state = Some(MachineState::Alarm);
                 });
             }
-            Some(Event::Report(Report::Banner(version))) => {
+            Some(Event::Report(_, Report::Banner(version))) => {
                 {
                     let mut sh = lock(&inner.shared);
                     sh.motion = None;
@@ -773,12 +799,12 @@ async fn pump(
                     s.stalled = None;
                 });
             }
-            Some(Event::Report(_)) => {}
+            Some(Event::Report(..)) => {}
         }
     }
 }
 
-fn on_status(inner: &Inner, r: &StatusReport) {
+fn on_status(inner: &Inner, line: u64, r: &StatusReport) {
     let Some(state) = r.state else { return };
     let origin = inner.cfg.origin_mm;
     let tol = inner.cfg.arrival_tolerance_mm;
@@ -831,6 +857,7 @@ fn on_status(inner: &Inner, r: &StatusReport) {
     });
     inner.seen.send_modify(|s| {
         s.status_seq += 1;
+        s.status_line = line;
         s.state = Some(state);
         if machine.is_some() {
             s.machine = machine;
@@ -938,3 +965,7 @@ impl DriverError for crate::report::ParseError {
         vinescan_drivers::ErrorKind::Protocol
     }
 }
+
+#[cfg(test)]
+#[path = "gantry_tests.rs"]
+mod tests;

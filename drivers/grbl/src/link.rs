@@ -54,13 +54,17 @@ pub struct Reply {
     /// Data lines that arrived while the line was the oldest unanswered one (settings,
     /// parameters, parser state, build info).
     pub lines: Vec<Report>,
+    /// Number of the reply line among every line received on this link (see
+    /// [`Event::Report`]): reports numbered higher came after the reply.
+    pub line: u64,
 }
 
 /// What the link saw, apart from replies.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
-    /// A status report, alarm, message or banner.
-    Report(Report),
+    /// A status report, alarm, message or banner, and its number among every line
+    /// received on this link (numbers replies and reports in one order).
+    Report(u64, Report),
     /// A line the parser could not read (logged by the caller, otherwise ignored).
     Unreadable(ParseError),
     /// The port failed or closed; the thread has ended.
@@ -73,6 +77,7 @@ enum Command {
         reply: oneshot::Sender<Result<Reply, GrblError>>,
     },
     Realtime(u8),
+    Close(oneshot::Sender<()>),
 }
 
 /// A handle on the link thread (cheap to clone).
@@ -128,7 +133,7 @@ impl Link {
     ) -> (Link, tmpsc::UnboundedReceiver<Event>) {
         let (tx, rx) = mpsc::channel();
         let (etx, erx) = tmpsc::unbounded_channel();
-        let mut t = Thread {
+        let t = Thread {
             port,
             name: name.to_owned(),
             commands: rx,
@@ -137,6 +142,7 @@ impl Link {
             in_flight: VecDeque::new(),
             used: 0,
             incoming: Vec::new(),
+            received: 0,
         };
         let spawned = std::thread::Builder::new()
             .name(format!("grbl {name}"))
@@ -180,6 +186,15 @@ impl Link {
             .map_err(|_| self.gone())
     }
 
+    /// Closes the port and waits (at most `limit`) until the thread has let go of it,
+    /// so that it can be opened again. Lines still pending fail as disconnected.
+    pub async fn close(&self, limit: Duration) {
+        let (done, rx) = oneshot::channel();
+        if self.tx.send(Command::Close(done)).is_ok() {
+            let _ = tokio::time::timeout(limit, rx).await;
+        }
+    }
+
     fn gone(&self) -> GrblError {
         GrblError::Disconnected {
             port: self.port.clone(),
@@ -209,17 +224,25 @@ struct Thread<P> {
     /// Bytes sent and not yet acknowledged.
     used: usize,
     incoming: Vec<u8>,
+    /// Lines received so far.
+    received: u64,
 }
 
 impl<P: Read + Write> Thread<P> {
-    fn run(&mut self) {
-        let err = self.serve();
+    fn run(mut self) {
+        let mut closer = None;
+        let err = self.serve(&mut closer);
         self.fail_all(|| err.clone());
         let _ = self.events.send(Event::Closed(err));
+        // Let go of the port before saying it is closed.
+        drop(self);
+        if let Some(c) = closer {
+            let _ = c.send(());
+        }
     }
 
-    /// Runs until the port fails or every handle is gone.
-    fn serve(&mut self) -> GrblError {
+    /// Runs until the port fails, the driver closes it or every handle is gone.
+    fn serve(&mut self, closer: &mut Option<oneshot::Sender<()>>) -> GrblError {
         let mut buf = [0u8; 256];
         loop {
             loop {
@@ -234,6 +257,13 @@ impl<P: Read + Write> Thread<P> {
                         if b == realtime::RESET {
                             self.flush();
                         }
+                    }
+                    Ok(Command::Close(done)) => {
+                        *closer = Some(done);
+                        return GrblError::Disconnected {
+                            port: self.name.clone(),
+                            reason: "closed by the driver".into(),
+                        };
                     }
                     Err(mpsc::TryRecvError::Empty) => break,
                     Err(mpsc::TryRecvError::Disconnected) => {
@@ -315,6 +345,8 @@ impl<P: Read + Write> Thread<P> {
     }
 
     fn line(&mut self, line: &str) {
+        self.received += 1;
+        let n = self.received;
         let r = match report::parse(line) {
             Ok(r) => r,
             Err(e) => {
@@ -328,7 +360,7 @@ impl<P: Read + Write> Thread<P> {
             Report::Banner(_) => {
                 // The controller restarted: its buffers are empty.
                 self.flush();
-                let _ = self.events.send(Event::Report(r));
+                let _ = self.events.send(Event::Report(n, r));
             }
             Report::Setting { .. }
             | Report::StartupLine { .. }
@@ -345,7 +377,7 @@ impl<P: Read + Write> Thread<P> {
                 }
             }
             r => {
-                let _ = self.events.send(Event::Report(r));
+                let _ = self.events.send(Event::Report(n, r));
             }
         }
     }
@@ -358,6 +390,7 @@ impl<P: Read + Write> Thread<P> {
             let _ = f.pending.reply.send(Ok(Reply {
                 outcome,
                 lines: f.lines,
+                line: self.received,
             }));
         }
     }

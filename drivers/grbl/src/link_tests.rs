@@ -77,7 +77,7 @@ async fn realtime_bytes_bypass_the_queue() {
     link.realtime(realtime::STATUS).expect("send ?");
     let ev = bounded(events.recv()).await;
     assert!(
-        matches!(ev, Some(Event::Report(Report::Status(_)))),
+        matches!(ev, Some(Event::Report(_, Report::Status(_)))),
         "{ev:?}"
     );
     let log = peer.log();
@@ -104,7 +104,7 @@ async fn status_reports_between_oks_are_not_replies() {
     link.realtime(realtime::STATUS).expect("send ?");
     let ev = bounded(events.recv()).await;
     assert!(
-        matches!(ev, Some(Event::Report(Report::Status(_)))),
+        matches!(ev, Some(Event::Report(_, Report::Status(_)))),
         "{ev:?}"
     );
     let r = bounded(send).await.expect("reply");
@@ -154,7 +154,7 @@ async fn a_soft_reset_fails_pending_lines_and_restarts_the_count() {
     assert!(matches!(r, Err(GrblError::Flushed { .. })), "{r:?}");
     loop {
         match bounded(events.recv()).await {
-            Some(Event::Report(Report::Banner(v))) => {
+            Some(Event::Report(_, Report::Banner(v))) => {
                 assert_eq!(v, "1.1h");
                 break;
             }

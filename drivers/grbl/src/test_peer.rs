@@ -186,13 +186,10 @@ impl Machine {
             if *self.stop.lock().expect("stop") {
                 return;
             }
-            match port.read(&mut buf) {
-                Ok(n) => {
-                    for &b in &buf[..n] {
-                        self.byte(b);
-                    }
+            if let Ok(n) = port.read(&mut buf) {
+                for &b in &buf[..n] {
+                    self.byte(b);
                 }
-                Err(_) => {}
             }
             self.tick();
             let now = Instant::now();
