@@ -64,6 +64,8 @@ struct Seen {
     stalled: Option<Duration>,
     /// Incremented when the pump clears a motion that ended.
     motion_seq: u64,
+    /// Incremented on every open: waits on the old port end.
+    session: u64,
 }
 
 #[derive(Debug)]
@@ -77,6 +79,9 @@ struct Shared {
     motion: Option<Motion>,
     homing: bool,
     firmware: Option<String>,
+    /// GRBL said `[MSG:Reset to continue]` (a critical alarm): it ignores every line
+    /// until a soft reset.
+    needs_reset: bool,
 }
 
 #[derive(Debug)]
@@ -140,6 +145,7 @@ impl GrblGantry {
                     motion: None,
                     homing: false,
                     firmware: None,
+                    needs_reset: false,
                 }),
                 open_lock: tokio::sync::Mutex::new(()),
             }),
@@ -189,8 +195,25 @@ impl GrblGantry {
         })
     }
 
+    /// Refuses while GRBL waits for a reset after a critical alarm (it would ignore
+    /// the line, and the call would only time out).
+    fn check_not_critical(&self) -> Result<(), GrblError> {
+        if !lock(&self.inner.shared).needs_reset {
+            return Ok(());
+        }
+        let code = match &self.inner.status.borrow().state {
+            GantryState::Alarm { code, .. } => *code,
+            _ => AlarmCode::Other(0),
+        };
+        Err(GrblError::Alarm {
+            code,
+            message: "the controller ignores commands until it is reset (critical alarm)".into(),
+        })
+    }
+
     /// Refuses unless the controller is idle with no motion pending.
     fn check_idle(&self) -> Result<(), GrblError> {
+        self.check_not_critical()?;
         let state = self.inner.status.borrow().state.clone();
         match state {
             GantryState::Idle => {}
@@ -332,11 +355,13 @@ impl GrblGantry {
             sh.homing = false;
             sh.alarm = None;
             sh.wco = None;
+            sh.needs_reset = false;
             sh.session
         };
         self.inner.seen.send_modify(|s| {
             s.closed = None;
             s.stalled = None;
+            s.session += 1;
         });
         let port = self.inner.port.clone();
         let baud = cfg.baud;
@@ -462,6 +487,12 @@ impl GrblGantry {
             if s.alarm_seq != base.alarm_seq {
                 return Err(GrblError::alarm(s.last_alarm.unwrap_or(0)));
             }
+            if s.session != base.session {
+                return Err(GrblError::Disconnected {
+                    port: self.inner.port.clone(),
+                    reason: "re-opened during the move".into(),
+                });
+            }
             if s.banner_seq != base.banner_seq {
                 return Err(GrblError::Alarm {
                     code: AlarmCode::AbortCycle,
@@ -546,6 +577,7 @@ impl GrblGantry {
 
     async fn do_home(&self) -> Result<Position, GrblError> {
         self.link()?;
+        self.check_not_critical()?;
         let state = self.inner.status.borrow().state.clone();
         if !matches!(state, GantryState::Idle | GantryState::Alarm { .. }) {
             return Err(GrblError::Busy {
@@ -611,6 +643,7 @@ impl GrblGantry {
         let GantryState::Alarm { code, message } = state else {
             return Ok(());
         };
+        self.check_not_critical()?;
         if code.position_lost() {
             return Err(GrblError::Alarm {
                 code,
@@ -737,6 +770,10 @@ async fn pump(
                 }
                 next_poll = Instant::now() + cfg.poll_period(busy);
                 let homing = lock(&inner.shared).homing;
+                if homing {
+                    // Some boards do not answer `?` while homing: not a stall.
+                    last_report = Instant::now();
+                }
                 let quiet = last_report.elapsed();
                 if !homing && quiet > stall_after {
                     inner.seen.send_if_modified(|s| {
@@ -792,12 +829,18 @@ async fn pump(
                     sh.motion = None;
                     sh.homing = false;
                     sh.firmware = Some(format!("Grbl {version}"));
+                    sh.needs_reset = false;
                 }
                 last_report = Instant::now();
                 inner.seen.send_modify(|s| {
                     s.banner_seq += 1;
                     s.stalled = None;
                 });
+            }
+            Some(Event::Report(_, Report::Message(m))) => {
+                if m == "Reset to continue" {
+                    lock(&inner.shared).needs_reset = true;
+                }
             }
             Some(Event::Report(..)) => {}
         }

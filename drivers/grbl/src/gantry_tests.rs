@@ -197,32 +197,49 @@ async fn an_error_reply_reads_as_words() {
         "{e}"
     );
     // Not busy afterwards.
-    bounded(g.move_to(Position::new(10.0, 10.0), 12_000.0))
+    bounded(g.move_to(Position::new(95.0, 95.0), 12_000.0))
         .await
         .expect("move");
 }
 
 #[tokio::test]
-async fn a_silent_controller_is_a_stall_and_the_watch_keeps_its_value() {
-    let (peer, g) = opened(Script::default()).await;
-    let before = g.watch_status().borrow().clone();
-    drop(peer.log());
-    // Stop answering `?` by hanging the peer's status replies: a new peer script
-    // cannot change, so use one that never answers from the start.
-    let quiet = Peer::start(Script {
-        answer_status: false,
+async fn a_controller_that_stops_reporting_fails_the_move_and_the_watch_keeps_its_value() {
+    let (_peer, g) = opened(Script {
+        mute_on_motion: true,
         ..Script::default()
-    });
-    let mut c = cfg(&quiet);
-    c.reset_on_open = true;
-    let q = GrblGantry::new(c);
-    let e = bounded(q.open()).await.expect_err("no status");
+    })
+    .await;
+    let before = g.watch_status().borrow().clone();
+    let t = Instant::now();
+    let e = bounded(g.move_to(Position::new(40.0, 40.0), 600.0))
+        .await
+        .expect_err("stalled");
     assert_eq!(e.kind, ErrorKind::Timeout);
     assert!(
         e.message.contains("controller stopped reporting status"),
         "{e}"
     );
+    assert!(
+        t.elapsed() < Duration::from_millis(800),
+        "{:?}",
+        t.elapsed()
+    );
     assert_eq!(*g.watch_status().borrow(), before);
+}
+
+#[tokio::test]
+async fn open_without_status_reports_is_a_timeout() {
+    let peer = Peer::start(Script {
+        answer_status: false,
+        ..Script::default()
+    });
+    let g = GrblGantry::new(cfg(&peer));
+    let e = bounded(g.open()).await.expect_err("no status");
+    assert_eq!(e.kind, ErrorKind::Timeout);
+    assert!(
+        e.message.contains("controller stopped reporting status"),
+        "{e}"
+    );
 }
 
 #[tokio::test]
@@ -314,7 +331,8 @@ async fn jogs_are_sent_in_machine_coordinates_and_cancel() {
     assert!(peer.log().bytes.contains(&0x85));
     // The motion is over: a move is accepted again (after the pump saw it end).
     tokio::time::sleep(Duration::from_millis(50)).await;
-    bounded(g.move_to(Position::new(10.0, 10.0), 12_000.0))
+    let at = g.watch_status().borrow().position;
+    bounded(g.move_to(Position::new(at.x_mm - 5.0, at.y_mm), 12_000.0))
         .await
         .expect("move");
 }

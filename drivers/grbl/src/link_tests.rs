@@ -60,7 +60,7 @@ async fn futures_join(link: &Link, lines: &[String]) -> Vec<Result<Reply, GrblEr
 #[tokio::test]
 async fn realtime_bytes_bypass_the_queue() {
     let peer = Peer::start(Script {
-        ack_delay: Duration::from_millis(100),
+        ack_delay: Duration::from_millis(40),
         ..Script::default()
     });
     let (link, mut events) = open(&peer);

@@ -25,6 +25,8 @@ pub struct Script {
     pub homing: bool,
     /// Hang up after this many lines.
     pub hang_up_after_lines: Option<usize>,
+    /// Stop answering `?` once a motion line arrives.
+    pub mute_on_motion: bool,
 }
 
 impl Default for Script {
@@ -50,6 +52,7 @@ impl Default for Script {
             answer_status: true,
             homing: false,
             hang_up_after_lines: None,
+            mute_on_motion: false,
         }
     }
 }
@@ -148,6 +151,7 @@ struct Machine {
     last_tick: Instant,
     /// `$H` waiting for the end of homing.
     homing_reply: bool,
+    muted: bool,
     out: Vec<u8>,
 }
 
@@ -170,6 +174,7 @@ impl Machine {
             unanswered: 0,
             last_tick: Instant::now(),
             homing_reply: false,
+            muted: false,
             out: Vec::new(),
         }
     }
@@ -235,7 +240,7 @@ impl Machine {
                     .expect("log")
                     .status_queries_after_lines
                     .push(n);
-                if self.script.answer_status {
+                if self.script.answer_status && !self.muted {
                     let st = match self.state {
                         State::Idle => "Idle",
                         State::Run => "Run",
@@ -403,6 +408,7 @@ impl Machine {
                 self.say("error:26");
                 return;
             };
+            self.muted |= self.script.mute_on_motion;
             let dist = (x - self.pos[0]).hypot(y - self.pos[1]);
             self.motion = Some(Move {
                 from: self.pos,
