@@ -462,7 +462,32 @@ impl GrblGantry {
                 })
             }
         }
+        self.read_offsets().await?;
         self.fresh_status().await?;
+        Ok(())
+    }
+
+    /// Reads the work coordinate offset from `$#` (G54 + G92; G54 is GRBL's default
+    /// system, the only one this driver uses), so that `WPos`-only reports (`$10=0`)
+    /// convert before GRBL's first `WCO:`.
+    async fn read_offsets(&self) -> Result<(), GrblError> {
+        let reply = self
+            .command("$#", secs(self.inner.cfg.reply_timeout_s))
+            .await?;
+        let find = |name: &str| {
+            reply.lines.iter().find_map(|r| match r {
+                Report::Parameter {
+                    name: n, values, ..
+                } if n == name => Some(values.clone()),
+                _ => None,
+            })
+        };
+        if let (Some(g54), Some(g92)) = (find("G54"), find("G92")) {
+            let wco: Vec<f64> = g54.iter().zip(&g92).map(|(a, b)| a + b).collect();
+            if wco.len() >= 2 {
+                lock(&self.inner.shared).wco = Some(wco);
+            }
+        }
         Ok(())
     }
 
@@ -690,8 +715,8 @@ impl GrblGantry {
         self.check_idle()?;
         let line = format!("G10 L20 P1 X{:.3} Y{:.3}", w.x_mm, w.y_mm);
         self.command(&line, secs(self.inner.cfg.reply_timeout_s))
-            .await
-            .map(|_| ())
+            .await?;
+        self.read_offsets().await
     }
 
     fn realtime(&self, byte: u8) -> Result<(), GrblError> {

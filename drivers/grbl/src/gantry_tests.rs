@@ -141,6 +141,58 @@ async fn a_move_returns_idle_at_the_target_in_machine_coordinates() {
 }
 
 #[tokio::test]
+async fn wpos_only_reports_convert_with_the_offset_read_at_open() {
+    let (_peer, g) = opened(Script {
+        wpos_g54: Some([-30.0, -20.0]),
+        ..Script::default()
+    })
+    .await;
+    assert_eq!(
+        g.watch_status().borrow().position,
+        Position::new(100.0, 100.0),
+        "machine 0,0 is rig 100,100 whatever the work offset"
+    );
+    let p = bounded(g.move_to(Position::new(40.0, 70.0), 12_000.0))
+        .await
+        .expect("move");
+    assert!(p.distance_to(&Position::new(40.0, 70.0)) < 0.05, "{p}");
+}
+
+#[tokio::test]
+async fn a_hard_limit_during_a_move_is_an_alarm_that_wants_a_reset_then_homing() {
+    let (_peer, g) = opened(Script {
+        hard_limit_on_motion: true,
+        ..Script::default()
+    })
+    .await;
+    let e = bounded(g.move_to(Position::new(40.0, 70.0), 12_000.0))
+        .await
+        .expect_err("alarm");
+    assert_eq!(e.kind, ErrorKind::Alarm);
+    assert!(e.message.contains("ALARM:1 (hard limit triggered"), "{e}");
+    let e = bounded(g.home()).await.expect_err("critical");
+    assert_eq!(e.kind, ErrorKind::Alarm);
+    assert!(e.message.contains("until it is reset"), "{e}");
+    bounded(g.reset()).await.expect("reset");
+    let s = g.watch_status().borrow().clone();
+    assert!(
+        matches!(
+            s.state,
+            GantryState::Alarm {
+                code: AlarmCode::HardLimit,
+                ..
+            }
+        ),
+        "{s:?}"
+    );
+    assert_eq!(
+        bounded(g.unlock()).await.expect_err("lost").kind,
+        ErrorKind::Alarm
+    );
+    bounded(g.home()).await.expect("home");
+}
+
+#[tokio::test]
 async fn the_conformance_suite_passes_against_the_scripted_peer() {
     let (_peer, g) = opened(Script::default()).await;
     bounded(vinescan_drivers::conformance::check_gantry(

@@ -27,6 +27,10 @@ pub struct Script {
     pub hang_up_after_lines: Option<usize>,
     /// Stop answering `?` once a motion line arrives.
     pub mute_on_motion: bool,
+    /// Report `WPos` (never `WCO`) with this G54 offset instead of `MPos`.
+    pub wpos_g54: Option<[f64; 2]>,
+    /// Trip a hard limit (`ALARM:1`, critical) on the first motion line.
+    pub hard_limit_on_motion: bool,
 }
 
 impl Default for Script {
@@ -53,6 +57,8 @@ impl Default for Script {
             homing: false,
             hang_up_after_lines: None,
             mute_on_motion: false,
+            wpos_g54: None,
+            hard_limit_on_motion: false,
         }
     }
 }
@@ -249,10 +255,17 @@ impl Machine {
                         State::Home => "Home",
                         State::Alarm => "Alarm",
                     };
-                    let s = format!(
-                        "<{st}|MPos:{:.3},{:.3},0.000|Bf:15,128|FS:0,0>",
-                        self.pos[0], self.pos[1]
-                    );
+                    let s = match self.script.wpos_g54 {
+                        None => format!(
+                            "<{st}|MPos:{:.3},{:.3},0.000|Bf:15,128|FS:0,0>",
+                            self.pos[0], self.pos[1]
+                        ),
+                        Some(o) => format!(
+                            "<{st}|WPos:{:.3},{:.3},0.000|Bf:15,128|FS:0,0>",
+                            self.pos[0] - o[0],
+                            self.pos[1] - o[1]
+                        ),
+                    };
                     self.say(&s);
                 }
             }
@@ -277,6 +290,8 @@ impl Machine {
             }
             0x18 => {
                 let moving = matches!(self.state, State::Run | State::Jog | State::Hold);
+                // GRBL keeps an alarm through a reset.
+                let alarmed = self.state == State::Alarm;
                 self.motion = None;
                 self.waiting.clear();
                 self.partial.clear();
@@ -287,7 +302,7 @@ impl Machine {
                 }
                 self.say("");
                 self.say("Grbl 1.1h ['$' for help]");
-                if moving || self.script.homing {
+                if moving || alarmed || self.script.homing {
                     self.state = State::Alarm;
                     self.say("[MSG:'$H'|'$X' to unlock]");
                 } else {
@@ -375,6 +390,17 @@ impl Machine {
             self.say("ok");
             return;
         }
+        if line == "$#" {
+            let o = self.script.wpos_g54.unwrap_or([0.0, 0.0]);
+            self.say(&format!("[G54:{:.3},{:.3},0.000]", o[0], o[1]));
+            for g in ["G55", "G56", "G57", "G58", "G59", "G28", "G30", "G92"] {
+                self.say(&format!("[{g}:0.000,0.000,0.000]"));
+            }
+            self.say("[TLO:0.000]");
+            self.say("[PRB:0.000,0.000,0.000:0]");
+            self.say("ok");
+            return;
+        }
         if line == "$H" {
             self.state = State::Home;
             self.motion = Some(Move {
@@ -417,6 +443,15 @@ impl Machine {
                 done: 0.0,
             });
             self.state = if jog { State::Jog } else { State::Run };
+            if self.script.hard_limit_on_motion {
+                self.script.hard_limit_on_motion = false;
+                self.say("ok");
+                self.motion = None;
+                self.state = State::Alarm;
+                self.say("ALARM:1");
+                self.say("[MSG:Reset to continue]");
+                return;
+            }
         }
         self.say("ok");
     }
