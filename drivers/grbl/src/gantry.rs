@@ -463,8 +463,27 @@ impl GrblGantry {
             }
         }
         self.read_offsets().await?;
+        self.read_version().await;
         self.fresh_status().await?;
         Ok(())
+    }
+
+    /// Reads the build version from `$I` (`[VER:1.1h.20190830:]`) for
+    /// [`Gantry::info`]; a controller that does not answer keeps the banner's.
+    async fn read_version(&self) {
+        let Ok(reply) = self
+            .command("$I", secs(self.inner.cfg.reply_timeout_s))
+            .await
+        else {
+            return;
+        };
+        let version = reply.lines.iter().find_map(|r| match r {
+            Report::Version(v) => v.split(':').next().map(str::to_owned),
+            _ => None,
+        });
+        if let Some(v) = version.filter(|v| !v.is_empty()) {
+            lock(&self.inner.shared).firmware = Some(format!("Grbl {v}"));
+        }
     }
 
     /// Reads the work coordinate offset from `$#` (G54 + G92; G54 is GRBL's default
@@ -619,6 +638,10 @@ impl GrblGantry {
             });
         }
         self.inner.seen.send_modify(|s| s.stalled = None);
+        // Homing from now on, even on boards that stay silent until it ends.
+        self.inner
+            .status
+            .send_modify(|s| s.state = GantryState::Homing);
         let r = self
             .command("$H", secs(self.inner.cfg.homing_timeout_s))
             .await;
@@ -984,7 +1007,13 @@ impl Gantry for GrblGantry {
     }
 
     async fn status(&self) -> Result<GantryStatus, DeviceError> {
-        self.fresh_status().await.map_err(wrap("reading status"))
+        match self.fresh_status().await {
+            // Some boards do not answer `?` while homing: the last status stands.
+            Err(GrblError::Stalled { .. }) if lock(&self.inner.shared).homing => {
+                Ok(self.inner.status.borrow().clone())
+            }
+            r => r.map_err(wrap("reading status")),
+        }
     }
 
     async fn hold(&self) -> Result<(), DeviceError> {

@@ -51,7 +51,7 @@ async fn travel_comes_from_the_settings_minus_the_origin() {
         (t.x_min_mm, t.x_max_mm, t.y_min_mm, t.y_max_mm),
         (0.0, 100.0, 0.0, 100.0)
     );
-    assert_eq!(g.info().firmware.as_deref(), Some("Grbl 1.1h"));
+    assert_eq!(g.info().firmware.as_deref(), Some("Grbl 1.1h.20190830"));
 }
 
 #[tokio::test]

@@ -3,6 +3,30 @@
 //! A GRBL 1.1 gantry driver over a serial port: [`GrblGantry`] implements
 //! [`vinescan_drivers::Gantry`].
 //!
+//! ```no_run
+//! use vinescan_drivers::Gantry;
+//! use vinescan_grbl::{GrblConfig, GrblGantry};
+//! use vinescan_protocol::capture::Position;
+//!
+//! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut cfg = GrblConfig::new("/dev/ttyACM0");
+//! cfg.origin_mm = [-1400.0, -1400.0]; // MPos of the rig's (0, 0) after homing
+//! cfg.expect.homing = Some(true);
+//! cfg.validate()?;
+//! let g = GrblGantry::new(cfg); // no I/O yet
+//! g.open().await?; // soft reset, banner, `$$` checked, `$#`, `G21 G90`
+//! g.home().await?;
+//! let at = g.move_to(Position::new(700.0, 700.0), 3000.0).await?; // idle there
+//! println!("at {at}");
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! ## Setup
+//! The user running the daemon needs read-write access to the port (on Debian and
+//! Ubuntu, membership of the `dialout` group); a port locked by another program is
+//! `busy`. The tests need no hardware: they run a scripted GRBL peer on a pseudo-terminal.
+//!
 //! ## Layout
 //! - [`config`]: [`GrblConfig`], the `[devices.gantry]` keys of this driver, bounded by
 //!   [`GrblConfig::validate`].

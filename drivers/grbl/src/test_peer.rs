@@ -390,6 +390,12 @@ impl Machine {
             self.say("ok");
             return;
         }
+        if line == "$I" {
+            self.say("[VER:1.1h.20190830:]");
+            self.say("[OPT:V,15,128]");
+            self.say("ok");
+            return;
+        }
         if line == "$#" {
             let o = self.script.wpos_g54.unwrap_or([0.0, 0.0]);
             self.say(&format!("[G54:{:.3},{:.3},0.000]", o[0], o[1]));
