@@ -240,14 +240,15 @@ impl GrblGantry {
         let link = self.link()?;
         let mut seen = self.inner.seen.subscribe();
         let base = seen.borrow_and_update().clone();
-        let reply = link.send(line);
+        let (id, reply) = link.submit(line)?;
         tokio::pin!(reply);
         let deadline = tokio::time::sleep(limit);
         tokio::pin!(deadline);
         loop {
             tokio::select! {
-                r = &mut reply => return r,
+                r = &mut reply => return r.map_err(|_| self.closed())?,
                 _ = &mut deadline => {
+                    link.forget(id);
                     return Err(GrblError::NoReply {
                         port: self.inner.port.clone(),
                         line: line.to_owned(),

@@ -219,6 +219,14 @@ async fn a_dropped_ok_ends_in_a_bounded_timeout() {
         "{e}"
     );
     assert!(t.elapsed() < Duration::from_millis(600));
+    // The lost reply is forgotten: the next lines get their own replies.
+    let p = bounded(g.move_to(Position::new(95.0, 95.0), 12_000.0))
+        .await
+        .expect("move after a lost reply");
+    assert!(p.distance_to(&Position::new(95.0, 95.0)) < 0.05);
+    bounded(g.jog(Position::new(90.0, 95.0), 12_000.0))
+        .await
+        .expect("jog");
 }
 
 #[tokio::test]

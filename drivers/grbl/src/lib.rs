@@ -67,8 +67,10 @@
 //!   a `WPos` report updates the state but not the position).
 //! - One motion at a time: `move_to`, `jog` and `home` are `busy` unless the controller
 //!   is idle with nothing pending (GRBL would queue them).
-//! - A reply lost for good (`reply_timeout_s`) leaves its bytes counted until the next
-//!   reset or open, which clear the count.
+//! - A reply not received within `reply_timeout_s` is taken as lost: the call fails
+//!   with `timeout` and its bytes stop counting, so later replies still pair with their
+//!   lines. Should that reply only have been late, it is taken for the next line's
+//!   (the lesser harm); a reset or re-open clears all accounting.
 
 pub mod config;
 mod error;

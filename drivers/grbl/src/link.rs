@@ -19,7 +19,8 @@ use crate::report::{self, ParseError, Report};
 use crate::GrblError;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
 use std::time::Duration;
 use tokio::sync::{mpsc as tmpsc, oneshot};
 
@@ -71,13 +72,18 @@ pub enum Event {
     Closed(GrblError),
 }
 
+/// Where a line's reply arrives.
+pub type ReplyReceiver = oneshot::Receiver<Result<Reply, GrblError>>;
+
 enum Command {
     Line {
+        id: u64,
         text: String,
         reply: oneshot::Sender<Result<Reply, GrblError>>,
     },
     Realtime(u8),
     Close(oneshot::Sender<()>),
+    Forget(u64),
 }
 
 /// A handle on the link thread (cheap to clone).
@@ -85,6 +91,7 @@ enum Command {
 pub struct Link {
     tx: mpsc::Sender<Command>,
     port: String,
+    next_id: Arc<AtomicU64>,
 }
 
 /// Whether a line may be streamed: printable ASCII without GRBL's real-time
@@ -155,6 +162,7 @@ impl Link {
             Link {
                 tx,
                 port: name.to_owned(),
+                next_id: Arc::new(AtomicU64::new(0)),
             },
             erx,
         )
@@ -168,15 +176,31 @@ impl Link {
     /// Queues `line` (without line ending) and waits for its reply. Cancel-safe: the
     /// reply is still counted by the thread when the future is dropped.
     pub async fn send(&self, line: &str) -> Result<Reply, GrblError> {
+        let (_, rx) = self.submit(line)?;
+        rx.await.map_err(|_| self.gone())?
+    }
+
+    /// Queues `line` (without line ending); its reply comes on the receiver. The id
+    /// names the line to [`Link::forget`].
+    pub fn submit(&self, line: &str) -> Result<(u64, ReplyReceiver), GrblError> {
         check_line(line)?;
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let (reply, rx) = oneshot::channel();
         self.tx
             .send(Command::Line {
+                id,
                 text: line.to_owned(),
                 reply,
             })
             .map_err(|_| self.gone())?;
-        rx.await.map_err(|_| self.gone())?
+        Ok((id, rx))
+    }
+
+    /// Gives up on line `id`'s reply: taken as lost, its bytes no longer count. (If the
+    /// reply was only late, it will be taken for the next line's: the lesser harm than
+    /// every later reply shifting by one.)
+    pub fn forget(&self, id: u64) {
+        let _ = self.tx.send(Command::Forget(id));
     }
 
     /// Writes a real-time byte at once.
@@ -204,6 +228,7 @@ impl Link {
 }
 
 struct Pending {
+    id: u64,
     text: String,
     reply: oneshot::Sender<Result<Reply, GrblError>>,
 }
@@ -247,8 +272,16 @@ impl<P: Read + Write> Thread<P> {
         loop {
             loop {
                 match self.commands.try_recv() {
-                    Ok(Command::Line { text, reply }) => {
-                        self.queued.push_back(Pending { text, reply })
+                    Ok(Command::Line { id, text, reply }) => {
+                        self.queued.push_back(Pending { id, text, reply })
+                    }
+                    Ok(Command::Forget(id)) => {
+                        self.queued.retain(|p| p.id != id);
+                        if let Some(i) = self.in_flight.iter().position(|f| f.pending.id == id) {
+                            if let Some(f) = self.in_flight.remove(i) {
+                                self.used = self.used.saturating_sub(f.bytes);
+                            }
+                        }
                     }
                     Ok(Command::Realtime(b)) => {
                         if let Err(e) = self.write(&[b]) {
