@@ -303,7 +303,7 @@ async fn open_without_status_reports_is_a_timeout() {
 }
 
 #[tokio::test]
-async fn a_hang_up_during_a_move_is_disconnected_and_reopen_works() {
+async fn a_hang_up_during_a_move_is_disconnected_and_the_watch_keeps_its_value() {
     let (peer, g) = opened(Script::default()).await;
     let status = g.watch_status();
     let mv = g.move_to(Position::new(90.0, 90.0), 600.0);
@@ -323,18 +323,17 @@ async fn a_hang_up_during_a_move_is_disconnected_and_reopen_works() {
     );
     let e = bounded(g.status()).await.expect_err("closed");
     assert_eq!(e.kind, ErrorKind::Disconnected);
-    drop(peer);
-    // A new controller on another port cannot be reached by this handle's path, but
-    // the same handle can open again after a disconnect.
-    let peer2 = Peer::start(Script::default());
-    let g2 = GrblGantry::new(cfg(&peer2));
-    bounded(g2.open()).await.expect("open");
-    peer2.hang_up();
-    tokio::time::sleep(Duration::from_millis(50)).await;
-    assert_eq!(
-        bounded(g2.status()).await.expect_err("closed").kind,
-        ErrorKind::Disconnected
-    );
+}
+
+#[tokio::test]
+async fn opening_again_reopens_the_port() {
+    let (peer, g) = opened(Script::default()).await;
+    bounded(g.open()).await.expect("open again");
+    let resets = peer.log().bytes.iter().filter(|b| **b == 0x18).count();
+    assert_eq!(resets, 2, "each open soft-resets");
+    bounded(g.move_to(Position::new(90.0, 90.0), 12_000.0))
+        .await
+        .expect("move on the re-opened port");
 }
 
 #[tokio::test]
