@@ -34,7 +34,8 @@
 //!   and alarm codes in words.
 //! - [`link`]: the serial port on an OS thread of its own, streaming lines by character
 //!   counting and writing real-time bytes at once.
-//! - `gantry`: [`GrblGantry`], a cheap handle over the link and a polling task.
+//! - `gantry`: [`GrblGantry`], a cheap handle over the link and a polling task
+//!   (`poll.rs`: sends `?`, reads the link's events, publishes the status).
 //! - `error`: [`GrblError`], mapped to the shared [`vinescan_drivers::ErrorKind`].
 //!
 //! ## GRBL habits handled
