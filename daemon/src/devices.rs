@@ -133,9 +133,12 @@ impl Devices {
         let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
         let clock: Arc<dyn Clock> = sim.clock.clone();
         let deadlines = Deadlines::from_config(cfg);
-        let GantryDriver::Sim = drivers.gantry;
+        let gantry: Box<dyn vinescan_drivers::Gantry> = match drivers.gantry {
+            GantryDriver::Sim => Box::new(sim.gantry),
+            GantryDriver::Grbl(c) => Box::new(vinescan_grbl::GrblGantry::new(*c)),
+        };
         let gantry = SafeGantry::new(
-            Box::new(sim.gantry),
+            gantry,
             d.gantry.envelope,
             deadlines.gantry_move,
             deadlines.gantry_command,

@@ -22,6 +22,8 @@ pub enum DaqDriver {
 pub enum GantryDriver {
     /// The simulated gantry.
     Sim,
+    /// A GRBL 1.1 controller on a serial port (`vinescan-grbl`).
+    Grbl(Box<vinescan_grbl::GrblConfig>),
 }
 
 /// The depth camera's driver.
@@ -86,7 +88,19 @@ impl Drivers {
         let gantry = match d.gantry.kind.as_str() {
             DriverKind::SIM => no_settings("devices.gantry", &d.gantry.kind, &d.gantry.driver)
                 .map(|()| GantryDriver::Sim)?,
-            _ => return Err(unknown_kind("devices.gantry", &d.gantry.kind, &["sim"])),
+            "grbl" => {
+                let c: vinescan_grbl::GrblConfig =
+                    settings("devices.gantry", &d.gantry.kind, &d.gantry.driver)?;
+                c.validate()?;
+                GantryDriver::Grbl(Box::new(c))
+            }
+            _ => {
+                return Err(unknown_kind(
+                    "devices.gantry",
+                    &d.gantry.kind,
+                    &["sim", "grbl"],
+                ))
+            }
         };
         let camera = match d.camera.kind.as_str() {
             DriverKind::SIM => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
@@ -170,7 +184,6 @@ fn no_settings(table: &str, kind: &DriverKind, s: &DriverSettings) -> Result<(),
 }
 
 /// Parses a driver's keys into its config struct; an error names the key.
-#[allow(dead_code)] // the first real driver uses it
 pub fn settings<T: DeserializeOwned>(
     table: &str,
     kind: &DriverKind,
@@ -235,6 +248,37 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.key, "devices.gantry.port");
         assert!(e.reason.contains("`sim`"), "{e}");
+    }
+
+    #[test]
+    fn a_grbl_gantry_takes_its_own_keys_and_names_a_bad_one() {
+        let d = cfg(|c| {
+            c.devices.gantry.kind = "grbl".into();
+            c.devices
+                .gantry
+                .driver
+                .insert("port".into(), serde_json::json!("/dev/ttyACM0"));
+        })
+        .unwrap();
+        let GantryDriver::Grbl(g) = d.gantry else {
+            panic!("{d:?}")
+        };
+        assert_eq!(g.port, std::path::PathBuf::from("/dev/ttyACM0"));
+        let e = cfg(|c| {
+            c.devices.gantry.kind = "grbl".into();
+            c.devices
+                .gantry
+                .driver
+                .insert("port".into(), serde_json::json!("/dev/ttyACM0"));
+            c.devices
+                .gantry
+                .driver
+                .insert("baud".into(), serde_json::json!(7));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.gantry.baud", "{e}");
+        let e = cfg(|c| c.devices.gantry.kind = "grbl".into()).unwrap_err();
+        assert!(e.reason.contains("port"), "{e}");
     }
 
     #[test]

@@ -349,7 +349,10 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     assert_eq!(v["gantry"]["state"], "idle", "{v}");
     let (ok, v, _) = ctl(&["gantry", "move", "--", "-5", "10"]);
     assert!(
-        !ok && v["error"].as_str().unwrap().contains("soft limits x 0..1400"),
+        !ok && v["error"]
+            .as_str()
+            .unwrap()
+            .contains("soft limits x 0..1400"),
         "{v}"
     );
     let (ok, v, err) = ctl(&["gantry", "move", "30", "40"]);
@@ -387,7 +390,10 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     );
     let (ok, v, _) = ctl(&["gantry", "home"]);
     assert!(
-        !ok && v["error"].as_str().unwrap().contains("only status, hold and estop"),
+        !ok && v["error"]
+            .as_str()
+            .unwrap()
+            .contains("only status, hold and estop"),
         "{v}"
     );
     let (ok, v, _) = ctl(&["resume"]);
@@ -474,8 +480,13 @@ fn a_daemon_listening_beyond_loopback_warns() {
     let port = free_endpoint().rsplit(':').next().unwrap().to_owned();
     let out = tempfile::tempdir().unwrap();
     let mut d = bin();
-    d.args(["daemon", "--listen", &format!("tcp/0.0.0.0:{port}"), "--out"])
-        .arg(out.path());
+    d.args([
+        "daemon",
+        "--listen",
+        &format!("tcp/0.0.0.0:{port}"),
+        "--out",
+    ])
+    .arg(out.path());
     let mut daemon = d
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -485,7 +496,10 @@ fn a_daemon_listening_beyond_loopback_warns() {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
             let _ = tx.send(line);
         }
     });
@@ -519,7 +533,11 @@ fn gantry_commands_refuse_bad_targets_and_report_the_controller() {
     };
     let o = gantry(&["move", "1400.5", "0"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("soft limits x 0..1400"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("soft limits x 0..1400"),
+        "{}",
+        stderr(&o)
+    );
     let o = gantry(&["move", "1e400", "0"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("gantry move.x_mm"), "{}", stderr(&o));
@@ -529,7 +547,10 @@ fn gantry_commands_refuse_bad_targets_and_report_the_controller() {
     let o = gantry(&["move", "250", "125.5"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("idle at (x 250.000 mm, y 125.500 mm)"), "{text}");
+    assert!(
+        text.contains("idle at (x 250.000 mm, y 125.500 mm)"),
+        "{text}"
+    );
     let o = gantry(&["--json", "status"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

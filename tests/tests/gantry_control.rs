@@ -43,7 +43,10 @@ fn plan() -> PlanOverrides {
 }
 
 fn planned_recordings() -> u64 {
-    let n = sim_config(None).plan_with(&plan()).unwrap().total_recordings();
+    let n = sim_config(None)
+        .plan_with(&plan())
+        .unwrap()
+        .total_recordings();
     assert!(n > 50, "the plan is big enough to be interrupted: {n}");
     n
 }
