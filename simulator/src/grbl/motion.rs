@@ -1,0 +1,254 @@
+//! Trapezoidal motion of one planner block, in machine millimetres and seconds.
+
+/// A 1-D profile ending at rest: from `v0` accelerate at `a` to `vp`, cruise,
+/// decelerate at `d` to 0, over `length` mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Profile {
+    length: f64,
+    v0: f64,
+    vp: f64,
+    a: f64,
+    d: f64,
+    t_acc: f64,
+    t_cruise: f64,
+    t_dec: f64,
+}
+
+impl Profile {
+    const REST: Profile = Profile {
+        length: 0.0,
+        v0: 0.0,
+        vp: 0.0,
+        a: 1.0,
+        d: 1.0,
+        t_acc: 0.0,
+        t_cruise: 0.0,
+        t_dec: 0.0,
+    };
+
+    /// Rest to rest over `length` at up to `v`, accelerating at `a`.
+    fn trapezoid(length: f64, v: f64, a: f64) -> Profile {
+        if !(length > 0.0 && v > 0.0 && a > 0.0) {
+            return Profile::REST;
+        }
+        let vp = v.min((a * length).sqrt());
+        let t_acc = vp / a;
+        Profile {
+            length,
+            v0: 0.0,
+            vp,
+            a,
+            d: a,
+            t_acc,
+            t_cruise: ((length - vp * vp / a) / vp).max(0.0),
+            t_dec: t_acc,
+        }
+    }
+
+    /// From `v0` to rest at `a`, within `room` (harder if it must).
+    fn stop(v0: f64, room: f64, a: f64) -> Profile {
+        if !(v0 > 0.0 && room > 0.0 && a > 0.0) {
+            return Profile::REST;
+        }
+        let length = (v0 * v0 / (2.0 * a)).min(room);
+        let d = v0 * v0 / (2.0 * length);
+        Profile {
+            length,
+            v0,
+            vp: v0,
+            a,
+            d,
+            t_acc: 0.0,
+            t_cruise: 0.0,
+            t_dec: v0 / d,
+        }
+    }
+
+    fn duration(&self) -> f64 {
+        self.t_acc + self.t_cruise + self.t_dec
+    }
+
+    /// Distance and speed `t` s in.
+    fn at(&self, t: f64) -> (f64, f64) {
+        let t = t.max(0.0);
+        if t < self.t_acc {
+            return (self.v0 * t + 0.5 * self.a * t * t, self.v0 + self.a * t);
+        }
+        let d_acc = self.v0 * self.t_acc + 0.5 * self.a * self.t_acc * self.t_acc;
+        if t < self.t_acc + self.t_cruise {
+            return (d_acc + self.vp * (t - self.t_acc), self.vp);
+        }
+        let left = (self.duration() - t).max(0.0);
+        (
+            (self.length - 0.5 * self.d * left * left).clamp(0.0, self.length),
+            self.d * left,
+        )
+    }
+}
+
+/// The feed and acceleration a straight move along `dir` (unit vector) may have: the
+/// largest that keeps every axis within its own limit.
+pub fn limits(dir: [f64; 2], max_rate_mm_s: [f64; 2], accel: [f64; 2]) -> (f64, f64) {
+    let mut v = f64::INFINITY;
+    let mut a = f64::INFINITY;
+    for i in 0..2 {
+        let u = dir[i].abs();
+        if u > 1e-12 {
+            v = v.min(max_rate_mm_s[i] / u);
+            a = a.min(accel[i] / u);
+        }
+    }
+    (v, a)
+}
+
+/// One block being played: a straight line from `from` to `to`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Move {
+    from: [f64; 2],
+    /// Target, machine mm.
+    pub to: [f64; 2],
+    dir: [f64; 2],
+    length: f64,
+    /// Cruise speed asked for, mm/s (already limited per axis).
+    v: f64,
+    a: f64,
+    /// Distance covered before the current profile started.
+    base: f64,
+    profile: Profile,
+    t: f64,
+    holding: bool,
+}
+
+impl Move {
+    /// From rest at `from` to rest at `to` at up to `v` mm/s, accelerating at `a`.
+    pub fn new(from: [f64; 2], to: [f64; 2], v: f64, a: f64) -> Move {
+        let dx = [to[0] - from[0], to[1] - from[1]];
+        let length = dx[0].hypot(dx[1]);
+        let dir = if length > 0.0 {
+            [dx[0] / length, dx[1] / length]
+        } else {
+            [0.0, 0.0]
+        };
+        Move {
+            from,
+            to,
+            dir,
+            length,
+            v,
+            a,
+            base: 0.0,
+            profile: Profile::trapezoid(length, v, a),
+            t: 0.0,
+            holding: false,
+        }
+    }
+
+    /// The unit direction of travel.
+    pub fn dir(&self) -> [f64; 2] {
+        self.dir
+    }
+
+    /// Total duration of the current profile, s (for a fresh move: the move time).
+    pub fn duration(&self) -> f64 {
+        self.profile.duration()
+    }
+
+    /// Plays `dt` s; returns the time left over once the current profile has ended.
+    pub fn advance(&mut self, dt: f64) -> f64 {
+        let left = self.profile.duration() - self.t;
+        if dt >= left {
+            self.t = self.profile.duration();
+            dt - left.max(0.0)
+        } else {
+            self.t += dt;
+            0.0
+        }
+    }
+
+    /// Whether the current profile has ended (at the target unless held).
+    pub fn profile_done(&self) -> bool {
+        self.t >= self.profile.duration()
+    }
+
+    /// Whether the move has reached its target.
+    pub fn done(&self) -> bool {
+        self.profile_done() && !self.holding
+    }
+
+    /// Where the carriage is.
+    pub fn position(&self) -> [f64; 2] {
+        if self.done() {
+            return self.to;
+        }
+        let s = self.base + self.profile.at(self.t).0;
+        [self.from[0] + self.dir[0] * s, self.from[1] + self.dir[1] * s]
+    }
+
+    /// Current speed, mm/s.
+    pub fn speed(&self) -> f64 {
+        if self.profile_done() {
+            0.0
+        } else {
+            self.profile.at(self.t).1
+        }
+    }
+
+    /// Starts decelerating to a stop along the path (no-op if already holding).
+    pub fn hold(&mut self) {
+        if self.holding || self.done() {
+            return;
+        }
+        let (s, v) = self.profile.at(self.t);
+        self.base += s;
+        self.profile = Profile::stop(v, self.length - self.base, self.a);
+        self.t = 0.0;
+        self.holding = true;
+    }
+
+    /// After a hold: a fresh trapezoid over what is left.
+    pub fn resume(&mut self) {
+        if !self.holding {
+            return;
+        }
+        self.base += self.profile.at(self.t).0;
+        self.profile = Profile::trapezoid(self.length - self.base, self.v, self.a);
+        self.t = 0.0;
+        self.holding = false;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trapezoid_time_matches_preflight() {
+        let m = Move::new([0.0, 0.0], [100.0, 0.0], 50.0, 200.0);
+        let want = vinescan_protocol::preflight::trapezoid_move_time(100.0, 3000.0, 200.0);
+        assert!((m.duration() - want.as_secs_f64()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn per_axis_limits_bind_the_combined_feed() {
+        let d = std::f64::consts::FRAC_1_SQRT_2;
+        let (v, a) = limits([d, d], [100.0, 50.0], [200.0, 200.0]);
+        assert!((v - 50.0 / d).abs() < 1e-9);
+        assert!((a - 200.0 / d).abs() < 1e-9);
+    }
+
+    #[test]
+    fn hold_then_resume_reaches_target() {
+        let mut m = Move::new([0.0, 0.0], [100.0, 0.0], 50.0, 200.0);
+        m.advance(1.0);
+        m.hold();
+        let at_hold = m.position()[0];
+        m.advance(10.0);
+        assert!(m.profile_done() && !m.done());
+        let stopped = m.position()[0];
+        assert!(stopped > at_hold && stopped < 100.0);
+        m.resume();
+        m.advance(100.0);
+        assert!(m.done());
+        assert_eq!(m.position(), [100.0, 0.0]);
+    }
+}
