@@ -79,6 +79,14 @@ pub enum SimError {
         /// The state it is in.
         state: String,
     },
+    /// The GRBL emulator's pseudo-terminal could not be set up at `path`.
+    #[error("pty {path}: {reason}")]
+    Pty {
+        /// The symlink path asked for.
+        path: String,
+        /// What failed.
+        reason: String,
+    },
     /// The task playing the simulated gantry's motion is not running: no tokio runtime
     /// to start it in, or its runtime shut down during the motion.
     #[error("the gantry's motion task is not running: {0}")]
@@ -98,7 +106,7 @@ impl DriverError for SimError {
             SimError::Disconnected => ErrorKind::Disconnected,
             SimError::Alarm { .. } => ErrorKind::Alarm,
             SimError::NotIdle { .. } => ErrorKind::Busy,
-            SimError::MotionTask(_) => ErrorKind::DeviceFault,
+            SimError::MotionTask(_) | SimError::Pty { .. } => ErrorKind::DeviceFault,
         }
     }
 }

@@ -50,6 +50,7 @@ mod fan;
 mod faults;
 mod gantry;
 mod geometry;
+pub mod grbl;
 pub mod render;
 mod scene;
 mod world;
@@ -64,6 +65,7 @@ pub use error::SimError;
 pub use fan::{SimFan, SPIN_TIME};
 pub use gantry::{trapezoid_move_time, SimGantry, MOTION_STEP, RESOLUTION_MM};
 pub use geometry::Vec3;
+pub use grbl::{GrblEmulator, GrblEmulatorConfig, GrblFault};
 pub use scene::{Berry, Leaf, Scene};
 pub use world::{lock as lock_world, SharedWorld, Snapshot, World};
 
