@@ -116,7 +116,12 @@ impl GrblEmulatorConfig {
         ranged("travel_mm", self.travel_mm, 1.0, 100_000.0)?;
         ranged("steps_per_mm", self.steps_per_mm, 1.0, 10_000.0)?;
         ranged("max_rate_mm_min", self.max_rate_mm_min, 1.0, 1_000_000.0)?;
-        ranged("acceleration_mm_s2", self.acceleration_mm_s2, 1.0, 100_000.0)?;
+        ranged(
+            "acceleration_mm_s2",
+            self.acceleration_mm_s2,
+            1.0,
+            100_000.0,
+        )?;
         ranged("origin_mm", self.origin_mm, -100_000.0, 100_000.0)?;
         if self.soft_limits && !self.homing {
             return Err(ConfigError::new(

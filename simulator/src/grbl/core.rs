@@ -575,7 +575,10 @@ impl GrblCore {
             return;
         }
         self.planner.retain(|b| !b.jog);
-        if matches!(self.pending, Some(Pending::Plan(PlanBlock { jog: true, .. }))) {
+        if matches!(
+            self.pending,
+            Some(Pending::Plan(PlanBlock { jog: true, .. }))
+        ) {
             self.pending = None;
             self.emit("ok");
         }
@@ -700,10 +703,7 @@ impl GrblCore {
     }
 
     fn begin(&mut self, b: PlanBlock) {
-        let rates = [
-            self.settings.get(110) / 60.0,
-            self.settings.get(111) / 60.0,
-        ];
+        let rates = [self.settings.get(110) / 60.0, self.settings.get(111) / 60.0];
         let acc = [self.settings.get(120), self.settings.get(121)];
         let probe = Move::new(self.pos, b.to, 1.0, 1.0);
         let (vmax, a) = motion::limits(probe.dir(), rates, acc);
@@ -847,7 +847,9 @@ impl GrblCore {
     fn system(&mut self, cmd: &[u8]) -> u8 {
         match cmd {
             b"" => {
-                self.emit("[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]");
+                self.emit(
+                    "[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]",
+                );
                 0
             }
             b"$" => {
@@ -1020,7 +1022,9 @@ impl GrblCore {
             Err(e) => return e,
         };
         let inches = b.inches.unwrap_or(self.modal.inches);
-        let incremental = b.distance.map_or(self.modal.incremental, |d| d == Distance::Incremental);
+        let incremental = b
+            .distance
+            .map_or(self.modal.incremental, |d| d == Distance::Incremental);
         let machine = b.non_modal == Some(NonModal::Absolute);
         let Some(f) = b.f else {
             return 22;
@@ -1036,7 +1040,11 @@ impl GrblCore {
         if feed <= 0.0 {
             return 22;
         }
-        self.plan(PlanBlock { to, feed, jog: true });
+        self.plan(PlanBlock {
+            to,
+            feed,
+            jog: true,
+        });
         0
     }
 
@@ -1145,8 +1153,8 @@ impl GrblCore {
             }
             Some(NonModal::SetOffset) => {
                 let c = self.coords[self.modal.coord];
-                for i in 0..2 {
-                    if let Some(v) = b.xy[i] {
+                for (i, w) in b.xy.iter().enumerate() {
+                    if let Some(v) = w {
                         self.g92[i] = self.planned[i] - c[i] - v * k;
                     }
                 }

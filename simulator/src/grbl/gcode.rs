@@ -130,7 +130,7 @@ pub fn parse(line: &[u8], jog: bool) -> Result<Block, u8> {
                 }
             }
             b'M' => match (int as i64, tenths as i64) {
-                (n @ (3 | 4 | 5), 0) => set(&mut b.spindle, n as u8, 21)?,
+                (n @ 3..=5, 0) => set(&mut b.spindle, n as u8, 21)?,
                 (n @ (8 | 9), 0) => set(&mut b.coolant, n as u8, 21)?,
                 _ => return Err(20),
             },
@@ -206,10 +206,12 @@ pub fn parse(line: &[u8], jog: bool) -> Result<Block, u8> {
     {
         return Err(36);
     }
-    if b.non_modal == Some(NonModal::SetCoord) || b.non_modal == Some(NonModal::SetOffset) {
-        if b.motion.is_some() {
-            return Err(24);
-        }
+    if matches!(
+        b.non_modal,
+        Some(NonModal::SetCoord) | Some(NonModal::SetOffset)
+    ) && b.motion.is_some()
+    {
+        return Err(24);
     }
     Ok(b)
 }
@@ -232,7 +234,10 @@ mod tests {
             p("G10L20P1X0Y0").expect("g10").non_modal,
             Some(NonModal::SetCoord)
         );
-        assert_eq!(p("G92.1").expect("g92.1").non_modal, Some(NonModal::ClearOffset));
+        assert_eq!(
+            p("G92.1").expect("g92.1").non_modal,
+            Some(NonModal::ClearOffset)
+        );
         assert!(p("G21G90G54M5M9S0T0").is_ok());
     }
 

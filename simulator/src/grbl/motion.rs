@@ -181,7 +181,10 @@ impl Move {
             return self.to;
         }
         let s = self.base + self.profile.at(self.t).0;
-        [self.from[0] + self.dir[0] * s, self.from[1] + self.dir[1] * s]
+        [
+            self.from[0] + self.dir[0] * s,
+            self.from[1] + self.dir[1] * s,
+        ]
     }
 
     /// Current speed, mm/s.

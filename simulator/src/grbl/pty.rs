@@ -51,19 +51,27 @@ impl Pty {
         let slave_name = nix::unistd::ttyname(&r.slave).map_err(|e| pty_err(link, e))?;
         fcntl(&r.master, FcntlArg::F_SETFL(OFlag::O_NONBLOCK)).map_err(|e| pty_err(link, e))?;
         match std::fs::symlink_metadata(link) {
-            Ok(m) if m.file_type().is_symlink() => {
-                std::fs::remove_file(link).map_err(|e| pty_err(link, e))?;
-            }
-            Ok(_) => {
+            Ok(m) if !m.file_type().is_symlink() => {
                 return Err(pty_err(
                     link,
                     "exists and is not a symlink; refusing to replace it",
                 ))
             }
+            Ok(_) => {}
             Err(e) if e.kind() == IoKind::NotFound => {}
             Err(e) => return Err(pty_err(link, e)),
         }
-        std::os::unix::fs::symlink(&slave_name, link).map_err(|e| pty_err(link, e))?;
+        // Symlink beside it, then rename over: a client re-opening the path never
+        // finds it missing.
+        let mut tmp = link.as_os_str().to_owned();
+        tmp.push(format!(".{}.tmp", std::process::id()));
+        let tmp = PathBuf::from(tmp);
+        let _ = std::fs::remove_file(&tmp);
+        std::os::unix::fs::symlink(&slave_name, &tmp).map_err(|e| pty_err(link, e))?;
+        if let Err(e) = std::fs::rename(&tmp, link) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(pty_err(link, e));
+        }
         // The slave is closed: the master reports POLLHUP until a client opens it.
         drop::<OwnedFd>(r.slave);
         Ok(Pty {
@@ -110,10 +118,7 @@ impl GrblEmulator {
         })?;
         let time_scale = cfg.time_scale.unwrap_or_else(|| clock.time_scale());
         let p = world::lock(&world).gantry_position();
-        let core = GrblCore::new(
-            cfg,
-            [p.x_mm + cfg.origin_mm[0], p.y_mm + cfg.origin_mm[1]],
-        );
+        let core = GrblCore::new(cfg, [p.x_mm + cfg.origin_mm[0], p.y_mm + cfg.origin_mm[1]]);
         let pty = Pty::open(&cfg.pty)?;
         let shared = Arc::new(Shared::default());
         let server = Server {
@@ -336,15 +341,19 @@ impl Server {
     }
 
     fn hang_up(&mut self, reopen: bool) {
-        if let Some(p) = self.pty.take() {
-            p.unlink();
-        }
         self.connected = false;
         self.out.clear();
+        let old = self.pty.take();
         if reopen {
-            // A failure leaves the port dead, like a fault that does not come back.
+            // The new pty takes the symlink over first; a failure leaves the port
+            // dead, like a fault that does not come back.
             self.pty = Pty::open(&self.cfg.pty).ok();
             self.core.power_up();
         }
+        if let Some(p) = old {
+            // A no-op when the new pty has the symlink.
+            p.unlink();
+        }
+        // Dropping the old master hangs the client up.
     }
 }

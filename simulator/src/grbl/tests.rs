@@ -103,7 +103,14 @@ fn every_verb() {
     );
     let h = send(&mut c, "$#\n");
     assert!(h.starts_with("[G54:0.000,0.000,0.000]\r\n[G55:"), "{h}");
-    for w in ["[G59:", "[G28:", "[G30:", "[G92:", "[TLO:0.000]", "[PRB:0.000,0.000,0.000:0]"] {
+    for w in [
+        "[G59:",
+        "[G28:",
+        "[G30:",
+        "[G92:",
+        "[TLO:0.000]",
+        "[PRB:0.000,0.000,0.000:0]",
+    ] {
         assert!(h.contains(w), "{w} missing: {h}");
     }
     assert!(send(&mut c, "$\n").starts_with("[HLP:"));
@@ -151,7 +158,11 @@ fn error_codes() {
         ("$J=G91X1F100M5", 16),
         ("$J=G91X1500F100", 15),
     ] {
-        assert_eq!(send(&mut c, &format!("{line}\n")), format!("error:{code}\r\n"), "{line}");
+        assert_eq!(
+            send(&mut c, &format!("{line}\n")),
+            format!("error:{code}\r\n"),
+            "{line}"
+        );
     }
     let long = format!("G0X-1{}\n", "0".repeat(90));
     assert_eq!(send(&mut c, &long), "error:11\r\n");
@@ -268,7 +279,10 @@ fn rx_overflow_loses_bytes_while_the_planner_is_full() {
     assert_eq!(o.matches("ok").count(), 15, "15 planner blocks");
     assert_eq!(c.rx_len(), RX_BUFFER_SIZE);
     // 16th line waits for room, then 127 bytes fit the buffer.
-    assert_eq!(c.lost_bytes() as usize, burst.len() - 16 * line.len() - RX_BUFFER_SIZE);
+    assert_eq!(
+        c.lost_bytes() as usize,
+        burst.len() - 16 * line.len() - RX_BUFFER_SIZE
+    );
     let s = status(&mut c);
     assert!(s.contains("|Bf:0,1|"), "{s}");
 }
@@ -310,11 +324,17 @@ fn status_fields_follow_dollar_10() {
         status(&mut c),
         "<Idle|MPos:-1400.000,-1400.000,0.000|FS:0,0|Ov:100,100,100>\r\n"
     );
-    assert_eq!(status(&mut c), "<Idle|MPos:-1400.000,-1400.000,0.000|FS:0,0>\r\n");
+    assert_eq!(
+        status(&mut c),
+        "<Idle|MPos:-1400.000,-1400.000,0.000|FS:0,0>\r\n"
+    );
     send(&mut c, "G10L20P1X0Y0\n$10=0\n");
     assert_eq!(status(&mut c), "<Idle|WPos:0.000,0.000,0.000|FS:0,0>\r\n");
     send(&mut c, "$10=2\n");
-    assert_eq!(status(&mut c), "<Idle|WPos:0.000,0.000,0.000|Bf:15,128|FS:0,0>\r\n");
+    assert_eq!(
+        status(&mut c),
+        "<Idle|WPos:0.000,0.000,0.000|Bf:15,128|FS:0,0>\r\n"
+    );
     send(&mut c, "$10=3\n$13=1\n");
     for _ in 0..5 {
         status(&mut c);
@@ -370,7 +390,10 @@ fn faults_drop_garble_stall_alarm_hang_up() {
     c.inject(GrblFault::GarbleLine { after_lines: 1 });
     assert_eq!(send(&mut c, "G90\n"), "ok\r\n");
     let g = send(&mut c, "$G\n");
-    assert!(!g.starts_with("[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]"), "{g:?}");
+    assert!(
+        !g.starts_with("[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]"),
+        "{g:?}"
+    );
     c.inject(GrblFault::StallStatus {
         after_lines: 0,
         duration_ms: Some(500),
