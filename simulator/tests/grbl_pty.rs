@@ -183,3 +183,25 @@ fn stale_symlink_replaced_regular_file_refused() {
         "{e}"
     );
 }
+
+#[test]
+fn reset_on_open_sends_the_banner_to_each_client() {
+    let rig = rig(0.0);
+    let mut cfg = GrblEmulatorConfig::new(link("reset-on-open"));
+    cfg.reset_on_open = true;
+    cfg.homing = false;
+    cfg.soft_limits = false;
+    let emu = GrblEmulator::start(&cfg, rig.world(), rig.clock.clone()).expect("start");
+    for _ in 0..2 {
+        let mut p = Port::open(emu.path());
+        // The reset happens when the server sees the client, at the latest on its
+        // first byte.
+        p.send(b"\n");
+        p.until("Grbl 1.1h ['$' for help]\r\n");
+        p.poll_status("<Idle|");
+        drop(p);
+        // The server notices a close by polling (every 5 ms); a re-open faster than
+        // that is the same session to it.
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}

@@ -335,18 +335,21 @@ impl GrblCore {
         self.rx.len()
     }
 
-    /// Whether simulated time matters now: motion, a dwell or an alarm pause.
+    /// Whether simulated time matters now: motion, queued motion about to start, a
+    /// dwell, homing, an alarm pause or a timed status stall. A completed hold is not.
     pub fn busy(&self) -> bool {
-        self.current.is_some()
-            || !self.planner.is_empty() && !matches!(self.state, State::Hold { .. })
-            || matches!(self.pending, Some(Pending::Dwell(_)))
+        self.moving()
+            || !self.planner.is_empty() && matches!(self.state, State::Run | State::Jog)
             || self.pause > 0.0
             || matches!(self.stall, Some(Some(_)))
     }
 
     /// Whether the carriage moves or a dwell runs (the rig clock advances meanwhile).
     pub fn moving(&self) -> bool {
-        self.current.is_some() || matches!(self.pending, Some(Pending::Dwell(_)))
+        self.current
+            .as_ref()
+            .is_some_and(|(m, _)| !m.profile_done())
+            || matches!(self.pending, Some(Pending::Dwell(_)))
     }
 
     /// Arms `fault` after `after_lines` more lines (0 = now).

@@ -66,7 +66,9 @@
 //! - Sync: G4, G10 and a change of G54..G59 wait for motion to end before their `ok`;
 //!   G92 does not.
 //! - The pty has no DTR: opening the port does not reset the firmware unless
-//!   `reset_on_open` is set. Output produced while no client has the slave open is
+//!   `reset_on_open` is set. Opens and closes are noticed by polling the master for
+//!   `POLLHUP` every 5 ms: a close followed by a re-open within that is one session
+//!   (no reset). Output produced while no client has the slave open is
 //!   discarded (the banner at start is lost, as on a real board already running).
 //! - A `hang_up` fault closes the master (the client reads EOF/EIO); with `reopen` (the
 //!   default) a fresh pty is symlinked at the same path at once and the firmware starts

@@ -248,6 +248,11 @@ impl Server {
 
     /// Plays `sim` of simulated time in motion steps, publishing each.
     fn play(&mut self, sim: Duration) {
+        if !self.core.busy() {
+            // Nothing moves: only the timers see the time.
+            self.core.advance(sim);
+            return;
+        }
         let mut left = sim;
         while !left.is_zero() {
             let step = left.min(MOTION_STEP);

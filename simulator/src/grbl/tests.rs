@@ -447,3 +447,24 @@ fn door_holds_and_tilde_resumes() {
     run(&mut c, 20.0);
     assert_eq!(c.machine_position(), [-1000.0, -1400.0]);
 }
+
+#[test]
+fn a_completed_hold_is_not_busy() {
+    let mut c = unlocked();
+    assert!(!c.busy());
+    send(&mut c, "G1X-1000F3000\n");
+    assert!(c.busy() && c.moving());
+    run(&mut c, 1.0);
+    c.receive(b"!");
+    run(&mut c, 1.0);
+    assert_eq!(c.state(), State::Hold { complete: true });
+    assert!(!c.busy() && !c.moving());
+}
+
+#[test]
+fn handles_cross_threads() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<super::GrblEmulator>();
+    fn assert_send<T: Send>() {}
+    assert_send::<GrblCore>();
+}
