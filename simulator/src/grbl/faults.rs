@@ -3,7 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 /// One fault, armed once `after_lines` lines have been taken from the RX buffer (0 =
-/// at once; for [`super::GrblEmulator::inject`], counted from the injection). Each fires
+/// at once; for [`super::GrblEmulator::inject`], counted from the injection), so that
+/// e.g. `drop_reply` with `after_lines = 2` loses the third line's `ok`. Each fires
 /// once. In TOML: `{ kind = "alarm", code = 1, after_lines = 5 }`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]

@@ -41,7 +41,7 @@
 //!   kept); a `$J=` target outside is `error:15` without moving. Hard limits (`$21=1`):
 //!   leaving machine space (possible with `$20=0`) raises `ALARM:1`. Alarms 1 and 2 are
 //!   critical: `[MSG:Reset to continue]`, no line is taken until a soft reset.
-//! - After every alarm the firmware pauses [`core::ALARM_PAUSE`] (simulated time),
+//! - After every alarm the firmware pauses [`ALARM_PAUSE`](self::core::ALARM_PAUSE) (simulated time),
 //!   answering `?` but taking no line.
 //! - Homing `$H` (`$22=1`, else `error:5`): state `Home`, a straight seek to machine
 //!   (0, 0) at `$25`, then a pull-off to (−`$27`, −`$27`) at `$24`; ends `Idle` at

@@ -468,3 +468,41 @@ fn handles_cross_threads() {
     fn assert_send<T: Send>() {}
     assert_send::<GrblCore>();
 }
+
+#[test]
+fn homing_fail_alarm_stops_the_cycle() {
+    let mut c = core();
+    out(&mut c);
+    send(&mut c, "$H\n");
+    run(&mut c, 1.0);
+    c.inject(GrblFault::Alarm {
+        after_lines: 0,
+        code: 9,
+    });
+    assert_eq!(out(&mut c), "ALARM:9\r\n");
+    assert_eq!(c.state(), State::Alarm);
+    let at = c.machine_position();
+    // Status is answered during the pause; lines wait for it to end.
+    assert!(status(&mut c).starts_with("<Alarm|"));
+    assert_eq!(send(&mut c, "$X\n"), "");
+    run(&mut c, ALARM_PAUSE.as_secs_f64() + 0.01);
+    assert_eq!(out(&mut c), "[MSG:Caution: Unlocked]\r\nok\r\n");
+    run(&mut c, 10.0);
+    assert_eq!(c.machine_position(), at);
+}
+
+#[test]
+fn faults_from_the_config_count_lines() {
+    let mut cfg = cfg();
+    cfg.faults.push(GrblFault::DropReply { after_lines: 2 });
+    let mut c = GrblCore::new(&cfg, [-1400.0, -1400.0]);
+    out(&mut c);
+    assert_eq!(send(&mut c, "$X\n"), "[MSG:Caution: Unlocked]\r\nok\r\n");
+    assert_eq!(send(&mut c, "G90\n"), "ok\r\n");
+    assert_eq!(
+        send(&mut c, "G90\n"),
+        "",
+        "armed after 2 lines: the third ok is dropped"
+    );
+    assert_eq!(send(&mut c, "G90\n"), "ok\r\n");
+}
