@@ -1126,6 +1126,15 @@ impl GrblCore {
         let check = self.state == State::Check;
         // Commit the modal state, then the non-modal action, then the motion.
         let old_coord = self.modal.coord;
+        if m.coord != old_coord
+            || matches!(
+                b.non_modal,
+                Some(NonModal::SetCoord | NonModal::SetOffset | NonModal::ClearOffset)
+            )
+        {
+            // GRBL sends `WCO:` in the next report whenever it changes.
+            self.reports = 0;
+        }
         self.modal = m.clone();
         match b.non_modal {
             Some(NonModal::Dwell) => {

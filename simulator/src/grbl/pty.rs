@@ -155,8 +155,9 @@ impl GrblEmulator {
         GrblEmulator::start(cfg, world, clock)
     }
 
-    /// Blocks until the server thread ends (a `hang_up` fault without `reopen`, or
-    /// never): for a standalone emulator that serves until the process is killed.
+    /// Blocks for as long as the emulator serves, i.e. for ever (the thread only ends on
+    /// [`GrblEmulator::stop`], which `wait` takes away): for `vinescan sim grbl`, which
+    /// serves until the process is killed.
     pub fn wait(mut self) {
         if let Some(t) = self.thread.take() {
             let _ = t.join();

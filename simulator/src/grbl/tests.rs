@@ -329,6 +329,12 @@ fn status_fields_follow_dollar_10() {
         "<Idle|MPos:-1400.000,-1400.000,0.000|FS:0,0>\r\n"
     );
     send(&mut c, "G10L20P1X0Y0\n$10=0\n");
+    assert_eq!(
+        status(&mut c),
+        "<Idle|WPos:0.000,0.000,0.000|FS:0,0|WCO:-1400.000,-1400.000,0.000>\r\n",
+        "WCO at once when it changes"
+    );
+    status(&mut c);
     assert_eq!(status(&mut c), "<Idle|WPos:0.000,0.000,0.000|FS:0,0>\r\n");
     send(&mut c, "$10=2\n");
     assert_eq!(
@@ -336,7 +342,7 @@ fn status_fields_follow_dollar_10() {
         "<Idle|WPos:0.000,0.000,0.000|Bf:15,128|FS:0,0>\r\n"
     );
     send(&mut c, "$10=3\n$13=1\n");
-    for _ in 0..5 {
+    for _ in 0..6 {
         status(&mut c);
     }
     assert_eq!(
