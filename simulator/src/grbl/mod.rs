@@ -27,8 +27,9 @@
 //!   (bit 0: MPos, else WPos; bit 1: `Bf:`), so the default `$10=1` gives MPos and no
 //!   `Bf:`; `$10=3` adds it. `WCO:` on the first report after a reset or a change of
 //!   the offsets and every 10th after, `Ov:100,100,100` on the report after each
-//!   `WCO:`; `Pn:X` after a hard limit (until reset), `Pn:D` while the door is open. Positions on the `$100/$101`
-//!   step grid, 3 decimals (4 in inches with `$13=1`); Z is reported, always 0.
+//!   `WCO:`; `Pn:X` after a hard limit (until reset), `Pn:D` while the door is open.
+//!   Positions on the `$100/$101` step grid, 3 decimals (4 in inches with `$13=1`); Z
+//!   is reported, always 0.
 //! - Motion: each block a rest-to-rest trapezoid, feed and acceleration limited per axis
 //!   (`$110/$111`, `$120/$121`); G0 at the axis maxima. `Run`/`Idle`/`Jog` follow.
 //! - Feed hold decelerates along the path (`Hold:1`, then `Hold:0`), `~` resumes to the
