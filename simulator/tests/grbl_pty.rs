@@ -205,3 +205,27 @@ fn reset_on_open_sends_the_banner_to_each_client() {
         std::thread::sleep(Duration::from_millis(30));
     }
 }
+
+#[test]
+fn a_sender_ignoring_the_budget_loses_bytes() {
+    let rig = rig(0.001);
+    let emu = GrblEmulator::start(
+        &GrblEmulatorConfig::new(link("overflow")),
+        rig.world(),
+        rig.clock.clone(),
+    )
+    .expect("start");
+    let mut p = Port::open(emu.path());
+    p.send(b"$X\n");
+    p.until("ok\r\n");
+    // 30 lines of 13 bytes at once: 15 planner blocks, one line waiting for room, 127
+    // bytes in the RX buffer (9 lines and a piece), the rest lost.
+    p.send("G1X-1000F100\n".repeat(30).as_bytes());
+    // 400 mm at 100 mm/min: 240 s of rig time, 0.24 s real; then the rest at once.
+    std::thread::sleep(Duration::from_secs(1));
+    // The piece of line left in the buffer joins the next line: `G1X-1000F1$G`.
+    p.send(b"$G\n");
+    let all = p.until("error:1\r\n");
+    assert_eq!(all.matches("ok\r\n").count(), 25, "{all}");
+    p.poll_status("<Idle|MPos:-1000.000,-1400.000");
+}
