@@ -27,6 +27,10 @@ pub struct GrblEmulatorConfig {
     /// Acceleration per axis, mm/s² (`$120`, `$121`).
     #[serde(default = "default_accel")]
     pub acceleration_mm_s2: [f64; 2],
+    /// Homing seek rate, mm/min (`$25`; GRBL's default 500, 1 to 1000000): how fast the
+    /// homing cycle runs to the switches.
+    #[serde(default = "default_homing_seek")]
+    pub homing_seek_mm_min: f64,
     /// Machine position of the rig frame's origin, mm. The world gets `MPos −
     /// origin_mm`. With homing to the +X+Y corner, machine space is `[−travel, 0]`.
     #[serde(default = "default_origin")]
@@ -67,6 +71,9 @@ fn default_rate() -> [f64; 2] {
 fn default_accel() -> [f64; 2] {
     [200.0, 200.0]
 }
+fn default_homing_seek() -> f64 {
+    500.0
+}
 fn default_origin() -> [f64; 2] {
     [-1400.0, -1400.0]
 }
@@ -86,6 +93,7 @@ impl GrblEmulatorConfig {
             steps_per_mm: default_steps(),
             max_rate_mm_min: default_rate(),
             acceleration_mm_s2: default_accel(),
+            homing_seek_mm_min: default_homing_seek(),
             origin_mm: default_origin(),
             homing: true,
             soft_limits: true,
@@ -123,6 +131,13 @@ impl GrblEmulatorConfig {
             100_000.0,
         )?;
         ranged("origin_mm", self.origin_mm, -100_000.0, 100_000.0)?;
+        let seek = self.homing_seek_mm_min;
+        if !(seek.is_finite() && (1.0..=1_000_000.0).contains(&seek)) {
+            return Err(ConfigError::new(
+                key("homing_seek_mm_min"),
+                format!("must be within [1, 1000000] (got {seek})"),
+            ));
+        }
         if self.soft_limits && !self.homing {
             return Err(ConfigError::new(
                 key("soft_limits"),

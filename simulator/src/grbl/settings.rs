@@ -61,6 +61,7 @@ impl Settings {
             (20, b(cfg.soft_limits)),
             (21, b(cfg.hard_limits)),
             (22, b(cfg.homing)),
+            (25, cfg.homing_seek_mm_min),
             (100, cfg.steps_per_mm[0]),
             (101, cfg.steps_per_mm[1]),
             (110, cfg.max_rate_mm_min[0]),
