@@ -13,7 +13,7 @@ use vinescan_drivers::{
 };
 use vinescan_protocol::config::Config;
 use vinescan_protocol::waveform::Waveform;
-use vinescan_simulator::SimRig;
+use vinescan_simulator::{GrblEmulator, SimRig};
 
 /// A device's role in the rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,6 +85,9 @@ pub struct Devices {
     pub clock: Arc<dyn Clock>,
     /// The deadline of every call.
     pub deadlines: Deadlines,
+    /// Emulators serving this rig's real drivers (`[emulators]`), stopped when the
+    /// devices are dropped (after the drivers, declared before).
+    emulators: Vec<GrblEmulator>,
 }
 
 /// Awaits a device call for at most `limit`; past it, a `timeout` error naming the
@@ -129,8 +132,14 @@ impl Devices {
     pub fn build(cfg: &Config) -> anyhow::Result<Self> {
         let d = &cfg.devices;
         let drivers = Drivers::from_config(cfg).context("choosing the drivers")?;
-        let Emulators {} = Emulators::from_config(cfg).context("reading [emulators]")?;
+        let emulators = Emulators::from_config(cfg).context("reading [emulators]")?;
         let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
+        let mut emulated = Vec::new();
+        if let Some(e) = &emulators.grbl {
+            let started = GrblEmulator::start(e, sim.world(), sim.clock.clone())
+                .with_context(|| format!("starting the GRBL emulator on {}", e.pty.display()))?;
+            emulated.push(started);
+        }
         let clock: Arc<dyn Clock> = sim.clock.clone();
         let deadlines = Deadlines::from_config(cfg);
         let gantry: Box<dyn vinescan_drivers::Gantry> = match drivers.gantry {
@@ -161,6 +170,7 @@ impl Devices {
             fan,
             clock,
             deadlines,
+            emulators: emulated,
         })
     }
 
@@ -223,6 +233,11 @@ impl Devices {
             self.daq.load_waveform(waveform),
         )
         .await
+    }
+
+    /// The emulators started for this rig.
+    pub fn emulators(&self) -> &[GrblEmulator] {
+        &self.emulators
     }
 
     /// What every device says about itself.

@@ -68,10 +68,13 @@ pub struct Drivers {
 
 /// The emulators `[emulators]` starts, with their settings.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct Emulators {}
+pub struct Emulators {
+    /// `[emulators.grbl]`: a GRBL 1.1 board on a pseudo-terminal.
+    pub grbl: Option<vinescan_simulator::GrblEmulatorConfig>,
+}
 
 /// Emulator names this build has.
-pub const EMULATORS: [&str; 0] = [];
+pub const EMULATORS: [&str; 1] = ["grbl"];
 
 impl Drivers {
     /// Chooses every role's driver by its `kind` and parses the driver's keys. An
@@ -89,8 +92,11 @@ impl Drivers {
             DriverKind::SIM => no_settings("devices.gantry", &d.gantry.kind, &d.gantry.driver)
                 .map(|()| GantryDriver::Sim)?,
             "grbl" => {
-                let c: vinescan_grbl::GrblConfig =
-                    settings("devices.gantry", &d.gantry.kind, &d.gantry.driver)?;
+                let c: vinescan_grbl::GrblConfig = settings(
+                    "devices.gantry",
+                    "the `grbl` driver, besides the table's own (configs/sim.toml)",
+                    &d.gantry.driver,
+                )?;
                 c.validate()?;
                 GantryDriver::Grbl(Box::new(c))
             }
@@ -143,13 +149,25 @@ impl Emulators {
     /// Parses every `[emulators.<name>]` table; an unknown name names the ones this
     /// build has.
     pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
-        if let Some(name) = cfg.emulators.keys().next() {
-            return Err(ConfigError::new(
-                format!("emulators.{name}"),
-                format!("no such emulator; this build has: {}", list(&EMULATORS)),
-            ));
+        let mut out = Self::default();
+        for (name, table) in &cfg.emulators {
+            let key = format!("emulators.{}", name.escape_debug());
+            match name.as_str() {
+                "grbl" => {
+                    let c: vinescan_simulator::GrblEmulatorConfig =
+                        settings(&key, "the GRBL emulator", table)?;
+                    c.validate()?;
+                    out.grbl = Some(c);
+                }
+                _ => {
+                    return Err(ConfigError::new(
+                        key,
+                        format!("no such emulator; this build has: {}", list(&EMULATORS)),
+                    ))
+                }
+            }
         }
-        Ok(Self {})
+        Ok(out)
     }
 }
 
@@ -186,7 +204,7 @@ fn no_settings(table: &str, kind: &DriverKind, s: &DriverSettings) -> Result<(),
 /// Parses a driver's keys into its config struct; an error names the key.
 pub fn settings<T: DeserializeOwned>(
     table: &str,
-    kind: &DriverKind,
+    whose: &str,
     s: &DriverSettings,
 ) -> Result<T, ConfigError> {
     let value = serde_json::Value::Object(s.clone().into_iter().collect());
@@ -199,9 +217,7 @@ pub fn settings<T: DeserializeOwned>(
         };
         let reason = e.inner().to_string();
         let reason = match reason.strip_prefix("unknown field") {
-            Some(rest) => format!(
-                "unknown key{rest} (those are the `{kind}` driver's; the table's own keys are documented in configs/sim.toml)"
-            ),
+            Some(rest) => format!("unknown key{rest} (the keys of {whose})"),
             None => reason,
         };
         ConfigError::new(key, reason)
@@ -303,11 +319,11 @@ mod tests {
         let mut s = DriverSettings::new();
         s.insert("port".into(), serde_json::json!("/dev/x"));
         s.insert("baud".into(), serde_json::json!("fast"));
-        let e = settings::<Port>("devices.gantry", &"grbl".into(), &s).unwrap_err();
+        let e = settings::<Port>("devices.gantry", "the `grbl` driver", &s).unwrap_err();
         assert_eq!(e.key, "devices.gantry.baud", "{e}");
         s.remove("baud");
         s.insert("bauds".into(), serde_json::json!(1));
-        let e = settings::<Port>("devices.gantry", &"grbl".into(), &s).unwrap_err();
+        let e = settings::<Port>("devices.gantry", "the `grbl` driver", &s).unwrap_err();
         assert!(
             e.reason.contains("bauds") && e.reason.contains("grbl"),
             "{e}"
