@@ -39,6 +39,39 @@ pub enum CliCommand {
     /// estop. Opens only the gantry (the port must be free: with a daemon running, use
     /// `vinescan ctl gantry …`).
     Gantry(GantryArgs),
+    /// Serve a device emulator until killed, for any client (the driver, a script, a
+    /// G-code sender).
+    Sim {
+        /// Which emulator.
+        #[command(subcommand)]
+        emulator: SimEmulator,
+    },
+}
+
+/// `vinescan sim` emulators.
+#[derive(Debug, Subcommand, Clone)]
+pub enum SimEmulator {
+    /// A GRBL 1.1 controller on a pseudo-terminal symlinked at `--pty`.
+    Grbl(SimGrblArgs),
+}
+
+/// `vinescan sim grbl`.
+#[derive(Debug, Args, Clone)]
+pub struct SimGrblArgs {
+    /// Where to symlink the pseudo-terminal (what a client opens as its serial port).
+    #[arg(long)]
+    pub pty: PathBuf,
+    /// A config whose `[emulators.grbl]` table sets up the controller (its `pty` is
+    /// replaced by `--pty`); default: the emulator's defaults.
+    #[arg(long, short)]
+    pub config: Option<PathBuf>,
+    /// Real seconds per simulated second (0 to 10; default 1, real time).
+    #[arg(long)]
+    pub time_scale: Option<f64>,
+    /// Inject a fault, as in `[emulators.grbl] faults`, written as TOML inline-table
+    /// keys, e.g. `kind = "alarm", code = 1, after_lines = 20` (repeatable).
+    #[arg(long)]
+    pub fault: Vec<String>,
 }
 
 /// `vinescan gantry`.

@@ -2,7 +2,7 @@
 
 use crate::cli::{
     summary_json, CliError, CtlArgs, CtlVerb, DaemonArgs, GantryArgs, OnFault, PlanArgs, ScanArgs,
-    ScanRequest, Signal,
+    ScanRequest, Signal, SimEmulator,
 };
 use crate::engine::FaultPolicy;
 use crate::live::zerr;
@@ -284,6 +284,48 @@ pub async fn gantry(args: GantryArgs) -> Result<ExitCode, CliError> {
         (false, true) => ExitCode::from(2),
         (false, false) => ExitCode::FAILURE,
     })
+}
+
+/// `vinescan sim <emulator>`: serves the emulator until SIGINT/SIGTERM (exit 0), then
+/// removes its symlink.
+pub async fn sim(emulator: SimEmulator) -> Result<ExitCode, CliError> {
+    let SimEmulator::Grbl(args) = emulator;
+    let mut cfg = match &args.config {
+        Some(path) => {
+            let loaded = crate::config_file::load(path).map_err(CliError::Config)?;
+            crate::drivers::Emulators::from_config(&loaded.config)
+                .map_err(|e| {
+                    CliError::Config(crate::config_file::ConfigFileError::from_validation(
+                        path, e,
+                    ))
+                })?
+                .grbl
+                .ok_or_else(|| {
+                    CliError::Input(format!("{}: has no [emulators.grbl] table", path.display()))
+                })?
+        }
+        None => vinescan_simulator::GrblEmulatorConfig::new(&args.pty),
+    };
+    cfg.pty = args.pty.clone();
+    if let Some(t) = args.time_scale {
+        cfg.time_scale = Some(t);
+    }
+    for (i, f) in args.fault.iter().enumerate() {
+        let fault: vinescan_simulator::GrblFault = toml::from_str(f)
+            .map_err(|e| CliError::Input(format!("--fault {}: {}", i + 1, e.message().trim())))?;
+        cfg.faults.push(fault);
+    }
+    cfg.validate().map_err(|e| CliError::Input(e.to_string()))?;
+    let emulator = vinescan_simulator::GrblEmulator::standalone(&cfg)
+        .map_err(|e| CliError::Input(format!("--pty {}: {e}", args.pty.display())))?;
+    eprintln!(
+        "vinescan sim grbl: GRBL 1.1 on {} (Ctrl-C to stop)",
+        emulator.path().display()
+    );
+    let signal = crate::cli::shutdown_signal().await;
+    eprintln!("vinescan sim grbl: {}; stopping", signal.reason());
+    emulator.stop();
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `vinescan ctl`.
