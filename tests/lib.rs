@@ -30,8 +30,19 @@ pub async fn finished_scan(
     overrides: vinescan_protocol::config::PlanOverrides,
     limit: Duration,
 ) -> vinescan::scan_run::ScanOutcome {
+    finished_scan_of(sim_config(None), out, overrides, limit).await
+}
+
+/// Runs one scan of `loaded` with `overrides` into `out`, in process, and asserts it
+/// finished (within `limit`).
+pub async fn finished_scan_of(
+    loaded: LoadedConfig,
+    out: &Path,
+    overrides: vinescan_protocol::config::PlanOverrides,
+    limit: Duration,
+) -> vinescan::scan_run::ScanOutcome {
     let req = vinescan::cli::ScanRequest {
-        loaded: sim_config(None),
+        loaded,
         overrides,
         out: Some(out.to_owned()),
         fault_policy: vinescan::engine::FaultPolicy::Abort,
@@ -114,4 +125,20 @@ pub async fn wait_state(
     })
     .await
     .unwrap_or_else(|_| panic!("never reached {state:?}"))
+}
+
+/// `configs/emulated.toml`, loaded, without Zenoh, with the GRBL emulator's pty (and
+/// the driver's port) at `pty` so that tests do not share one.
+pub fn emulated_config(pty: &Path) -> LoadedConfig {
+    let path = repo_root().join("configs/emulated.toml");
+    let mut loaded = config_file::load(&path).expect("configs/emulated.toml loads");
+    let c = &mut loaded.config;
+    c.zenoh.enabled = false;
+    let at = serde_json::Value::String(pty.display().to_string());
+    c.devices.gantry.driver.insert("port".into(), at.clone());
+    c.emulators
+        .get_mut("grbl")
+        .expect("configs/emulated.toml has [emulators.grbl]")
+        .insert("pty".into(), at);
+    loaded
 }

@@ -311,9 +311,13 @@ pub async fn sim(emulator: SimEmulator) -> Result<ExitCode, CliError> {
         cfg.time_scale = Some(t);
     }
     for (i, f) in args.fault.iter().enumerate() {
-        let fault: vinescan_simulator::GrblFault = toml::from_str(f)
+        #[derive(serde::Deserialize)]
+        struct One {
+            f: vinescan_simulator::GrblFault,
+        }
+        let one: One = toml::from_str(&format!("f = {{ {f} }}"))
             .map_err(|e| CliError::Input(format!("--fault {}: {}", i + 1, e.message().trim())))?;
-        cfg.faults.push(fault);
+        cfg.faults.push(one.f);
     }
     cfg.validate().map_err(|e| CliError::Input(e.to_string()))?;
     let emulator = vinescan_simulator::GrblEmulator::standalone(&cfg)

@@ -516,13 +516,16 @@ impl GrblGantry {
     }
 
     /// Waits for the pending move to `target` (machine) to end idle there.
+    /// Waits until a status report after line `after` shows Idle at `target`. `base` is
+    /// what the driver had seen before the move was sent, so an alarm or a reset that
+    /// arrived together with the move's `ok` still ends the wait.
     async fn arrive(
         &self,
         target: [f64; 2],
         after: u64,
         bound: Duration,
+        base: Seen,
     ) -> Result<Position, GrblError> {
-        let base = self.inner.seen.borrow().clone();
         let tol = self.inner.cfg.arrival_tolerance_mm;
         let at = |m: [f64; 2]| (m[0] - target[0]).hypot(m[1] - target[1]) <= tol;
         let mut seen = self.inner.seen.subscribe();
@@ -553,6 +556,9 @@ impl GrblGantry {
                     port: self.inner.port.clone(),
                     waited,
                 });
+            }
+            if s.status_line > after && s.state == Some(MachineState::Alarm) {
+                return Err(GrblError::alarm(s.last_alarm.unwrap_or(0)));
             }
             if s.status_line > after && s.state == Some(MachineState::Idle) {
                 match s.machine {
@@ -611,6 +617,7 @@ impl GrblGantry {
         let dist = (m[0] - from[0]).hypot(m[1] - from[1]);
         let bound = secs(dist / feed * 60.0 * 3.0 + 30.0);
         self.begin_motion(Some(m));
+        let base = self.inner.seen.borrow().clone();
         let reply = match self
             .command(&line, secs(self.inner.cfg.reply_timeout_s))
             .await
@@ -621,12 +628,16 @@ impl GrblGantry {
                 return Err(e);
             }
         };
-        self.arrive(m, reply.line, bound).await
+        self.arrive(m, reply.line, bound, base).await
     }
 
     async fn do_home(&self) -> Result<Position, GrblError> {
         self.link()?;
-        self.check_not_critical()?;
+        if self.check_not_critical().is_err() {
+            // GRBL reads no line after a hard or soft limit alarm until it is reset;
+            // homing is what the reset asks for next, so reset first.
+            self.do_reset().await?;
+        }
         let state = self.inner.status.borrow().state.clone();
         if !matches!(state, GantryState::Idle | GantryState::Alarm { .. }) {
             return Err(GrblError::Busy {

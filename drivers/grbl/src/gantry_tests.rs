@@ -170,7 +170,7 @@ async fn a_hard_limit_during_a_move_is_an_alarm_that_wants_a_reset_then_homing()
         .expect_err("alarm");
     assert_eq!(e.kind, ErrorKind::Alarm);
     assert!(e.message.contains("ALARM:1 (hard limit triggered"), "{e}");
-    let e = bounded(g.home()).await.expect_err("critical");
+    let e = bounded(g.unlock()).await.expect_err("critical");
     assert_eq!(e.kind, ErrorKind::Alarm);
     assert!(e.message.contains("until it is reset"), "{e}");
     bounded(g.reset()).await.expect("reset");

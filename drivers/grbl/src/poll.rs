@@ -103,7 +103,11 @@ pub(super) async fn pump(
                 inner.seen.send_modify(|s| s.closed = Some(e));
                 return;
             }
-            Some(Event::Unreadable(_)) => {}
+            Some(Event::Unreadable(e)) => {
+                // A line lost to noise: a status report is replaced by the next poll; a
+                // lost `ok` ends its command's wait in a timeout.
+                tracing::warn!("GRBL sent a line the driver cannot read ({e}); ignored");
+            }
             Some(Event::Report(line, Report::Status(r))) => {
                 last_report = Instant::now();
                 on_status(&inner, line, &r);

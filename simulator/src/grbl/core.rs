@@ -1051,8 +1051,16 @@ impl GrblCore {
         0
     }
 
-    /// Queues `b` now or marks it pending for planner room.
+    /// Queues `b` now or marks it pending for planner room. A block that moves no
+    /// axis by a whole step is dropped, as GRBL's planner drops empty blocks (the line
+    /// still gets its `ok`, the state stays as it is).
     fn plan(&mut self, b: PlanBlock) {
+        let steps = [self.settings.get(100), self.settings.get(101)];
+        let empty =
+            (0..2).all(|i| (b.to[i] * steps[i]).round() == (self.planned[i] * steps[i]).round());
+        if empty {
+            return;
+        }
         self.planned = b.to;
         if self.planner_available() == 0 {
             self.pending = Some(Pending::Plan(b));

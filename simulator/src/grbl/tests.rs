@@ -512,3 +512,16 @@ fn faults_from_the_config_count_lines() {
     );
     assert_eq!(send(&mut c, "G90\n"), "ok\r\n");
 }
+
+#[test]
+fn a_move_to_where_the_carriage_is_gets_ok_and_stays_idle() {
+    let mut c = unlocked();
+    assert!(send(&mut c, "G1 X-700 Y-700 F3000\n").contains("ok"));
+    run(&mut c, 30.0);
+    assert!(status(&mut c).starts_with("<Idle|MPos:-700.000,-700.000"));
+    // GRBL's planner drops a block that moves no axis by a step.
+    assert!(send(&mut c, "G1 X-700 Y-700.01 F3000\n").contains("ok"));
+    assert!(status(&mut c).starts_with("<Idle|"), "{}", status(&mut c));
+    run(&mut c, 1.0);
+    assert!(status(&mut c).starts_with("<Idle|MPos:-700.000,-700.000"));
+}
