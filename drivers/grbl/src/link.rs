@@ -28,7 +28,7 @@ use tokio::sync::{mpsc as tmpsc, oneshot};
 pub const RX_BUFFER: usize = 127;
 
 /// How long one read waits before the thread looks at its commands again.
-const READ_SLICE: Duration = Duration::from_millis(2);
+const READ_SLICE: Duration = Duration::from_millis(1);
 
 /// Longest line kept while waiting for its `\n` (GRBL's lines are far shorter).
 const MAX_INCOMING: usize = 1024;
