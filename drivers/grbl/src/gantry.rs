@@ -628,6 +628,8 @@ impl GrblGantry {
                 return Err(e);
             }
         };
+        // Ask at once rather than at the next poll: a short move may be over already.
+        let _ = self.realtime(realtime::STATUS);
         self.arrive(m, reply.line, bound, base).await
     }
 
