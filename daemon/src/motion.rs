@@ -683,6 +683,29 @@ mod tests {
         assert_eq!(e.kind, ErrorKind::DeviceFault);
     }
 
+    #[tokio::test]
+    async fn a_carriage_that_drifted_or_is_held_after_a_move_is_a_fault() {
+        let (mut g, script) = scripted(Script::default());
+        let target = Position::new(500.0, 500.0);
+        g.move_to(target, 1000.0).await.unwrap();
+        assert!(g.confirm_at(target).await.is_ok());
+        script.lock().unwrap().pos = Position::new(500.0, 500.5);
+        let e = g.confirm_at(target).await.unwrap_err();
+        assert_eq!(e.kind, ErrorKind::DeviceFault);
+        assert!(e.message.contains("drifted"), "{e}");
+        assert!(script.lock().unwrap().holds >= 1, "held after the drift");
+        script.lock().unwrap().pos = target;
+        script.lock().unwrap().state = Some(GantryState::Hold { complete: true });
+        let e = g.confirm_at(target).await.unwrap_err();
+        assert!(e.message.contains("did not ask for"), "{e}");
+        // A move refused in that hold is not retried by itself (not `busy`).
+        let e = g
+            .move_to(Position::new(10.0, 10.0), 1000.0)
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind, ErrorKind::DeviceFault, "{e}");
+    }
+
     /// A move that does not end within the move deadline is a timeout, and the gantry
     /// is held (on paused tokio time).
     #[tokio::test(start_paused = true)]
@@ -725,6 +748,8 @@ mod tests {
             .move_to(Position::new(500.0, 500.0), 1000.0)
             .await
             .unwrap_err();
-        assert_eq!(e.kind, ErrorKind::Busy, "moves only from idle: {e}");
+        // Moves only from idle; a hold nobody here sent is a fault, not `busy` (which
+        // the engine would retry by itself).
+        assert_eq!(e.kind, ErrorKind::DeviceFault, "moves only from idle: {e}");
     }
 }

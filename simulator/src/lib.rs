@@ -51,6 +51,7 @@ mod faults;
 mod gantry;
 mod geometry;
 pub mod grbl;
+mod profile;
 pub mod render;
 mod scene;
 mod world;

@@ -220,7 +220,17 @@ fn a_sender_ignoring_the_budget_loses_bytes() {
     p.until("ok\r\n");
     // 30 lines of 13 bytes at once: 15 planner blocks, one line waiting for room, 127
     // bytes in the RX buffer (9 lines and a piece), the rest lost.
-    p.send("G1X-1000F100\n".repeat(30).as_bytes());
+    // (Alternate targets of one length: GRBL drops a block that moves nothing.)
+    let burst: String = (0..30)
+        .map(|i| {
+            if i % 2 == 0 {
+                "G1X-1000F100\n"
+            } else {
+                "G1X-1001F100\n"
+            }
+        })
+        .collect();
+    p.send(burst.as_bytes());
     // 400 mm at 100 mm/min: 240 s of rig time, 0.24 s real; then the rest at once.
     std::thread::sleep(Duration::from_secs(1));
     // The piece of line left in the buffer joins the next line: `G1X-1000F1$G`.

@@ -1,90 +1,6 @@
 //! Trapezoidal motion of one planner block, in machine millimetres and seconds.
 
-/// A 1-D profile ending at rest: from `v0` accelerate at `a` to `vp`, cruise,
-/// decelerate at `d` to 0, over `length` mm.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Profile {
-    length: f64,
-    v0: f64,
-    vp: f64,
-    a: f64,
-    d: f64,
-    t_acc: f64,
-    t_cruise: f64,
-    t_dec: f64,
-}
-
-impl Profile {
-    const REST: Profile = Profile {
-        length: 0.0,
-        v0: 0.0,
-        vp: 0.0,
-        a: 1.0,
-        d: 1.0,
-        t_acc: 0.0,
-        t_cruise: 0.0,
-        t_dec: 0.0,
-    };
-
-    /// Rest to rest over `length` at up to `v`, accelerating at `a`.
-    fn trapezoid(length: f64, v: f64, a: f64) -> Profile {
-        if !(length > 0.0 && v > 0.0 && a > 0.0) {
-            return Profile::REST;
-        }
-        let vp = v.min((a * length).sqrt());
-        let t_acc = vp / a;
-        Profile {
-            length,
-            v0: 0.0,
-            vp,
-            a,
-            d: a,
-            t_acc,
-            t_cruise: ((length - vp * vp / a) / vp).max(0.0),
-            t_dec: t_acc,
-        }
-    }
-
-    /// From `v0` to rest at `a`, within `room` (harder if it must).
-    fn stop(v0: f64, room: f64, a: f64) -> Profile {
-        if !(v0 > 0.0 && room > 0.0 && a > 0.0) {
-            return Profile::REST;
-        }
-        let length = (v0 * v0 / (2.0 * a)).min(room);
-        let d = v0 * v0 / (2.0 * length);
-        Profile {
-            length,
-            v0,
-            vp: v0,
-            a,
-            d,
-            t_acc: 0.0,
-            t_cruise: 0.0,
-            t_dec: v0 / d,
-        }
-    }
-
-    fn duration(&self) -> f64 {
-        self.t_acc + self.t_cruise + self.t_dec
-    }
-
-    /// Distance and speed `t` s in.
-    fn at(&self, t: f64) -> (f64, f64) {
-        let t = t.max(0.0);
-        if t < self.t_acc {
-            return (self.v0 * t + 0.5 * self.a * t * t, self.v0 + self.a * t);
-        }
-        let d_acc = self.v0 * self.t_acc + 0.5 * self.a * self.t_acc * self.t_acc;
-        if t < self.t_acc + self.t_cruise {
-            return (d_acc + self.vp * (t - self.t_acc), self.vp);
-        }
-        let left = (self.duration() - t).max(0.0);
-        (
-            (self.length - 0.5 * self.d * left * left).clamp(0.0, self.length),
-            self.d * left,
-        )
-    }
-}
+use crate::profile::Profile;
 
 /// The feed and acceleration a straight move along `dir` (unit vector) may have: the
 /// largest that keeps every axis within its own limit.
@@ -150,14 +66,14 @@ impl Move {
 
     /// Total duration of the current profile, s (for a fresh move: the move time).
     pub fn duration(&self) -> f64 {
-        self.profile.duration()
+        self.profile.duration_s()
     }
 
     /// Plays `dt` s; returns the time left over once the current profile has ended.
     pub fn advance(&mut self, dt: f64) -> f64 {
-        let left = self.profile.duration() - self.t;
+        let left = self.profile.duration_s() - self.t;
         if dt >= left {
-            self.t = self.profile.duration();
+            self.t = self.profile.duration_s();
             dt - left.max(0.0)
         } else {
             self.t += dt;
@@ -167,7 +83,7 @@ impl Move {
 
     /// Whether the current profile has ended (at the target unless held).
     pub fn profile_done(&self) -> bool {
-        self.t >= self.profile.duration()
+        self.t >= self.profile.duration_s()
     }
 
     /// Whether the move has reached its target.

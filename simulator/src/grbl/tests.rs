@@ -274,7 +274,10 @@ fn rx_overflow_loses_bytes_while_the_planner_is_full() {
     let mut c = unlocked();
     send(&mut c, "$10=3\n");
     let line = "G1X-1000F100\n";
-    let burst = line.repeat(40);
+    // Alternate targets of one length: GRBL drops a block that moves nothing.
+    let burst: String = (0..40)
+        .map(|i| if i % 2 == 0 { line } else { "G1X-1001F100\n" })
+        .collect();
     let o = send(&mut c, &burst);
     assert_eq!(o.matches("ok").count(), 15, "15 planner blocks");
     assert_eq!(c.rx_len(), RX_BUFFER_SIZE);
