@@ -323,26 +323,39 @@ impl GrblGantry {
     /// Asks for a status report and waits for one received after link line `after`
     /// (a reply's [`Reply::line`]) as well as after the call.
     async fn status_after(&self, after: u64) -> Result<GantryStatus, GrblError> {
-        let link = self.link()?;
         let base = self.inner.seen.borrow().status_seq;
-        link.realtime(realtime::STATUS)?;
         let limit = secs(self.inner.cfg.status_timeout_s);
         let port = self.inner.port.clone();
-        self.wait(
+        self.realtime_until(
+            realtime::STATUS,
             limit,
             || GrblError::Stalled {
                 port,
                 waited: limit,
             },
-            |s| {
-                if let Some(e) = &s.closed {
-                    return Some(Err(e.clone()));
-                }
-                (s.status_seq > base && s.status_line > after).then_some(Ok(()))
-            },
+            |s| s.status_seq > base && s.status_line > after,
         )
         .await?;
         Ok(self.inner.status.borrow().clone())
+    }
+
+    /// Sends the real-time byte `byte` and waits (within `limit`) until what the driver
+    /// has seen satisfies `done`; a closed port ends the wait with its error.
+    async fn realtime_until(
+        &self,
+        byte: u8,
+        limit: Duration,
+        on_timeout: impl FnOnce() -> GrblError,
+        done: impl Fn(&Seen) -> bool,
+    ) -> Result<(), GrblError> {
+        self.link()?.realtime(byte)?;
+        self.wait(limit, on_timeout, |s| {
+            if let Some(e) = &s.closed {
+                return Some(Err(e.clone()));
+            }
+            done(s).then_some(Ok(()))
+        })
+        .await
     }
 
     async fn do_open(&self) -> Result<(), GrblError> {
@@ -724,23 +737,17 @@ impl GrblGantry {
 
     async fn do_reset(&self) -> Result<(), GrblError> {
         let _serial = self.inner.open_lock.lock().await;
-        let link = self.link()?;
         let base = self.inner.seen.borrow().banner_seq;
-        link.realtime(realtime::RESET)?;
         let wait_s = secs(self.inner.cfg.banner_timeout_s);
         let port = self.inner.port.clone();
-        self.wait(
+        self.realtime_until(
+            realtime::RESET,
             wait_s,
             || GrblError::NoBanner {
                 port,
                 waited: wait_s,
             },
-            |s| {
-                if let Some(e) = &s.closed {
-                    return Some(Err(e.clone()));
-                }
-                (s.banner_seq > base).then_some(Ok(()))
-            },
+            |s| s.banner_seq > base,
         )
         .await?;
         self.fresh_status().await.map(|_| ())
