@@ -67,6 +67,15 @@ impl SafeGantry {
         DeviceError::new(self.name.clone(), action, kind, message)
     }
 
+    /// Awaits a controller call within the command deadline.
+    async fn bounded<T>(
+        &self,
+        action: &str,
+        call: impl std::future::Future<Output = Result<T, DeviceError>>,
+    ) -> Result<T, DeviceError> {
+        within(self.name.clone(), action, self.command_timeout, call).await
+    }
+
     /// Checks a target against both envelopes without touching the device.
     pub fn check_target(&self, target: Position) -> Result<(), DeviceError> {
         let action = format!("checking target {target}");
@@ -141,13 +150,8 @@ impl SafeGantry {
         let state = self.read_status().await?.state;
         if !matches!(state, GantryState::Idle | GantryState::Alarm { .. }) {
             tracing::info!("{}: resetting before homing ({state:?})", self.name);
-            within(
-                self.name.clone(),
-                "resetting before homing",
-                self.command_timeout,
-                self.inner.reset(),
-            )
-            .await?;
+            self.bounded("resetting before homing", self.inner.reset())
+                .await?;
         }
         match tokio::time::timeout(self.move_timeout, self.inner.home()).await {
             Ok(r) => r,
@@ -281,13 +285,8 @@ impl SafeGantry {
         let action = format!("jogging to {target}");
         self.require_idle(&action).await?;
         let mut status = self.inner.watch_status();
-        within(
-            self.name.clone(),
-            &action,
-            self.command_timeout,
-            self.inner.jog(target, feed_mm_min),
-        )
-        .await?;
+        self.bounded(&action, self.inner.jog(target, feed_mm_min))
+            .await?;
         // Ended: not jogging any more, once the jog was seen under way or the carriage
         // is at the target (a fast controller may finish before its first report).
         let mut seen_jog = false;
@@ -308,13 +307,9 @@ impl SafeGantry {
         match ended {
             Ok(_) => self.read_status().await,
             Err(_) => {
-                let _ = within(
-                    self.name.clone(),
-                    "cancelling the jog",
-                    self.command_timeout,
-                    self.inner.jog_cancel(),
-                )
-                .await;
+                let _ = self
+                    .bounded("cancelling the jog", self.inner.jog_cancel())
+                    .await;
                 Err(self.err(
                     &action,
                     ErrorKind::Timeout,
@@ -329,13 +324,7 @@ impl SafeGantry {
 
     /// Cycle resume after a hold (bounded by the command deadline).
     pub async fn cycle_resume(&mut self) -> Result<(), DeviceError> {
-        within(
-            self.name.clone(),
-            "resuming",
-            self.command_timeout,
-            self.inner.cycle_resume(),
-        )
-        .await
+        self.bounded("resuming", self.inner.cycle_resume()).await
     }
 
     /// A handle that can hold or e-stop the gantry while something else (a scan) is
@@ -354,46 +343,22 @@ impl SafeGantry {
     }
 
     async fn read_status(&self) -> Result<GantryStatus, DeviceError> {
-        within(
-            self.name.clone(),
-            "reading status",
-            self.command_timeout,
-            self.inner.status(),
-        )
-        .await
+        self.bounded("reading status", self.inner.status()).await
     }
 
     /// Feed hold (bounded by the command deadline).
     pub async fn hold(&mut self) -> Result<(), DeviceError> {
-        within(
-            self.name.clone(),
-            "holding",
-            self.command_timeout,
-            self.inner.hold(),
-        )
-        .await
+        self.bounded("holding", self.inner.hold()).await
     }
 
     /// Opens or re-opens the controller (bounded by the command deadline).
     pub async fn open(&mut self) -> Result<(), DeviceError> {
-        within(
-            self.name.clone(),
-            "opening",
-            self.command_timeout,
-            self.inner.open(),
-        )
-        .await
+        self.bounded("opening", self.inner.open()).await
     }
 
     /// Clears an alarm that kept the position (bounded by the command deadline).
     pub async fn unlock(&mut self) -> Result<(), DeviceError> {
-        within(
-            self.name.clone(),
-            "unlocking",
-            self.command_timeout,
-            self.inner.unlock(),
-        )
-        .await
+        self.bounded("unlocking", self.inner.unlock()).await
     }
 }
 
@@ -416,15 +381,17 @@ pub struct GantryEmergency {
 }
 
 impl GantryEmergency {
+    async fn bounded<T>(
+        &self,
+        action: &str,
+        call: impl std::future::Future<Output = Result<T, DeviceError>>,
+    ) -> Result<T, DeviceError> {
+        within(self.name.clone(), action, self.command_timeout, call).await
+    }
+
     /// Feed hold (bounded by the command deadline).
     pub async fn hold(&self) -> Result<(), DeviceError> {
-        within(
-            self.name.clone(),
-            "holding",
-            self.command_timeout,
-            self.inner.hold(),
-        )
-        .await
+        self.bounded("holding", self.inner.hold()).await
     }
 
     /// Emergency stop: a feed hold, then a reset (each bounded by the command
@@ -432,13 +399,8 @@ impl GantryEmergency {
     /// alarm until an operator re-homes it (or unlocks it, if it kept its position).
     pub async fn estop(&self) -> Result<(), DeviceError> {
         let held = self.hold().await;
-        within(
-            self.name.clone(),
-            "resetting (emergency stop)",
-            self.command_timeout,
-            self.inner.reset(),
-        )
-        .await?;
+        self.bounded("resetting (emergency stop)", self.inner.reset())
+            .await?;
         if let Err(e) = held {
             tracing::warn!("emergency stop: the hold before the reset failed: {e}");
         }
