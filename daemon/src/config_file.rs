@@ -42,6 +42,47 @@ impl ConfigFileError {
             reason: e.reason,
         }
     }
+
+    /// Attaches the file to a validation error, with the line of its key in `text`
+    /// when it can be found.
+    pub fn from_validation_in(path: &Path, text: &str, e: ConfigError) -> Self {
+        let location = locate(text, &e.key);
+        Self {
+            location,
+            ..Self::from_validation(path, e)
+        }
+    }
+}
+
+/// Line and column (1-based) of the dotted `key` in TOML `text`: `a.b.c` is `c = …`
+/// under `[a.b]`, or `b.c = …` under `[a]`, or `a.b.c = …` at the top. Keys with an
+/// array index, and keys written in other ways (inline tables), are not found.
+pub fn locate(text: &str, key: &str) -> Option<(usize, usize)> {
+    if key.contains('[') || key.contains(' ') {
+        return None;
+    }
+    let mut table = String::new();
+    for (n, line) in text.lines().enumerate() {
+        let t = line.trim_start();
+        if let Some(h) = t.strip_prefix('[') {
+            let h = h.trim_start_matches('[');
+            table = h.split(']').next().unwrap_or("").trim().to_owned();
+            continue;
+        }
+        let Some((lhs, _)) = t.split_once('=') else {
+            continue;
+        };
+        let lhs = lhs.trim();
+        let full = if table.is_empty() {
+            lhs.to_owned()
+        } else {
+            format!("{table}.{lhs}")
+        };
+        if full == key {
+            return Some((n + 1, line.len() - t.len() + 1));
+        }
+    }
+    None
 }
 
 /// A loaded, validated configuration with the text it came from (recorded in every MCAP).
@@ -86,7 +127,7 @@ pub fn load(path: &Path) -> Result<LoadedConfig, ConfigFileError> {
         .validate()
         .and_then(|()| crate::drivers::Drivers::from_config(&config).map(drop))
         .and_then(|()| crate::drivers::Emulators::from_config(&config).map(drop))
-        .map_err(|e| ConfigFileError::from_validation(path, e))?;
+        .map_err(|e| ConfigFileError::from_validation_in(path, &text, e))?;
     Ok(LoadedConfig {
         path: path.to_owned(),
         text,
@@ -177,6 +218,22 @@ mod tests {
             e.to_string(),
             "x.toml: scan.step_x_mm: must be 0.025 to 20000 mm (got 0)"
         );
+    }
+
+    #[test]
+    fn a_driver_key_out_of_range_is_named_with_its_line() {
+        let text = "[rig]\nname = \"a\"\n[devices.gantry]\nkind = \"grbl\"\nport = \"/dev/x\"\n  baud = 7\n";
+        let c = parse(Path::new("x.toml"), text).unwrap();
+        let e = crate::drivers::Drivers::from_config(&c).unwrap_err();
+        let fe = ConfigFileError::from_validation_in(Path::new("x.toml"), text, e);
+        assert_eq!(fe.location, Some((6, 3)), "{fe}");
+        assert!(
+            fe.to_string()
+                .starts_with("x.toml:6:3: devices.gantry.baud:"),
+            "{fe}"
+        );
+        assert_eq!(locate("[a]\nb.c = 1\n", "a.b.c"), Some((2, 1)));
+        assert_eq!(locate("[a]\nb = 1\n", "a.c"), None);
     }
 
     #[test]
