@@ -22,7 +22,9 @@
 //!   ≥ 0x80 (overrides) are ignored.
 //! - A 127-byte RX buffer: bytes arriving while it is full are lost. Lines leave it
 //!   into a 15-block planner; `ok` is sent once a line's block is in the planner, so a
-//!   sender that ignores the budget loses bytes while the planner is full.
+//!   sender that ignores the budget loses bytes while the planner is full. A block that
+//!   moves no axis by a whole step is dropped (its line still gets `ok`), as GRBL's
+//!   planner drops empty blocks.
 //! - Status `<State|MPos:x,y,z|Bf:..|FS:f,s|Pn:..|WCO:..|Ov:..>` per `$10` as a mask
 //!   (bit 0: MPos, else WPos; bit 1: `Bf:`), so the default `$10=1` gives MPos and no
 //!   `Bf:`; `$10=3` adds it. `WCO:` on the first report after a reset or a change of
@@ -45,7 +47,7 @@
 //! - After every alarm the firmware pauses [`ALARM_PAUSE`](self::core::ALARM_PAUSE) (simulated time),
 //!   answering `?` but taking no line.
 //! - Homing `$H` (`$22=1`, else `error:5`): state `Home`, a straight seek to machine
-//!   (0, 0) at `$25`, then a pull-off to (−`$27`, −`$27`) at `$24`; ends `Idle` at
+//!   (0, 0) at `$25` (`homing_seek_mm_min`), then a pull-off to (−`$27`, −`$27`) at `$24`; ends `Idle` at
 //!   MPos (−1, −1) with the defaults, rig frame `(−1, −1) − origin_mm` = (1399, 1399)
 //!   with the default origin. `?` gets no answer while homing (a real habit).
 //! - `\r\n` line endings give an extra `ok` for the empty line, as on real GRBL.
