@@ -1,0 +1,43 @@
+//! The driver's own errors, and their shared [`ErrorKind`].
+
+use vinescan_drivers::{DriverError, ErrorKind};
+
+use crate::hex::HexError;
+
+/// What went wrong with a DT9836.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Dt9836Error {
+    /// A firmware or loader file that cannot be loaded.
+    #[error("firmware file {0}")]
+    Hex(#[from] HexError),
+}
+
+impl DriverError for Dt9836Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            // The config points at the file: a bad one is the user's to fix.
+            Dt9836Error::Hex(_) => ErrorKind::InvalidArgument,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hex::HexProblem;
+
+    #[test]
+    fn errors_read_as_sentences_with_their_kind() {
+        let e = Dt9836Error::from(HexError {
+            file: "dt9836.fw".into(),
+            line: 7,
+            problem: HexProblem::MissingEof,
+        });
+        assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+        assert_eq!(
+            e.to_string(),
+            "firmware file dt9836.fw:7: no end-of-file record (type 01): the file may be truncated"
+        );
+    }
+}
