@@ -11,13 +11,34 @@ pub enum Dt9836Error {
     /// A firmware or loader file that cannot be loaded.
     #[error("firmware file {0}")]
     Hex(#[from] HexError),
+    /// A multi command with no entries, or more than one packet holds.
+    #[error("{command}: {given} entries, one packet holds 1 to {max} (split it)")]
+    EntryCount {
+        /// The command's name.
+        command: &'static str,
+        /// Entries given.
+        given: usize,
+        /// Most entries one packet holds.
+        max: usize,
+    },
+    /// An answer of the wrong length (short, long, or one to a command without answer).
+    #[error("{command}: answer of {got} bytes, expected {expected}")]
+    ReplyLength {
+        /// The command's name.
+        command: &'static str,
+        /// Bytes expected.
+        expected: usize,
+        /// Bytes received.
+        got: usize,
+    },
 }
 
 impl DriverError for Dt9836Error {
     fn kind(&self) -> ErrorKind {
         match self {
             // The config points at the file: a bad one is the user's to fix.
-            Dt9836Error::Hex(_) => ErrorKind::InvalidArgument,
+            Dt9836Error::Hex(_) | Dt9836Error::EntryCount { .. } => ErrorKind::InvalidArgument,
+            Dt9836Error::ReplyLength { .. } => ErrorKind::Protocol,
         }
     }
 }

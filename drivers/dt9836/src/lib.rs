@@ -6,6 +6,10 @@
 //!
 //! ## Layout
 //! - [`hex`]: the Intel HEX parser for the FX2 loader and the board firmware file.
+//! - [`command`]: the firmware's command packets (encode, split at the 64-byte limit)
+//!   and the exact-length check and decoding of their answers.
+//! - [`assumptions`]: what the code takes for granted that the doc leaves open, in one
+//!   place, to confirm on the first run with real hardware.
 //! - `error`: [`Dt9836Error`], mapped to the shared [`vinescan_drivers::ErrorKind`].
 //!
 //! ## Still to come (none of it exists yet)
@@ -14,6 +18,8 @@
 //! - an emulator of the board behind that trait, for tests without hardware;
 //! - the [`vinescan_drivers`] `Daq` implementation on top.
 
+pub mod assumptions;
+pub mod command;
 mod error;
 pub mod hex;
 
