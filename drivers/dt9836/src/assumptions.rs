@@ -13,3 +13,97 @@
 //! - Command 33 (write single value) is subsystem, 3 filler bytes, channel, value:
 //!   the "filler" taken to be the same 3 bytes as in start/stop (30/31).
 //! - A command packet is sent at its own length, not padded to 64 bytes.
+//!
+//! ## A/D sample stream ([`crate::stream`])
+//! - [`SAMPLE_BYTE_ORDER`]: each sample is 16 bits, **low byte first**. The doc states
+//!   big-endian only for command parameters and register words, which the FX2's 8051
+//!   handles; the sample stream reaches endpoint 0x82 through the FX2's FIFO without
+//!   the 8051, and a 16-bit FIFO sends its low byte (FD\[7:0\]) first.
+//! - [`SAMPLE_CODING`]: two's complement, because the driver is to set the ADC
+//!   two's-complement bit (0x1) of the misc controls register (0x010).
+//! - [`SCAN_ORDER`]: the stream is scan by scan; a scan holds one sample of every
+//!   enabled A/D channel in ascending channel number (bit order of the channel mask,
+//!   register 0x003), and nothing else (DIN, counter/timer and quadrature bits of the
+//!   mask are left off).
+
+/// Byte order of one 16-bit sample on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ByteOrder {
+    /// Low byte first.
+    LittleEndian,
+    /// High byte first.
+    BigEndian,
+}
+
+/// How a 16-bit sample codes its value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coding {
+    /// Two's complement: 0x8000 is full scale negative, 0x0000 is zero.
+    TwosComplement,
+    /// Offset binary: 0x0000 is full scale negative, 0x8000 is zero.
+    OffsetBinary,
+}
+
+/// Order of the samples in the stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScanOrder {
+    /// Scan by scan, each scan channel 0..N in ascending order.
+    InterleavedAscending,
+}
+
+/// Assumed byte order of A/D samples (unconfirmed).
+pub const SAMPLE_BYTE_ORDER: ByteOrder = ByteOrder::LittleEndian;
+
+/// Assumed coding of A/D samples (unconfirmed; follows the misc controls setting).
+pub const SAMPLE_CODING: Coding = Coding::TwosComplement;
+
+/// Assumed order of A/D samples in the stream (unconfirmed).
+pub const SCAN_ORDER: ScanOrder = ScanOrder::InterleavedAscending;
+
+/// One sample's count from its two bytes in wire order, under the given assumptions.
+pub fn sample(bytes: [u8; 2], order: ByteOrder, coding: Coding) -> i16 {
+    let raw = match order {
+        ByteOrder::LittleEndian => u16::from_le_bytes(bytes),
+        ByteOrder::BigEndian => u16::from_be_bytes(bytes),
+    };
+    let twos = match coding {
+        Coding::TwosComplement => raw,
+        Coding::OffsetBinary => raw ^ 0x8000,
+    };
+    i16::from_ne_bytes(twos.to_ne_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_decode_under_each_assumption() {
+        // 0x8001 little-endian: bytes 01 80.
+        assert_eq!(
+            sample(
+                [0x01, 0x80],
+                ByteOrder::LittleEndian,
+                Coding::TwosComplement
+            ),
+            -32767
+        );
+        assert_eq!(
+            sample([0x80, 0x01], ByteOrder::BigEndian, Coding::TwosComplement),
+            -32767
+        );
+        // Offset binary: 0x8000 is zero, 0x0000 full scale negative, 0xFFFF positive.
+        assert_eq!(
+            sample([0x00, 0x80], ByteOrder::LittleEndian, Coding::OffsetBinary),
+            0
+        );
+        assert_eq!(
+            sample([0x00, 0x00], ByteOrder::LittleEndian, Coding::OffsetBinary),
+            i16::MIN
+        );
+        assert_eq!(
+            sample([0xFF, 0xFF], ByteOrder::BigEndian, Coding::OffsetBinary),
+            i16::MAX
+        );
+    }
+}

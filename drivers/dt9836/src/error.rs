@@ -31,6 +31,22 @@ pub enum Dt9836Error {
         /// Bytes received.
         got: usize,
     },
+    /// A stream decoder for a channel count the board does not have.
+    #[error("{given} A/D channels: the DT9836 streams 1 to {max}")]
+    ChannelCount {
+        /// Channels asked for.
+        given: usize,
+        /// The most there are.
+        max: usize,
+    },
+    /// The A/D stream ended inside a scan.
+    #[error("A/D stream of {channels} channels ended {bytes} bytes into a scan")]
+    PartialScan {
+        /// Channels per scan.
+        channels: usize,
+        /// Bytes of the incomplete scan.
+        bytes: usize,
+    },
 }
 
 impl DriverError for Dt9836Error {
@@ -38,7 +54,10 @@ impl DriverError for Dt9836Error {
         match self {
             // The config points at the file: a bad one is the user's to fix.
             Dt9836Error::Hex(_) | Dt9836Error::EntryCount { .. } => ErrorKind::InvalidArgument,
-            Dt9836Error::ReplyLength { .. } => ErrorKind::Protocol,
+            Dt9836Error::ChannelCount { .. } => ErrorKind::InvalidArgument,
+            Dt9836Error::ReplyLength { .. } | Dt9836Error::PartialScan { .. } => {
+                ErrorKind::Protocol
+            }
         }
     }
 }
