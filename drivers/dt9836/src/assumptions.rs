@@ -14,6 +14,12 @@
 //!   the "filler" taken to be the same 3 bytes as in start/stop (30/31).
 //! - A command packet is sent at its own length, not padded to 64 bytes.
 //!
+//! ## EEPROM ([`crate::eeprom`])
+//! - The vendor, product and device ids (bytes 1–2, 3–4, 5–6) are stored low byte
+//!   first, as in the EZ-USB "C0" boot-EEPROM format the 0xC0 marker names, not
+//!   big-endian like command parameters. The serial number's 4 bytes are kept as
+//!   stored, since how they make a number (or a string) is not known.
+//!
 //! ## A/D sample stream ([`crate::stream`])
 //! - [`SAMPLE_BYTE_ORDER`]: each sample is 16 bits, **low byte first**. The doc states
 //!   big-endian only for command parameters and register words, which the FX2's 8051

@@ -31,6 +31,14 @@ pub enum Dt9836Error {
         /// Bytes received.
         got: usize,
     },
+    /// An answer of the right length whose content cannot be right.
+    #[error("{command}: {reason}")]
+    Garbage {
+        /// The command's name.
+        command: &'static str,
+        /// What is wrong, in words.
+        reason: String,
+    },
     /// A stream decoder for a channel count the board does not have.
     #[error("{given} A/D channels: the DT9836 streams 1 to {max}")]
     ChannelCount {
@@ -55,9 +63,9 @@ impl DriverError for Dt9836Error {
             // The config points at the file: a bad one is the user's to fix.
             Dt9836Error::Hex(_) | Dt9836Error::EntryCount { .. } => ErrorKind::InvalidArgument,
             Dt9836Error::ChannelCount { .. } => ErrorKind::InvalidArgument,
-            Dt9836Error::ReplyLength { .. } | Dt9836Error::PartialScan { .. } => {
-                ErrorKind::Protocol
-            }
+            Dt9836Error::ReplyLength { .. }
+            | Dt9836Error::Garbage { .. }
+            | Dt9836Error::PartialScan { .. } => ErrorKind::Protocol,
         }
     }
 }

@@ -8,6 +8,7 @@
 //! - [`hex`]: the Intel HEX parser for the FX2 loader and the board firmware file.
 //! - [`command`]: the firmware's command packets (encode, split at the 64-byte limit)
 //!   and the exact-length check and decoding of their answers.
+//! - [`eeprom`]: the board's EEPROM (identity, serial number) and its read commands.
 //! - [`stream`]: the A/D sample stream into channel-major `i16` counts.
 //! - [`assumptions`]: what the code takes for granted that the doc leaves open, in one
 //!   place, to confirm on the first run with real hardware.
@@ -21,6 +22,7 @@
 
 pub mod assumptions;
 pub mod command;
+pub mod eeprom;
 mod error;
 pub mod hex;
 pub mod stream;
