@@ -39,6 +39,22 @@ pub enum Dt9836Error {
         /// What is wrong, in words.
         reason: String,
     },
+    /// A sample rate the board's clock cannot make.
+    #[error("sample rate {hz} Hz: {reason}")]
+    Rate {
+        /// The rate asked for.
+        hz: u32,
+        /// Why not.
+        reason: String,
+    },
+    /// The board reported a fault (FIFO overflow or underflow, over-sampling).
+    #[error("board interrupt status 0x{status:04X}: {faults}")]
+    Fault {
+        /// The interrupt status register.
+        status: u16,
+        /// The fault bits set, in words.
+        faults: String,
+    },
     /// A stream decoder for a channel count the board does not have.
     #[error("{given} A/D channels: the DT9836 streams 1 to {max}")]
     ChannelCount {
@@ -62,7 +78,10 @@ impl DriverError for Dt9836Error {
         match self {
             // The config points at the file: a bad one is the user's to fix.
             Dt9836Error::Hex(_) | Dt9836Error::EntryCount { .. } => ErrorKind::InvalidArgument,
-            Dt9836Error::ChannelCount { .. } => ErrorKind::InvalidArgument,
+            Dt9836Error::ChannelCount { .. } | Dt9836Error::Rate { .. } => {
+                ErrorKind::InvalidArgument
+            }
+            Dt9836Error::Fault { .. } => ErrorKind::DeviceFault,
             Dt9836Error::ReplyLength { .. }
             | Dt9836Error::Garbage { .. }
             | Dt9836Error::PartialScan { .. } => ErrorKind::Protocol,

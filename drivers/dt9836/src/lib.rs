@@ -9,6 +9,8 @@
 //! - [`command`]: the firmware's command packets (encode, split at the 64-byte limit)
 //!   and the exact-length check and decoding of their answers.
 //! - [`eeprom`]: the board's EEPROM (identity, serial number) and its read commands.
+//! - [`registers`]: the local-bus registers used, the doc's initialisation sequence,
+//!   clock periods, channel masks and the interrupt status check.
 //! - [`stream`]: the A/D sample stream into channel-major `i16` counts.
 //! - [`assumptions`]: what the code takes for granted that the doc leaves open, in one
 //!   place, to confirm on the first run with real hardware.
@@ -25,6 +27,7 @@ pub mod command;
 pub mod eeprom;
 mod error;
 pub mod hex;
+pub mod registers;
 pub mod stream;
 
 pub use error::Dt9836Error;
