@@ -4,6 +4,34 @@
 //! DAQ (a Cypress EZ-USB FX2 behind bulk endpoints), restated from what is publicly
 //! known of its protocol (`docs/DT9836.md` in the shared docs).
 //!
+//! ```
+//! use vinescan_dt9836::command::{Command, Reply};
+//! use vinescan_dt9836::{hex, registers, stream};
+//!
+//! // A firmware file: 3 bytes at 0x0000, then end of file.
+//! let segs = hex::parse("fw.hex", ":0300000002000CEF\n:00000001FF\n", hex::FX2_INTERNAL_RAM)?;
+//! assert_eq!(segs[0].data, [0x02, 0x00, 0x0C]);
+//!
+//! // 12 channels at 225 kHz: channel mask and clock period in one multi-write packet.
+//! let period = registers::clock_period(225_000)?; // 160
+//! let cmd = Command::WriteRegisters {
+//!     writes: vec![
+//!         (registers::INPUT_CHANNEL_MASK_LOW, registers::channel_mask(12)?),
+//!         (registers::INPUT_CLOCK_PERIOD_LOW, registers::split_u32(period).0),
+//!     ],
+//! };
+//! assert_eq!(cmd.encode()?[..5], [23, 0, 0, 0, 2]);
+//!
+//! // The version id answer, big-endian.
+//! let version = Command::ReadRegister { address: registers::VERSION_ID };
+//! assert_eq!(version.decode_reply(&[0x00, 0x04])?, Reply::Word(4));
+//!
+//! // One scan of 2 channels (byte order assumed, see `assumptions`).
+//! let runs = stream::deinterleave(&[0x01, 0x00, 0xFF, 0xFF], 2)?;
+//! assert_eq!(runs, [vec![1], vec![-1]]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! ## Layout
 //! - [`hex`]: the Intel HEX parser for the FX2 loader and the board firmware file.
 //! - [`command`]: the firmware's command packets (encode, split at the 64-byte limit)
@@ -20,6 +48,9 @@
 //! - a transport trait over `nusb` (bulk endpoints 0x01/0x81/0x82/0x06/0x88, vendor
 //!   requests 0xA0/0xA3 for the firmware download and re-enumeration 0x9836 → 0x3698);
 //! - an emulator of the board behind that trait, for tests without hardware;
+//! - the firmware download itself (CPUCS hold, segments written in vendor-request
+//!   sized pieces, release), the D/A sample stream, and the asynchronous messages of
+//!   endpoint 0x88 (their layout is not in the doc);
 //! - the [`vinescan_drivers`] `Daq` implementation on top.
 
 pub mod assumptions;
@@ -31,3 +62,18 @@ pub mod registers;
 pub mod stream;
 
 pub use error::Dt9836Error;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_send_sync<T: Send + Sync>() {}
+
+    #[test]
+    fn values_cross_tasks() {
+        assert_send_sync::<Dt9836Error>();
+        assert_send_sync::<command::Command>();
+        assert_send_sync::<stream::Deinterleaver>();
+        assert_send_sync::<hex::Segment>();
+    }
+}
