@@ -453,9 +453,9 @@ impl Command {
         }
     }
 
-    /// Checks an answer's length exactly and decodes it (words are big-endian). Call
-    /// it only for commands with a [`Command::reply_len`] above 0: for the others any
-    /// byte received is an error.
+    /// Checks an answer's length against [`Command::reply_len`] exactly and decodes it
+    /// (words are big-endian). For a command without answer only an empty slice is
+    /// accepted ([`Reply::None`]): any byte received is an error.
     pub fn decode_reply(&self, bytes: &[u8]) -> Result<Reply, Dt9836Error> {
         let expected = self.reply_len();
         if bytes.len() != expected {
