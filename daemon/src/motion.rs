@@ -21,11 +21,10 @@ pub const ARRIVAL_TOLERANCE_MM: f64 = 0.1;
 /// (every [`Gantry`] method takes `&self`); the wrapper keeps `&mut self` so the engine
 /// issues one motion command at a time, and holds after any move it gives up on.
 pub struct SafeGantry {
-    inner: Arc<dyn Gantry>,
-    name: String,
+    /// The driver with its name and command deadline, shared with the emergency handle.
+    handle: GantryEmergency,
     soft_limits: Envelope,
     move_timeout: Duration,
-    command_timeout: Duration,
 }
 
 impl SafeGantry {
@@ -40,31 +39,33 @@ impl SafeGantry {
     ) -> Self {
         let info = inner.info();
         Self {
-            name: format!("gantry ({})", info.kind),
-            inner: Arc::from(inner),
+            handle: GantryEmergency {
+                name: format!("gantry ({})", info.kind),
+                inner: Arc::from(inner),
+                command_timeout,
+            },
             soft_limits,
             move_timeout,
-            command_timeout,
         }
     }
 
     /// The controller's own travel.
     pub fn travel(&self) -> Envelope {
-        self.inner.travel()
+        self.handle.inner.travel()
     }
 
     /// The wrapped device's info.
     pub fn info(&self) -> DeviceInfo {
-        self.inner.info()
+        self.handle.inner.info()
     }
 
     /// Device name used in errors.
     pub fn name(&self) -> &str {
-        &self.name
+        &self.handle.name
     }
 
     fn err(&self, action: &str, kind: ErrorKind, message: String) -> DeviceError {
-        DeviceError::new(self.name.clone(), action, kind, message)
+        DeviceError::new(self.handle.name.clone(), action, kind, message)
     }
 
     /// Awaits a controller call within the command deadline.
@@ -73,7 +74,7 @@ impl SafeGantry {
         action: &str,
         call: impl std::future::Future<Output = Result<T, DeviceError>>,
     ) -> Result<T, DeviceError> {
-        within(self.name.clone(), action, self.command_timeout, call).await
+        self.handle.bounded(action, call).await
     }
 
     /// Checks a target against both envelopes without touching the device.
@@ -97,7 +98,7 @@ impl SafeGantry {
                 ),
             ));
         }
-        let t = self.inner.travel();
+        let t = self.handle.inner.travel();
         if !t.contains(&target) {
             return Err(self.err(
                 &action,
@@ -149,11 +150,11 @@ impl SafeGantry {
     pub async fn home(&mut self) -> Result<Position, DeviceError> {
         let state = self.read_status().await?.state;
         if !matches!(state, GantryState::Idle | GantryState::Alarm { .. }) {
-            tracing::info!("{}: resetting before homing ({state:?})", self.name);
-            self.bounded("resetting before homing", self.inner.reset())
+            tracing::info!("{}: resetting before homing ({state:?})", self.handle.name);
+            self.bounded("resetting before homing", self.handle.inner.reset())
                 .await?;
         }
-        match tokio::time::timeout(self.move_timeout, self.inner.home()).await {
+        match tokio::time::timeout(self.move_timeout, self.handle.inner.home()).await {
             Ok(r) => r,
             Err(_) => {
                 let _ = self.hold().await;
@@ -211,9 +212,9 @@ impl SafeGantry {
         target: Position,
         feed_mm_min: f64,
     ) -> Result<Result<Position, DeviceError>, MoveStopped> {
-        let mut status = self.inner.watch_status();
+        let mut status = self.handle.inner.watch_status();
         status.mark_unchanged();
-        let moving = self.inner.move_to(target, feed_mm_min);
+        let moving = self.handle.inner.move_to(target, feed_mm_min);
         tokio::pin!(moving);
         let deadline = tokio::time::sleep(self.move_timeout);
         tokio::pin!(deadline);
@@ -284,8 +285,8 @@ impl SafeGantry {
         self.check_target(target)?;
         let action = format!("jogging to {target}");
         self.require_idle(&action).await?;
-        let mut status = self.inner.watch_status();
-        self.bounded(&action, self.inner.jog(target, feed_mm_min))
+        let mut status = self.handle.inner.watch_status();
+        self.bounded(&action, self.handle.inner.jog(target, feed_mm_min))
             .await?;
         // Ended: not jogging any more, once the jog was seen under way or the carriage
         // is at the target (a fast controller may finish before its first report).
@@ -308,7 +309,7 @@ impl SafeGantry {
             Ok(_) => self.read_status().await,
             Err(_) => {
                 let _ = self
-                    .bounded("cancelling the jog", self.inner.jog_cancel())
+                    .bounded("cancelling the jog", self.handle.inner.jog_cancel())
                     .await;
                 Err(self.err(
                     &action,
@@ -324,17 +325,14 @@ impl SafeGantry {
 
     /// Cycle resume after a hold (bounded by the command deadline).
     pub async fn cycle_resume(&mut self) -> Result<(), DeviceError> {
-        self.bounded("resuming", self.inner.cycle_resume()).await
+        self.bounded("resuming", self.handle.inner.cycle_resume())
+            .await
     }
 
     /// A handle that can hold or e-stop the gantry while something else (a scan) is
     /// using this wrapper.
     pub fn emergency(&self) -> GantryEmergency {
-        GantryEmergency {
-            inner: Arc::clone(&self.inner),
-            name: self.name.clone(),
-            command_timeout: self.command_timeout,
-        }
+        self.handle.clone()
     }
 
     /// Current status (bounded by the command deadline).
@@ -343,22 +341,23 @@ impl SafeGantry {
     }
 
     async fn read_status(&self) -> Result<GantryStatus, DeviceError> {
-        self.bounded("reading status", self.inner.status()).await
+        self.bounded("reading status", self.handle.inner.status())
+            .await
     }
 
     /// Feed hold (bounded by the command deadline).
     pub async fn hold(&mut self) -> Result<(), DeviceError> {
-        self.bounded("holding", self.inner.hold()).await
+        self.handle.hold().await
     }
 
     /// Opens or re-opens the controller (bounded by the command deadline).
     pub async fn open(&mut self) -> Result<(), DeviceError> {
-        self.bounded("opening", self.inner.open()).await
+        self.bounded("opening", self.handle.inner.open()).await
     }
 
     /// Clears an alarm that kept the position (bounded by the command deadline).
     pub async fn unlock(&mut self) -> Result<(), DeviceError> {
-        self.bounded("unlocking", self.inner.unlock()).await
+        self.bounded("unlocking", self.handle.inner.unlock()).await
     }
 }
 
@@ -381,6 +380,7 @@ pub struct GantryEmergency {
 }
 
 impl GantryEmergency {
+    /// Awaits a controller call within the command deadline.
     async fn bounded<T>(
         &self,
         action: &str,
