@@ -43,10 +43,11 @@
 //! - [`assumptions`]: what the code takes for granted that the doc leaves open, in one
 //!   place, to confirm on the first run with real hardware.
 //! - `error`: [`Dt9836Error`], mapped to the shared [`vinescan_drivers::ErrorKind`].
+//! - [`transport`]: the USB seam ([`transport::UsbBus`], [`transport::UsbDevice`]): bulk
+//!   endpoints 0x01/0x81/0x82/0x06/0x88 and the vendor requests of the firmware download.
 //!
 //! ## Still to come (none of it exists yet)
-//! - a transport trait over `nusb` (bulk endpoints 0x01/0x81/0x82/0x06/0x88, vendor
-//!   requests 0xA0/0xA3 for the firmware download and re-enumeration 0x9836 → 0x3698);
+//! - the `nusb` implementation of the transport;
 //! - an emulator of the board behind that trait, for tests without hardware;
 //! - the firmware download itself (CPUCS hold, segments written in vendor-request
 //!   sized pieces, release), the D/A sample stream, and the asynchronous messages of
@@ -60,6 +61,7 @@ mod error;
 pub mod hex;
 pub mod registers;
 pub mod stream;
+pub mod transport;
 
 pub use error::Dt9836Error;
 
