@@ -20,6 +20,21 @@
 //!   big-endian like command parameters. The serial number's 4 bytes are kept as
 //!   stored, since how they make a number (or a string) is not known.
 //!
+//! ## Acquisition sequence ([`crate::daq`])
+//! - Start and stop (30/31) take no flags ([`START_STOP_FLAGS`]); input control 0 is
+//!   left at 0 ([`INPUT_CONTROL_0`]).
+//! - The D/A samples written to endpoint 0x06 after the D/A subsystem is started and
+//!   before it is armed wait in the output FIFO, and the whole waveform fits there.
+//! - One write of I/O operation control with both soft-trigger bits (0x0080 | 0x0008)
+//!   and both arm bits starts output and input on the same clock edge, so A/D sample 0
+//!   is simultaneous with D/A sample 0.
+//! - Samples per trigger (0x001/0x002) counts scans (one sample of every channel), not
+//!   single samples; the A/D stream of one trigger is exactly that many scans.
+//! - The D/A stream uses the A/D stream's byte order and coding, channel 0 first in
+//!   each pair.
+//! - Stopping both subsystems discards what the board still holds of a record: the
+//!   next record's stream starts clean.
+//!
 //! ## A/D sample stream ([`crate::stream`])
 //! - [`SAMPLE_BYTE_ORDER`]: each sample is 16 bits, **low byte first**. The doc states
 //!   big-endian only for command parameters and register words, which the FX2's 8051
@@ -31,6 +46,29 @@
 //!   enabled A/D channel in ascending channel number (bit order of the channel mask,
 //!   register 0x003), and nothing else (DIN, counter/timer and quadrature bits of the
 //!   mask are left off).
+
+/// Assumed flags of the start and stop commands (30/31): none. The doc names the
+/// parameter but not its bits.
+pub const START_STOP_FLAGS: u16 = 0;
+
+/// Assumed input control 0 (0x000) for the microphones: 0 = differential inputs,
+/// internal clock and trigger, ±10 V range, not in standby (each bit the doc lists is
+/// left clear; the reference-enable bit's need is not known).
+pub const INPUT_CONTROL_0: u16 = 0;
+
+/// One D/A count as the two bytes the D/A stream carries, under the same byte order
+/// and coding as the A/D stream (assumed; the DAC two's-complement bit is set).
+pub fn encode_sample(count: i16) -> [u8; 2] {
+    let raw = u16::from_ne_bytes(count.to_ne_bytes());
+    let coded = match SAMPLE_CODING {
+        Coding::TwosComplement => raw,
+        Coding::OffsetBinary => raw ^ 0x8000,
+    };
+    match SAMPLE_BYTE_ORDER {
+        ByteOrder::LittleEndian => coded.to_le_bytes(),
+        ByteOrder::BigEndian => coded.to_be_bytes(),
+    }
+}
 
 /// Byte order of one 16-bit sample on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -3,6 +3,7 @@
 use vinescan_drivers::{DriverError, ErrorKind};
 
 use crate::hex::HexError;
+use crate::transport::TransportError;
 
 /// What went wrong with a DT9836.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -71,6 +72,35 @@ pub enum Dt9836Error {
         /// Bytes of the incomplete scan.
         bytes: usize,
     },
+    /// A USB transfer failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The A/D stream stopped before the record was complete.
+    #[error("the A/D stream stopped after {got} of {expected} bytes (the record is incomplete and was discarded)")]
+    StreamTimeout {
+        /// Bytes received.
+        got: usize,
+        /// Bytes the record has.
+        expected: usize,
+    },
+    /// No board on the bus (or not the one asked for).
+    #[error("{0}")]
+    NotFound(String),
+    /// Several boards and no serial number to choose.
+    #[error("{0}")]
+    Ambiguous(String),
+    /// A board that cannot record the array (a 6-channel DT9836, an unknown version).
+    #[error("{0}")]
+    WrongBoard(String),
+    /// A board without firmware and no files to load, or a download that failed.
+    #[error("{0}")]
+    Firmware(String),
+    /// A call out of order (acquire before configure, …).
+    #[error("{0}")]
+    NotConfigured(&'static str),
+    /// A setup or waveform the board cannot make.
+    #[error("{0}")]
+    Invalid(String),
 }
 
 impl DriverError for Dt9836Error {
@@ -82,6 +112,13 @@ impl DriverError for Dt9836Error {
                 ErrorKind::InvalidArgument
             }
             Dt9836Error::Fault { .. } => ErrorKind::DeviceFault,
+            Dt9836Error::Transport(t) => t.kind(),
+            Dt9836Error::StreamTimeout { .. } => ErrorKind::Timeout,
+            Dt9836Error::NotFound(_) => ErrorKind::Disconnected,
+            Dt9836Error::Ambiguous(_) | Dt9836Error::Invalid(_) => ErrorKind::InvalidArgument,
+            Dt9836Error::WrongBoard(_) => ErrorKind::Unsupported,
+            Dt9836Error::Firmware(_) => ErrorKind::DeviceFault,
+            Dt9836Error::NotConfigured(_) => ErrorKind::InvalidArgument,
             Dt9836Error::ReplyLength { .. }
             | Dt9836Error::Garbage { .. }
             | Dt9836Error::PartialScan { .. } => ErrorKind::Protocol,

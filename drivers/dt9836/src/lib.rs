@@ -55,7 +55,10 @@
 //! - the [`vinescan_drivers`] `Daq` implementation on top.
 
 pub mod assumptions;
+pub mod board;
 pub mod command;
+pub mod config;
+pub mod daq;
 pub mod eeprom;
 mod error;
 pub mod hex;
@@ -63,6 +66,8 @@ pub mod registers;
 pub mod stream;
 pub mod transport;
 
+pub use config::Dt9836Config;
+pub use daq::Dt9836Daq;
 pub use error::Dt9836Error;
 
 #[cfg(test)]

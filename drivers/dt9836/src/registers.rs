@@ -36,6 +36,30 @@ pub const DIN_INTERRUPT_MASK: u16 = 0x102;
 /// Digital input control/status.
 pub const DIN_CONTROL_STATUS: u16 = 0x103;
 
+/// Samples per trigger, high word.
+pub const SAMPLES_PER_TRIGGER_HIGH: u16 = 0x002;
+/// Input sample clock period, high word.
+pub const INPUT_CLOCK_PERIOD_HIGH: u16 = 0x00A;
+/// Output sample clock period, high word.
+pub const OUTPUT_CLOCK_PERIOD_HIGH: u16 = 0x00C;
+
+/// I/O operation control: arm the output.
+pub const IO_OUTPUT_ARM: u16 = 0x0100;
+/// I/O operation control: output soft trigger.
+pub const IO_OUTPUT_SOFT_TRIGGER: u16 = 0x0080;
+/// I/O operation control: arm the input scan.
+pub const IO_INPUT_SCAN_ARM: u16 = 0x0020;
+/// I/O operation control: stop the input scan.
+pub const IO_INPUT_SCAN_STOP: u16 = 0x0010;
+/// I/O operation control: input soft trigger.
+pub const IO_INPUT_SOFT_TRIGGER: u16 = 0x0008;
+/// Misc controls: DAC two's complement.
+pub const MISC_DAC_TWOS_COMPLEMENT: u16 = 0x0002;
+/// Output control: D/A channel `n` select (0..4).
+pub const fn output_select(dac: u16) -> u16 {
+    1 << dac
+}
+
 /// Output control: DAC 3..0 not-clear.
 pub const OUTPUT_DACS_NOT_CLEAR: u16 = 0xF000;
 /// Output control: reset-all not.
