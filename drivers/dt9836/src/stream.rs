@@ -60,7 +60,19 @@ impl Deinterleaver {
             self.put([first, second]);
             bytes = rest;
         }
-        let mut pairs = bytes.chunks_exact(2);
+        // Finish the scan in progress sample by sample, then take whole scans at once.
+        while self.next != 0 && bytes.len() >= 2 {
+            self.put([bytes[0], bytes[1]]);
+            bytes = &bytes[2..];
+        }
+        let channels = self.runs.len();
+        let mut scans = bytes.chunks_exact(2 * channels);
+        for scan in &mut scans {
+            for (run, s) in self.runs.iter_mut().zip(scan.chunks_exact(2)) {
+                run.push(sample([s[0], s[1]], SAMPLE_BYTE_ORDER, SAMPLE_CODING));
+            }
+        }
+        let mut pairs = scans.remainder().chunks_exact(2);
         for p in &mut pairs {
             self.put([p[0], p[1]]);
         }
