@@ -1,0 +1,17 @@
+//! The system tests, in one test binary: each module drives the `vinescan` library or
+//! binary end to end against the simulator and the device emulators, with independent
+//! readers and clients (Python `mcap`, `eclipse-zenoh`, pyserial, the Foxglove web app).
+//!
+//! One binary rather than one per file: every test binary links zenoh and the daemon,
+//! and a binary per file made a fresh `target/` several gigabytes larger and its links
+//! minutes longer. Run one module with `cargo test -p vinescan-system-tests --test
+//! system <module>::`.
+
+mod fault_policy;
+mod foxglove_live;
+mod foxglove_viewer;
+mod gantry_control;
+mod grbl_emulated;
+mod grbl_pyserial;
+mod mcap_independent_reader;
+mod zenoh_live_python;
