@@ -62,6 +62,7 @@ pub mod hex;
 pub mod registers;
 pub mod stream;
 pub mod transport;
+pub mod usb_nusb;
 
 pub use error::Dt9836Error;
 
