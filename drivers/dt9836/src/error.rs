@@ -3,6 +3,8 @@
 use vinescan_drivers::{DriverError, ErrorKind};
 
 use crate::hex::HexError;
+use crate::transport::TransportError;
+use std::time::Duration;
 
 /// What went wrong with a DT9836.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -11,6 +13,31 @@ pub enum Dt9836Error {
     /// A firmware or loader file that cannot be loaded.
     #[error("firmware file {0}")]
     Hex(#[from] HexError),
+    /// A firmware or loader file that cannot be read at all (missing, unreadable, not
+    /// text).
+    #[error("firmware file {path}: {reason}")]
+    FirmwareFile {
+        /// The path, as the config gives it.
+        path: String,
+        /// Why it cannot be read, in words.
+        reason: String,
+    },
+    /// A step of the firmware download that the board or the USB stack refused.
+    #[error("firmware download, {step}: {source}")]
+    Download {
+        /// The step, in words ("holding the CPU", "writing the loader", ...).
+        step: String,
+        /// What the transfer failed with.
+        source: TransportError,
+    },
+    /// The board did not come back with its firmware running after the download.
+    #[error("no DT9836 running its firmware (product id 0x3698{serial}) appeared within {waited:?} after the download: is the firmware file the DT9836's?")]
+    Reenumeration {
+        /// How long the bus was watched.
+        waited: Duration,
+        /// `", serial …"` when the board's serial number was known, else empty.
+        serial: String,
+    },
     /// A multi command with no entries, or more than one packet holds.
     #[error("{command}: {given} entries, one packet holds 1 to {max} (split it)")]
     EntryCount {
@@ -81,6 +108,9 @@ impl DriverError for Dt9836Error {
             Dt9836Error::ChannelCount { .. } | Dt9836Error::Rate { .. } => {
                 ErrorKind::InvalidArgument
             }
+            Dt9836Error::FirmwareFile { .. } => ErrorKind::InvalidArgument,
+            Dt9836Error::Download { source, .. } => source.kind(),
+            Dt9836Error::Reenumeration { .. } => ErrorKind::Timeout,
             Dt9836Error::Fault { .. } => ErrorKind::DeviceFault,
             Dt9836Error::ReplyLength { .. }
             | Dt9836Error::Garbage { .. }

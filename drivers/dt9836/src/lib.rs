@@ -58,6 +58,7 @@ pub mod assumptions;
 pub mod command;
 pub mod eeprom;
 mod error;
+pub mod firmware;
 pub mod hex;
 pub mod registers;
 pub mod stream;
