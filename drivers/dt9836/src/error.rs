@@ -38,6 +38,15 @@ pub enum Dt9836Error {
         /// `", serial …"` when the board's serial number was known, else empty.
         serial: String,
     },
+    /// The USB traffic trace file cannot be written (the trace then stops; transfers
+    /// go on).
+    #[error("USB trace file {path}: {reason}")]
+    Trace {
+        /// The trace file.
+        path: String,
+        /// What went wrong, in words.
+        reason: String,
+    },
     /// A multi command with no entries, or more than one packet holds.
     #[error("{command}: {given} entries, one packet holds 1 to {max} (split it)")]
     EntryCount {
@@ -111,6 +120,7 @@ impl DriverError for Dt9836Error {
             Dt9836Error::FirmwareFile { .. } => ErrorKind::InvalidArgument,
             Dt9836Error::Download { source, .. } => source.kind(),
             Dt9836Error::Reenumeration { .. } => ErrorKind::Timeout,
+            Dt9836Error::Trace { .. } => ErrorKind::Other,
             Dt9836Error::Fault { .. } => ErrorKind::DeviceFault,
             Dt9836Error::ReplyLength { .. }
             | Dt9836Error::Garbage { .. }

@@ -64,6 +64,7 @@ pub mod registers;
 pub mod stream;
 pub mod transport;
 pub mod usb_nusb;
+pub mod usbmon;
 
 pub use error::Dt9836Error;
 
