@@ -1,8 +1,15 @@
 //! # vinescan-dt9836
 //!
-//! The first, pure (no I/O) pieces of a driver for the Data Translation DT9836 USB
-//! DAQ (a Cypress EZ-USB FX2 behind bulk endpoints), restated from what is publicly
-//! known of its protocol (`docs/DT9836.md` in the shared docs).
+//! A driver for the Data Translation DT9836 USB DAQ (a Cypress EZ-USB FX2 behind bulk
+//! endpoints), restated from what is publicly known of its protocol
+//! (`docs/DT9836.md` in the shared docs): the pure codecs, the USB seam with its
+//! `nusb` implementation, the firmware download and a usbmon traffic trace.
+//!
+//! ## Setup (Linux)
+//! Install `configs/99-vinescan.rules` (the file says how) and put the user in
+//! `plugdev`; otherwise opening the board fails with a permission error that points
+//! at that file. The vendor's firmware file (`dt9836.fw`) and the FX2 loader are not
+//! shipped: the user's config is to name them; [`firmware::Images::load`] reads them.
 //!
 //! ```
 //! use vinescan_dt9836::command::{Command, Reply};
@@ -45,14 +52,24 @@
 //! - `error`: [`Dt9836Error`], mapped to the shared [`vinescan_drivers::ErrorKind`].
 //! - [`transport`]: the USB seam ([`transport::UsbBus`], [`transport::UsbDevice`]): bulk
 //!   endpoints 0x01/0x81/0x82/0x06/0x88 and the vendor requests of the firmware download.
+//! - [`usb_nusb`]: [`usb_nusb::NusbBus`], the seam on the pure-Rust `nusb` crate
+//!   (enumeration, open and claim of interface 0, transfers under their deadlines).
+//! - [`firmware`]: the FX2 two-stage download (loader with 0xA0, external RAM with the
+//!   loader's 0xA3, on-chip RAM with 0xA0, CPUCS hold and release), loading the HEX
+//!   files, and the wait for the board to re-enumerate as 0x3698.
+//! - [`usbmon`]: USB traffic traces in the Linux usbmon pcap format (Wireshark reads
+//!   them): [`usbmon::UsbTrace`], and [`usbmon::TracedBus`] / [`usbmon::TracedDevice`]
+//!   recording every transfer of the bus or device they wrap.
 //!
 //! ## Still to come (none of it exists yet)
-//! - the `nusb` implementation of the transport;
-//! - an emulator of the board behind that trait, for tests without hardware;
-//! - the firmware download itself (CPUCS hold, segments written in vendor-request
-//!   sized pieces, release), the D/A sample stream, and the asynchronous messages of
-//!   endpoint 0x88 (their layout is not in the doc);
-//! - the [`vinescan_drivers`] `Daq` implementation on top.
+//! - an emulator of the board behind the transport trait, for tests without hardware;
+//! - the FX2 loader itself (a small 8051 program serving 0xA3): the project names a
+//!   file, and its source or origin is still to be chosen;
+//! - the D/A sample stream, and the asynchronous messages of endpoint 0x88 (their
+//!   layout is not in the doc);
+//! - the [`vinescan_drivers`] `Daq` implementation on top;
+//! - a run on real hardware: the `nusb` transport and the download are tested only
+//!   against scripted fakes and on a machine without the board.
 
 pub mod assumptions;
 pub mod command;
@@ -80,5 +97,10 @@ mod tests {
         assert_send_sync::<command::Command>();
         assert_send_sync::<stream::Deinterleaver>();
         assert_send_sync::<hex::Segment>();
+        assert_send_sync::<firmware::Images>();
+        assert_send_sync::<usbmon::UsbTrace>();
+        assert_send_sync::<usbmon::TracedDevice>();
+        assert_send_sync::<usbmon::TracedBus>();
+        assert_send_sync::<usb_nusb::NusbBus>();
     }
 }
