@@ -200,7 +200,9 @@ struct Sink {
 
 /// A usbmon pcap file being written. Shared (`Arc`) by every traced device; records
 /// are written whole under a lock and flushed one by one, so a crash leaves a file
-/// readable up to its last transfer.
+/// readable up to its last transfer. Each record is a small blocking write on the
+/// calling task: a trace is a bring-up and diagnosis tool, not for the fastest
+/// streams.
 pub struct UsbTrace {
     path: PathBuf,
     sink: Mutex<Sink>,
@@ -509,6 +511,8 @@ impl UsbDevice for TracedDevice {
 }
 
 /// A bus whose opened devices are [`TracedDevice`]s writing into one trace.
+/// Enumeration ([`UsbBus::find`]) is the operating system's, not traffic of the
+/// device, and is not recorded.
 pub struct TracedBus {
     inner: Arc<dyn UsbBus>,
     trace: Arc<UsbTrace>,
