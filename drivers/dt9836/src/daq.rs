@@ -188,12 +188,15 @@ impl Dt9836Daq {
                  files (vinescan does not ship them)"
             )));
         };
-        // The EZ-USB download lands with `crate::firmware`; until then a board without
-        // firmware is refused in words.
-        let _ = (loader, firmware);
-        Err(Dt9836Error::Firmware(format!(
-            "the DT9836 at {boot} needs its firmware, and this build cannot download it yet"
-        )))
+        let images = crate::firmware::Images::load(loader, firmware)?;
+        crate::firmware::load_board(
+            self.bus.as_ref(),
+            boot,
+            &images,
+            self.config.reenumerate_timeout(),
+        )
+        .await?;
+        Ok(())
     }
 
     async fn initialise(

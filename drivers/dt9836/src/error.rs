@@ -4,6 +4,7 @@ use vinescan_drivers::{DriverError, ErrorKind};
 
 use crate::hex::HexError;
 use crate::transport::TransportError;
+use std::time::Duration;
 
 /// What went wrong with a DT9836.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -12,6 +13,40 @@ pub enum Dt9836Error {
     /// A firmware or loader file that cannot be loaded.
     #[error("firmware file {0}")]
     Hex(#[from] HexError),
+    /// A firmware or loader file that cannot be read at all (missing, unreadable, not
+    /// text).
+    #[error("firmware file {path}: {reason}")]
+    FirmwareFile {
+        /// The path, as the config gives it.
+        path: String,
+        /// Why it cannot be read, in words.
+        reason: String,
+    },
+    /// A step of the firmware download that the board or the USB stack refused.
+    #[error("firmware download, {step}: {source}")]
+    Download {
+        /// The step, in words ("holding the CPU", "writing the loader", ...).
+        step: String,
+        /// What the transfer failed with.
+        source: TransportError,
+    },
+    /// The board did not come back with its firmware running after the download.
+    #[error("no DT9836 running its firmware (product id 0x3698{serial}) appeared within {waited:?} after the download: is the firmware file the DT9836's?")]
+    Reenumeration {
+        /// How long the bus was watched.
+        waited: Duration,
+        /// `", serial …"` when the board's serial number was known, else empty.
+        serial: String,
+    },
+    /// The USB traffic trace file cannot be written (the trace then stops; transfers
+    /// go on).
+    #[error("USB trace file {path}: {reason}")]
+    Trace {
+        /// The trace file.
+        path: String,
+        /// What went wrong, in words.
+        reason: String,
+    },
     /// A multi command with no entries, or more than one packet holds.
     #[error("{command}: {given} entries, one packet holds 1 to {max} (split it)")]
     EntryCount {
@@ -92,9 +127,6 @@ pub enum Dt9836Error {
     /// A board that cannot record the array (a 6-channel DT9836, an unknown version).
     #[error("{0}")]
     WrongBoard(String),
-    /// A board without firmware and no files to load, or a download that failed.
-    #[error("{0}")]
-    Firmware(String),
     /// A call out of order (acquire before configure, …).
     #[error("{0}")]
     NotConfigured(&'static str),
@@ -111,13 +143,16 @@ impl DriverError for Dt9836Error {
             Dt9836Error::ChannelCount { .. } | Dt9836Error::Rate { .. } => {
                 ErrorKind::InvalidArgument
             }
+            Dt9836Error::FirmwareFile { .. } => ErrorKind::InvalidArgument,
+            Dt9836Error::Download { source, .. } => source.kind(),
+            Dt9836Error::Reenumeration { .. } => ErrorKind::Timeout,
+            Dt9836Error::Trace { .. } => ErrorKind::Other,
             Dt9836Error::Fault { .. } => ErrorKind::DeviceFault,
             Dt9836Error::Transport(t) => t.kind(),
             Dt9836Error::StreamTimeout { .. } => ErrorKind::Timeout,
             Dt9836Error::NotFound(_) => ErrorKind::Disconnected,
             Dt9836Error::Ambiguous(_) | Dt9836Error::Invalid(_) => ErrorKind::InvalidArgument,
             Dt9836Error::WrongBoard(_) => ErrorKind::Unsupported,
-            Dt9836Error::Firmware(_) => ErrorKind::DeviceFault,
             Dt9836Error::NotConfigured(_) => ErrorKind::InvalidArgument,
             Dt9836Error::ReplyLength { .. }
             | Dt9836Error::Garbage { .. }
