@@ -14,6 +14,10 @@
 //! | [`SimEnv`] | [`vinescan_drivers::EnvSensor`] | thermometer/hygrometer |
 //! | [`SimFan`] | [`vinescan_drivers::Fan`] | the foliage fan |
 //!
+//! Emulators of real devices, for their drivers' tests: [`grbl`] (a GRBL 1.1 controller
+//! on a pseudo-terminal) and [`temper`] (a TEMPerHUM stick behind the TEMPer driver's
+//! HID seam).
+//!
 //! Each module lists its device's differences from the real one and the assumptions of
 //! the model. Sim-only controls carry a `sim_` prefix (`sim_fail_next`, `sim_alarm`, …);
 //! `sim.faults` in the config fails the `nth` call (from 0) of a device's main operation
@@ -54,6 +58,7 @@ pub mod grbl;
 mod profile;
 pub mod render;
 mod scene;
+pub mod temper;
 mod world;
 
 pub use camera::{SimCamera, FRAME_PERIOD};
@@ -68,6 +73,9 @@ pub use gantry::{trapezoid_move_time, SimGantry, MOTION_STEP, RESOLUTION_MM};
 pub use geometry::Vec3;
 pub use grbl::{GrblEmulator, GrblEmulatorConfig, GrblFault};
 pub use scene::{Berry, Leaf, Scene};
+pub use temper::{
+    TemperEmulator, TemperEmulatorConfig, TemperEmulatorHandle, TemperFault, TemperFaultPlan,
+};
 pub use world::{lock as lock_world, SharedWorld, Snapshot, World};
 
 use std::sync::{Arc, Mutex};
