@@ -164,10 +164,7 @@ impl TemperEmulatorConfig {
         }
         let t = self.reply_time_ms;
         if !(t.is_finite() && (0.0..=1000.0).contains(&t)) {
-            return Err(bad(
-                "reply_time_ms",
-                format!("must be 0 to 1000 (got {t})"),
-            ));
+            return Err(bad("reply_time_ms", format!("must be 0 to 1000 (got {t})")));
         }
         Ok(())
     }
@@ -351,11 +348,7 @@ impl HidTransport for TemperEmulator {
         Ok(info)
     }
 
-    async fn write_report(
-        &mut self,
-        report: &[u8],
-        _timeout: Duration,
-    ) -> Result<(), TemperError> {
+    async fn write_report(&mut self, report: &[u8], _timeout: Duration) -> Result<(), TemperError> {
         let mut s = self.state();
         if !s.plugged {
             return Err(gone(&s.cfg.path));
@@ -384,8 +377,8 @@ impl HidTransport for TemperEmulator {
                 return Err(TemperError::NotOpen);
             }
             let hang = !timeout.is_zero() && std::mem::take(&mut s.hang_next_read);
-            let reply_time = Duration::try_from_secs_f64(s.cfg.reply_time_ms / 1000.0)
-                .unwrap_or(Duration::ZERO);
+            let reply_time =
+                Duration::try_from_secs_f64(s.cfg.reply_time_ms / 1000.0).unwrap_or(Duration::ZERO);
             (s.queue.pop_front(), hang, reply_time)
         };
         if hang {
@@ -436,8 +429,10 @@ mod tests {
         assert_eq!(c.faults[0].kind, TemperFault::Garbage);
         assert!(toml::from_str::<TemperEmulatorConfig>("bogus = 1").is_err());
         assert!(toml::from_str::<TemperEmulatorConfig>("faults = [{ kind = \"x\" }]").is_err());
-        let mut c = TemperEmulatorConfig::default();
-        c.relative_humidity_pct = 120.0;
+        let c = TemperEmulatorConfig {
+            relative_humidity_pct: 120.0,
+            ..TemperEmulatorConfig::default()
+        };
         let e = c.validate().unwrap_err();
         assert!(
             e.to_string()

@@ -195,7 +195,10 @@ mod tests {
     fn an_empty_table_is_the_temperhum() {
         let c: TemperConfig = toml::from_str("").unwrap();
         assert_eq!(c, TemperConfig::default());
-        assert_eq!((c.vendor_id, c.product_id, c.interface), (0x413d, 0x2107, 1));
+        assert_eq!(
+            (c.vendor_id, c.product_id, c.interface),
+            (0x413d, 0x2107, 1)
+        );
         c.validate().unwrap();
         assert_eq!(c.target().to_string(), "413d:2107 interface 1");
     }
@@ -229,8 +232,14 @@ mod tests {
             ("devices.env.vendor_id", Box::new(|c| c.vendor_id = 0)),
             ("devices.env.product_id", Box::new(|c| c.product_id = 0)),
             ("devices.env.interface", Box::new(|c| c.interface = 16)),
-            ("devices.env.serial", Box::new(|c| c.serial = Some(" ".into()))),
-            ("devices.env.path", Box::new(|c| c.path = Some(String::new()))),
+            (
+                "devices.env.serial",
+                Box::new(|c| c.serial = Some(" ".into())),
+            ),
+            (
+                "devices.env.path",
+                Box::new(|c| c.path = Some(String::new())),
+            ),
             (
                 "devices.env.path",
                 Box::new(|c| {

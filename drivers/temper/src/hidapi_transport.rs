@@ -75,7 +75,10 @@ fn info_of(d: &hidapi::DeviceInfo) -> HidDeviceInfo {
         vendor_id: d.vendor_id(),
         product_id: d.product_id(),
         interface: Some(d.interface_number()).filter(|&i| i >= 0),
-        serial: d.serial_number().map(str::to_owned).filter(|s| !s.is_empty()),
+        serial: d
+            .serial_number()
+            .map(str::to_owned)
+            .filter(|s| !s.is_empty()),
         manufacturer: d.manufacturer_string().map(str::to_owned),
         product: d.product_string().map(str::to_owned),
     }
@@ -171,11 +174,7 @@ impl HidTransport for HidapiTransport {
         }
     }
 
-    async fn write_report(
-        &mut self,
-        report: &[u8],
-        timeout: Duration,
-    ) -> Result<(), TemperError> {
+    async fn write_report(&mut self, report: &[u8], timeout: Duration) -> Result<(), TemperError> {
         let (handle, name) = self.open_device()?;
         let mut data = Vec::with_capacity(report.len() + 1);
         data.push(0); // report id 0: the sensor's reports are unnumbered

@@ -128,13 +128,7 @@ fn firmware_names() {
 
 #[test]
 fn queries_are_recognised() {
-    assert_eq!(
-        Query::from_report(&QUERY_READING),
-        Some(Query::Reading)
-    );
-    assert_eq!(
-        Query::from_report(&QUERY_FIRMWARE),
-        Some(Query::Firmware)
-    );
+    assert_eq!(Query::from_report(&QUERY_READING), Some(Query::Reading));
+    assert_eq!(Query::from_report(&QUERY_FIRMWARE), Some(Query::Firmware));
     assert_eq!(Query::from_report(&[0; 8]), None);
 }

@@ -1,6 +1,6 @@
 //! [`TemperSensor`]: the [`EnvSensor`] over any [`HidTransport`].
 
-use crate::assumptions::{FIRMWARE_GAP, FIRMWARE_MAX_REPORTS, KNOWN_FIRMWARE};
+use crate::assumptions::{FIRMWARE_GAP, FIRMWARE_MAX_REPORTS, KNOWN_FIRMWARE, TEMPERATURE_RANGE_C};
 use crate::config::TemperConfig;
 use crate::error::TemperError;
 use crate::report::{self, Query};
@@ -144,7 +144,9 @@ impl TemperSensor {
     }
 
     /// One reading: drains stale reports, sends the reading query, decodes the first
-    /// reply and adds the calibration offsets. Stamped when the reply arrives. A
+    /// reply and adds the calibration offsets (a calibrated temperature outside the
+    /// stick's −40…85 °C is [`TemperError::OutOfRange`]; the humidity is clamped to
+    /// 0–100 %). Stamped when the reply arrives. A
     /// disconnect closes the sensor (call [`TemperSensor::open_device`] again).
     ///
     /// Cancel safety: cancel-safe; a reply that arrives after a cancel is drained by
@@ -167,9 +169,21 @@ impl TemperSensor {
         let reply = self.query(Query::Reading).await?;
         let acquired_at = self.clock.now();
         let r = report::parse_reading(&reply)?;
+        let temperature_c = r.temperature_c + self.cfg.temperature_offset_c;
+        let (lo, hi) = TEMPERATURE_RANGE_C;
+        if !(lo..=hi).contains(&temperature_c) {
+            return Err(TemperError::OutOfRange {
+                quantity: "temperature",
+                value: format!(
+                    "{temperature_c} °C (with the offset {} °C)",
+                    self.cfg.temperature_offset_c
+                ),
+                range: format!("{lo} to {hi} °C"),
+            });
+        }
         Ok(EnvReading {
             acquired_at,
-            temperature_c: r.temperature_c + self.cfg.temperature_offset_c,
+            temperature_c,
             relative_humidity_pct: r
                 .relative_humidity_pct
                 .map(|h| (h + self.cfg.humidity_offset_pct).clamp(0.0, 100.0)),

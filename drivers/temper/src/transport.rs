@@ -94,8 +94,7 @@ pub trait HidTransport: Send + Sync {
 
     /// Writes one output report: `report` is the data without a report id (the
     /// transport adds report id 0 where the platform needs it).
-    async fn write_report(&mut self, report: &[u8], timeout: Duration)
-        -> Result<(), TemperError>;
+    async fn write_report(&mut self, report: &[u8], timeout: Duration) -> Result<(), TemperError>;
 
     /// Reads one input report (data without a report id), waiting at most `timeout`;
     /// `Ok(None)` when none came in time. A zero `timeout` only takes what is queued.

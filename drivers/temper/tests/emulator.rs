@@ -3,11 +3,11 @@
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use vinescan_drivers::{DeviceError, EnvSensor, ErrorKind};
+use vinescan_drivers::{conformance, DeviceError, EnvSensor, ErrorKind};
 use vinescan_protocol::config::Config;
 use vinescan_simulator::{
-    lock_world, SharedWorld, SimClock, TemperEmulator, TemperEmulatorConfig,
-    TemperEmulatorHandle, TemperFault, TemperFaultPlan, World,
+    lock_world, SharedWorld, SimClock, TemperEmulator, TemperEmulatorConfig, TemperEmulatorHandle,
+    TemperFault, TemperFaultPlan, World,
 };
 use vinescan_temper::{TemperConfig, TemperSensor};
 
@@ -57,7 +57,11 @@ async fn readings_are_the_worlds_temperature_to_the_hundredth() {
     assert_eq!(info.kind, "temper");
     assert_eq!(info.role, "env");
     assert_eq!(info.firmware.as_deref(), Some("TEMPerX_V3.1"));
-    assert!(info.model.starts_with("PCsensor TEMPerHUM"), "{}", info.model);
+    assert!(
+        info.model.starts_with("PCsensor TEMPerHUM"),
+        "{}",
+        info.model
+    );
     let mut last = None;
     for _ in 0..20 {
         let reading = bounded(r.sensor.read()).await.unwrap();
@@ -104,11 +108,31 @@ async fn calibration_offsets_are_added() {
 #[tokio::test(start_paused = true)]
 async fn each_fault_has_its_kind_and_the_next_read_recovers() {
     let cases = [
-        (TemperFault::NoReply, ErrorKind::Timeout, "no answer to the reading query"),
-        (TemperFault::Hang, ErrorKind::Timeout, "no answer to the reading query"),
-        (TemperFault::Garbage, ErrorKind::Protocol, "does not understand"),
-        (TemperFault::OutOfRange, ErrorKind::DeviceFault, "temperature 100 °C"),
-        (TemperFault::SensorAbsent, ErrorKind::DeviceFault, "no temperature sensor"),
+        (
+            TemperFault::NoReply,
+            ErrorKind::Timeout,
+            "no answer to the reading query",
+        ),
+        (
+            TemperFault::Hang,
+            ErrorKind::Timeout,
+            "no answer to the reading query",
+        ),
+        (
+            TemperFault::Garbage,
+            ErrorKind::Protocol,
+            "does not understand",
+        ),
+        (
+            TemperFault::OutOfRange,
+            ErrorKind::DeviceFault,
+            "temperature 100 °C",
+        ),
+        (
+            TemperFault::SensorAbsent,
+            ErrorKind::DeviceFault,
+            "no temperature sensor",
+        ),
     ];
     for (fault, kind, words) in cases {
         let mut r = rig();
@@ -116,7 +140,11 @@ async fn each_fault_has_its_kind_and_the_next_read_recovers() {
         r.stick.sim_fault_next(fault);
         let e = bounded(r.sensor.read()).await.unwrap_err();
         expect_kind(&e, kind, words);
-        assert!(e.to_string().starts_with("env (temper): reading temperature"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("env (temper): reading temperature"),
+            "{e}"
+        );
         // Still open: the next read works.
         bounded(r.sensor.read())
             .await
@@ -186,7 +214,11 @@ async fn opening_refuses_what_it_cannot_read() {
     };
     let mut r = rig_with(TemperConfig::default(), emu);
     let e = bounded(r.sensor.open()).await.unwrap_err();
-    expect_kind(&e, ErrorKind::Unsupported, "firmware `TEMPerF1.4` is not supported");
+    expect_kind(
+        &e,
+        ErrorKind::Unsupported,
+        "firmware `TEMPerF1.4` is not supported",
+    );
     let e = bounded(r.sensor.read()).await.unwrap_err();
     assert_eq!(e.kind, ErrorKind::Disconnected);
 
@@ -230,4 +262,12 @@ async fn opening_refuses_what_it_cannot_read() {
     let mut r = rig_with(cfg, TemperEmulatorConfig::default());
     let e = bounded(r.sensor.open()).await.unwrap_err();
     expect_kind(&e, ErrorKind::InvalidArgument, "devices.env.read_timeout_s");
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_sensor_conforms_to_the_env_contract() {
+    let mut r = rig();
+    bounded(conformance::check_env(&mut r.sensor))
+        .await
+        .unwrap();
 }

@@ -16,6 +16,7 @@ fn sensor(cfg: TemperConfig) -> TemperSensor {
 /// What an open without a matching stick may say.
 fn assert_clearly_absent(e: &vinescan_drivers::DeviceError, ids: &str) {
     let s = e.to_string();
+    eprintln!("{s}");
     match e.kind {
         ErrorKind::Disconnected => {
             assert!(s.contains("no TEMPer sensor found"), "{s}");
@@ -40,7 +41,10 @@ async fn no_stick_is_a_clear_not_found() {
         .await
         .expect("open overran its deadline")
         .unwrap_err();
-    assert_clearly_absent(&e, "413d:2107 interface 1 serial `vinescan-test-no-such-stick`");
+    assert_clearly_absent(
+        &e,
+        "413d:2107 interface 1 serial `vinescan-test-no-such-stick`",
+    );
     let e = s.read().await.unwrap_err();
     assert_eq!(e.kind, ErrorKind::Disconnected);
 }
