@@ -6,8 +6,8 @@
 //! [`vinescan_temper::report::encode_reading`] (hundredths).
 //!
 //! Faults ([`TemperFault`]), from the config (`faults`, counted in reading queries) or
-//! [`TemperEmulatorHandle::sim_fault_next`]: no reply, a read that hangs, a garbage
-//! report, an out-of-range value, a missing sensor, a disconnect.
+//! [`TemperEmulatorHandle::sim_fault_next`]: no reply, a read that hangs, a late reply,
+//! a garbage report, an out-of-range value, a missing sensor, a disconnect.
 //!
 //! Differences from the real stick: no noise, self-heating or lag (the reading is the
 //! world's temperature rounded to 0.01 °C); humidity is constant unless set with
@@ -39,6 +39,9 @@ pub enum TemperFault {
     NoReply,
     /// The next read never returns by itself (only the caller's deadline ends it).
     Hang,
+    /// The reply comes late: the next read waits its timeout and sees nothing, the
+    /// reply stays queued (a client must discard it before its next query).
+    LateReply,
     /// The reply is 8 bytes of another layout (the driver's `protocol`).
     Garbage,
     /// The reply carries 100.00 °C, beyond the stick's range (`device_fault`).
@@ -189,6 +192,7 @@ struct State {
     open: bool,
     queue: VecDeque<Vec<u8>>,
     hang_next_read: bool,
+    hold_next_read: bool,
     next_fault: Option<TemperFault>,
     queries: u64,
 }
@@ -239,6 +243,11 @@ impl TemperEmulatorHandle {
         lock(&self.state).queries
     }
 
+    /// Reports queued for the client, not yet read.
+    pub fn sim_queued(&self) -> usize {
+        lock(&self.state).queue.len()
+    }
+
     /// Whether a client has the stick open.
     pub fn sim_is_open(&self) -> bool {
         lock(&self.state).open
@@ -267,6 +276,7 @@ impl TemperEmulator {
                     open: false,
                     queue: VecDeque::new(),
                     hang_next_read: false,
+                    hold_next_read: false,
                     next_fault: None,
                     queries: 0,
                 })),
@@ -297,7 +307,7 @@ impl TemperEmulator {
         let world_t = world::lock(&self.world).true_temperature_c(self.clock.now());
         let rh = s.cfg.humidity.then_some(s.cfg.relative_humidity_pct);
         let reply = match fault {
-            None => report::encode_reading(&Reading {
+            None | Some(TemperFault::LateReply) => report::encode_reading(&Reading {
                 temperature_c: world_t,
                 relative_humidity_pct: rh,
             })?,
@@ -316,6 +326,7 @@ impl TemperEmulator {
                 return Err(gone(&s.cfg.path));
             }
         };
+        s.hold_next_read = fault == Some(TemperFault::LateReply);
         s.queue.push_back(reply.to_vec());
         Ok(())
     }
@@ -345,6 +356,7 @@ impl HidTransport for TemperEmulator {
         s.open = true;
         s.queue.clear();
         s.hang_next_read = false;
+        s.hold_next_read = false;
         Ok(info)
     }
 
@@ -368,6 +380,7 @@ impl HidTransport for TemperEmulator {
     }
 
     async fn read_report(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TemperError> {
+        let waits = !timeout.is_zero();
         let (next, hang, reply_time) = {
             let mut s = self.state();
             if !s.plugged {
@@ -376,23 +389,26 @@ impl HidTransport for TemperEmulator {
             if !s.open {
                 return Err(TemperError::NotOpen);
             }
-            let hang = !timeout.is_zero() && std::mem::take(&mut s.hang_next_read);
+            let hang = waits && std::mem::take(&mut s.hang_next_read);
+            // A late reply: this read sees nothing, the reply stays queued.
+            let held = waits && std::mem::take(&mut s.hold_next_read);
             let reply_time =
                 Duration::try_from_secs_f64(s.cfg.reply_time_ms / 1000.0).unwrap_or(Duration::ZERO);
-            (s.queue.pop_front(), hang, reply_time)
+            let next = if held { None } else { s.queue.pop_front() };
+            (next, hang, reply_time)
         };
         if hang {
             std::future::pending::<()>().await;
         }
         match next {
             Some(r) => {
-                if !timeout.is_zero() {
+                if waits {
                     self.clock.advance(reply_time.min(timeout)).await;
                 }
                 Ok(Some(r))
             }
             None => {
-                if !timeout.is_zero() {
+                if waits {
                     tokio::time::sleep(timeout).await;
                 }
                 Ok(None)
@@ -405,6 +421,7 @@ impl HidTransport for TemperEmulator {
         s.open = false;
         s.queue.clear();
         s.hang_next_read = false;
+        s.hold_next_read = false;
     }
 }
 

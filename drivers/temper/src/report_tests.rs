@@ -132,3 +132,32 @@ fn queries_are_recognised() {
     assert_eq!(Query::from_report(&QUERY_FIRMWARE), Some(Query::Firmware));
     assert_eq!(Query::from_report(&[0; 8]), None);
 }
+
+#[test]
+fn arbitrary_bytes_never_panic() {
+    // A small LCG: every length 0..=16, many contents; parsing either succeeds within
+    // range or fails with a kind, never panics.
+    let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+    for i in 0..20_000usize {
+        let len = i % 17;
+        let bytes: Vec<u8> = (0..len)
+            .map(|_| {
+                x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                (x >> 56) as u8
+            })
+            .collect();
+        match parse_reading(&bytes) {
+            Ok(r) => {
+                assert!((-40.0..=85.0).contains(&r.temperature_c));
+                assert!(r
+                    .relative_humidity_pct
+                    .is_none_or(|h| (0.0..=100.0).contains(&h)));
+            }
+            Err(e) => assert!(matches!(
+                e.kind(),
+                ErrorKind::Protocol | ErrorKind::DeviceFault
+            )),
+        }
+        let _ = parse_firmware(&bytes);
+    }
+}

@@ -8,6 +8,10 @@
 //! [`TemperError::NoReply`]; the end of a firmware name is a quiet gap). The driver
 //! also bounds every call itself, so a transport that overstays its deadline is cut
 //! off with [`TemperError::NoReply`].
+//!
+//! Cancel safety (every method): a dropped call leaves the device open and consistent;
+//! a report it asked for may still arrive later, so the driver discards queued reports
+//! before each query.
 
 use crate::error::TemperError;
 use async_trait::async_trait;

@@ -271,3 +271,17 @@ async fn the_sensor_conforms_to_the_env_contract() {
         .await
         .unwrap();
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_late_reply_is_discarded_before_the_next_query() {
+    let mut r = rig();
+    bounded(r.sensor.open()).await.unwrap();
+    r.stick.sim_fault_next(TemperFault::LateReply);
+    let e = bounded(r.sensor.read()).await.unwrap_err();
+    assert_eq!(e.kind, ErrorKind::Timeout);
+    assert_eq!(r.stick.sim_queued(), 1, "the late reply is waiting");
+    // The next read drops it and takes the answer to its own query.
+    bounded(r.sensor.read()).await.unwrap();
+    assert_eq!(r.stick.sim_queued(), 0);
+    assert_eq!(r.stick.sim_queries(), 2);
+}
