@@ -47,7 +47,8 @@ pub struct TemperConfig {
     #[serde(default = "default_product_id")]
     pub product_id: u16,
     /// USB interface the sensor answers on (0 to 15; default 1; interface 0 is the
-    /// stick's keyboard).
+    /// stick's keyboard). hidapi's hidraw backend (Linux) reports interface numbers;
+    /// a platform that does not (-1) never matches.
     #[serde(default = "default_interface")]
     pub interface: u8,
     /// Only the stick with this USB serial number string (most TEMPerHUMs have none;
@@ -58,11 +59,13 @@ pub struct TemperConfig {
     /// a udev symlink is steadier). Not together with `serial`.
     #[serde(default)]
     pub path: Option<String>,
-    /// Deadline of each report written or read, s (0.05 to 10; default 1).
+    /// Deadline of each report written or read, s (0.05 to 10; default 1). A reading
+    /// writes one report and reads one, so keep it under half of the table's
+    /// `timeout_s` (the daemon's deadline of a whole reading, default 2 s).
     #[serde(default = "default_read_timeout_s")]
     pub read_timeout_s: f64,
     /// Deadline of opening: finding the stick, opening it and reading its firmware
-    /// name, s (0.1 to 60; default 5).
+    /// name, s (0.1 to 60, at least twice `read_timeout_s`; default 5).
     #[serde(default = "default_open_timeout_s")]
     pub open_timeout_s: f64,
     /// Added to every temperature read, °C (−10 to 10; default 0): the calibration
@@ -147,6 +150,17 @@ impl TemperConfig {
             self.open_timeout_s,
             OPEN_TIMEOUT_S,
         )?;
+        if self.open_timeout_s < 2.0 * self.read_timeout_s {
+            return Err(ConfigError::new(
+                format!("{KEY}.open_timeout_s"),
+                format!(
+                    "must be at least twice read_timeout_s ({} s): opening writes and reads \
+                     reports too, got {} s",
+                    bounds::show(self.read_timeout_s),
+                    bounds::show(self.open_timeout_s)
+                ),
+            ));
+        }
         bounds::float(
             &format!("{KEY}.temperature_offset_c"),
             self.temperature_offset_c,
@@ -258,6 +272,10 @@ mod tests {
             (
                 "devices.env.open_timeout_s",
                 Box::new(|c| c.open_timeout_s = 1e9),
+            ),
+            (
+                "devices.env.open_timeout_s",
+                Box::new(|c| c.open_timeout_s = 1.5),
             ),
             (
                 "devices.env.temperature_offset_c",

@@ -80,6 +80,18 @@
 //!   `protocol`; a value outside the stick's range or marked absent is
 //!   `device_fault`; an unplugged stick is `disconnected` and closes the sensor.
 
+//!
+//! ## Still to come
+//! - The daemon's registry (`daemon/src/drivers.rs`) does not know `kind = "temper"`
+//!   yet, nor `[emulators.temper]` ([`TemperConfig`] and the simulator's
+//!   `TemperEmulatorConfig` are ready for it). The workspace dependency has
+//!   `default-features = false` (the simulator's); the daemon must ask for
+//!   `features = ["hidapi"]`.
+//! - Every item of [`assumptions`] awaits a run with a real stick (`cargo test -p
+//!   vinescan-temper --features hardware-tests` reads one); in particular readings
+//!   below 0 °C and the firmware names of sticks bought today.
+//! - The external probe of a TEMPer2 (the second report) is discarded, not read.
+
 pub mod assumptions;
 pub mod config;
 mod error;
