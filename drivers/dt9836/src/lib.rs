@@ -36,6 +36,9 @@
 //! - [`hex`]: the Intel HEX parser for the FX2 loader and the board firmware file.
 //! - [`command`]: the firmware's command packets (encode, split at the 64-byte limit)
 //!   and the exact-length check and decoding of their answers.
+//! - [`packet`]: the board's side of the codec: a command packet back into its
+//!   [`command::Command`] (exact inverse of `encode`) and a read command's answer into
+//!   bytes, for the board emulator.
 //! - [`eeprom`]: the board's EEPROM (identity, serial number) and its read commands.
 //! - [`registers`]: the local-bus registers used, the doc's initialisation sequence,
 //!   clock periods, channel masks and the interrupt status check.
@@ -48,7 +51,6 @@
 //!
 //! ## Still to come (none of it exists yet)
 //! - the `nusb` implementation of the transport;
-//! - an emulator of the board behind that trait, for tests without hardware;
 //! - the firmware download itself (CPUCS hold, segments written in vendor-request
 //!   sized pieces, release), the D/A sample stream, and the asynchronous messages of
 //!   endpoint 0x88 (their layout is not in the doc);
@@ -59,6 +61,7 @@ pub mod command;
 pub mod eeprom;
 mod error;
 pub mod hex;
+pub mod packet;
 pub mod registers;
 pub mod stream;
 pub mod transport;
