@@ -43,6 +43,7 @@
 mod camera;
 mod clock;
 mod daq;
+pub mod dt9836;
 pub mod echo;
 mod env;
 mod error;
@@ -61,6 +62,7 @@ pub use clock::SimClock;
 pub use daq::{
     SimDaq, ADC_CHANNELS, BOARD_CLOCK_HZ, DAC_CHANNELS, MAX_ADC_RATE_HZ, MAX_DAC_RATE_HZ,
 };
+pub use dt9836::{Dt9836Emulator, Dt9836EmulatorConfig, Dt9836Fault};
 pub use env::SimEnv;
 pub use error::SimError;
 pub use fan::{SimFan, SPIN_TIME};
