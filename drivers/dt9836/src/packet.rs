@@ -240,33 +240,34 @@ pub fn parse(packet: &[u8], all_channels: u8) -> Result<Command, PacketError> {
     let code = packet[0];
     let (name, entry) = describe(code).ok_or(PacketError::UnknownCode(code))?;
     let p = &packet[HEADER_LEN..];
-    let expected = if entry == 0 {
-        HEADER_LEN + fixed_len(code)
-    } else {
-        let Some(&count) = p.first() else {
-            return Err(PacketError::Truncated {
+    // Entry size 0 (no division) is a command of fixed parameters.
+    let expected = match (MAX_PACKET_LEN - HEADER_LEN - 1).checked_div(entry) {
+        None => HEADER_LEN + fixed_len(code),
+        Some(max) => {
+            let Some(&count) = p.first() else {
+                return Err(PacketError::Truncated {
+                    command: name,
+                    expected: HEADER_LEN + 1,
+                    got: packet.len(),
+                });
+            };
+            let mismatch = |reason: String| PacketError::CountMismatch {
                 command: name,
-                expected: HEADER_LEN + 1,
-                got: packet.len(),
-            });
-        };
-        let max = (MAX_PACKET_LEN - HEADER_LEN - 1) / entry;
-        let mismatch = |reason: String| PacketError::CountMismatch {
-            command: name,
-            count,
-            reason,
-        };
-        if count == 0 || usize::from(count) > max {
-            return Err(mismatch(format!("one packet holds 1 to {max}")));
+                count,
+                reason,
+            };
+            if count == 0 || usize::from(count) > max {
+                return Err(mismatch(format!("one packet holds 1 to {max}")));
+            }
+            let need = HEADER_LEN + 1 + usize::from(count) * entry;
+            if packet.len() != need {
+                return Err(mismatch(format!(
+                    "which take {need} bytes, the packet has {}",
+                    packet.len()
+                )));
+            }
+            need
         }
-        let need = HEADER_LEN + 1 + usize::from(count) * entry;
-        if packet.len() != need {
-            return Err(mismatch(format!(
-                "which take {need} bytes, the packet has {}",
-                packet.len()
-            )));
-        }
-        need
     };
     if packet.len() < expected {
         return Err(PacketError::Truncated {

@@ -11,6 +11,12 @@ pub const REQUEST_INTERNAL: u8 = 0xA0;
 /// The loader's request: external RAM.
 pub const REQUEST_EXTERNAL: u8 = 0xA3;
 
+/// The bytes of one download, by address.
+pub(crate) type Image = BTreeMap<u16, u8>;
+
+/// What a vendor request did: `None`, or a CPU release with the image it released.
+pub(crate) type Release = Option<(Released, Image)>;
+
 /// What a CPUCS release started.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Released {
@@ -53,7 +59,7 @@ impl Fx2Boot {
         request: u8,
         address: u16,
         data: &[u8],
-    ) -> Result<Option<(Released, BTreeMap<u16, u8>)>, String> {
+    ) -> Result<Release, String> {
         let end = u32::from(address) + data.len() as u32;
         match request {
             REQUEST_INTERNAL if address == CPUCS && data.len() == 1 => {
@@ -106,7 +112,7 @@ impl Fx2Boot {
         }
     }
 
-    fn write_cpucs(&mut self, value: u8) -> Option<(Released, BTreeMap<u16, u8>)> {
+    fn write_cpucs(&mut self, value: u8) -> Release {
         let hold = value & 0x01 != 0;
         if hold {
             self.cpu_held = true;
