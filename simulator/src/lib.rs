@@ -14,6 +14,10 @@
 //! | [`SimEnv`] | [`vinescan_drivers::EnvSensor`] | thermometer/hygrometer |
 //! | [`SimFan`] | [`vinescan_drivers::Fan`] | the foliage fan |
 //!
+//! Wire sims, for the real drivers: [`GrblEmulator`] (GRBL 1.1 on a pseudo-terminal) and
+//! [`Dt9836Emulator`] (the DT9836 board behind `vinescan-dt9836`'s USB traits, its
+//! records the same as [`SimDaq`]'s).
+//!
 //! Each module lists its device's differences from the real one and the assumptions of
 //! the model. Sim-only controls carry a `sim_` prefix (`sim_fail_next`, `sim_alarm`, …);
 //! `sim.faults` in the config fails the `nth` call (from 0) of a device's main operation

@@ -22,7 +22,8 @@
 //!   fails.
 //! - **Commands** on 0x01 are parsed with `vinescan_dt9836::packet` (a packet that
 //!   does not parse halts 0x01: `Stall` until `clear_halt`); the answer of a read
-//!   command waits on 0x81 with exactly its length (one transfer per answer; reading
+//!   command waits on 0x81 with exactly its length (one transfer per answer, answers
+//!   not yet read queue in order; reading
 //!   it with a smaller `max_len` is `Babble`, as on USB). Every command is carried out:
 //!   FX2 memory (256 bytes, byte addresses), I2C (the EEPROM at 0x50; another device
 //!   reads 0xFF), registers and their read-modify-writes, start/stop, single values,
@@ -49,7 +50,11 @@
 //!   0–5 on a 6-channel board), `samples per trigger` (0x001/0x002) scans at 36 MHz /
 //!   input period (0x009/0x00A). The record is synthesized exactly as [`crate::SimDaq`]
 //!   does it ([`crate::echo`]: a world snapshot at `clock.now()`, the same seed), and
-//!   the clock advances by the record's duration. The stream on 0x82 is scan by scan,
+//!   the clock advances by the record's duration. A SimDaq given the same world,
+//!   clock start, seed and waveform *without its chirp* records the same counts,
+//!   sample for sample; with the chirp attached SimDaq samples the analytic chirp
+//!   where the emulator, which only has the D/A counts, interpolates them linearly
+//!   (≈ 5 % apart on the direct coupling, the noise and echo delays identical). The stream on 0x82 is scan by scan,
 //!   ascending channels, 16-bit little-endian two's complement (the exact inverse of
 //!   `vinescan_dt9836::stream::Deinterleaver` under `assumptions`), served in
 //!   transfers of at most the asked length.

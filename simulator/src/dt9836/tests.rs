@@ -732,3 +732,38 @@ fn handles_cross_tasks() {
     assert_send_sync::<EmulatedBus>();
     assert_send_sync::<EmulatedDevice>();
 }
+
+/// Why the comparison above strips the chirp: with it attached, SimDaq samples the
+/// analytic chirp, while the emulator (which only has the D/A counts) interpolates the
+/// counts linearly. Same noise, same echoes, but up to ≈ 5 % apart on the direct
+/// coupling (≈ 400 of ≈ 7600 counts with the default chirp).
+#[tokio::test]
+async fn with_the_chirp_attached_sim_daq_differs_by_the_interpolation() {
+    let (cfg, w) = chirp();
+    let setup = AcquisitionSetup::from_config(&cfg.acquisition);
+    let run = |w: Waveform| {
+        let setup = setup.clone();
+        async move {
+            let clock = Arc::new(SimClock::new(START, 0.0));
+            let faults = FaultInjector::from_config("daq", &[]).unwrap();
+            let mut daq = SimDaq::new(world(), clock, SEED, faults);
+            daq.configure(&setup).await.unwrap();
+            daq.load_waveform(&w).await.unwrap();
+            daq.acquire().await.unwrap().samples
+        }
+    };
+    let analytic = run(w.clone()).await;
+    let counts = run(Waveform {
+        chirp: None,
+        ..w.clone()
+    })
+    .await;
+    let diff = analytic
+        .iter()
+        .zip(&counts)
+        .map(|(a, b)| (i32::from(*a) - i32::from(*b)).unsigned_abs())
+        .max()
+        .unwrap();
+    let peak = u32::from(analytic.iter().map(|v| v.unsigned_abs()).max().unwrap());
+    assert!(diff > 0 && diff * 10 < peak, "diff {diff}, peak {peak}");
+}
