@@ -178,9 +178,9 @@ impl Board {
     /// A register as the host reads it at `now` (read-only bits filled in).
     pub(crate) fn read_register(&mut self, address: u16, now: Instant) -> u16 {
         self.refresh(now);
-        let input_active = self.stream.as_ref().is_some_and(|s| s.converting(now))
-            || self.input_armed
-            || self.input_pending;
+        // Active: triggered and converting (or waiting for the output trigger).
+        let input_active =
+            self.stream.as_ref().is_some_and(|s| s.converting(now)) || self.input_pending;
         let output_active = self.output_done_at.is_some();
         let bit = |on: bool, b: u16| if on { b } else { 0 };
         let v = self.stored(address);
@@ -430,8 +430,12 @@ impl Board {
                 }
                 Reply::None
             }
-            Command::Start { subsystem, .. } | Command::Stop { subsystem, .. } => {
-                self.start_stop(*subsystem);
+            Command::Start { subsystem, .. } => {
+                self.start_stop(*subsystem, false);
+                Reply::None
+            }
+            Command::Stop { subsystem, .. } => {
+                self.start_stop(*subsystem, true);
                 Reply::None
             }
             // Assumption: single values read 0 (no converter runs outside a record).
@@ -471,19 +475,24 @@ impl Board {
     }
 
     /// Start or stop (30/31): either discards what remains of the subsystem's last
-    /// record (A/D: the stream and the arm; D/A: the samples loaded and the arm).
-    fn start_stop(&mut self, s: Subsystem) {
+    /// record (A/D: the stream; D/A: the waveform played); a stop also disarms (and for
+    /// the D/A, empties the samples loaded). The flags are ignored.
+    fn start_stop(&mut self, s: Subsystem, stop: bool) {
         match s {
             Subsystem::Ad => {
                 self.stream = None;
-                self.input_armed = false;
-                self.input_pending = false;
+                if stop {
+                    self.input_armed = false;
+                    self.input_pending = false;
+                }
             }
             Subsystem::Da => {
-                self.dac.clear();
                 self.transmitted = None;
-                self.output_armed = false;
                 self.output_done_at = None;
+                if stop {
+                    self.dac.clear();
+                    self.output_armed = false;
+                }
             }
             _ => {}
         }

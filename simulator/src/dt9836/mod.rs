@@ -73,8 +73,12 @@
 //!   (0x02) for an input period of 0 or a rate above 225 kHz; DAC over-sample (0x10)
 //!   for an output period of 0 or a rate above 500 kHz.
 //! - **Discarding.** A new input arm, an input scan stop (0x0010) or a start/stop (30/31)
-//!   of the A/D subsystem discards what remains of the record; a start/stop of the D/A
-//!   subsystem empties the output buffer and disarms the output.
+//!   of the A/D subsystem discards what remains of the record (stop and 0x0010 also
+//!   disarm the input); a start/stop of the D/A subsystem forgets the waveform played,
+//!   a stop also empties the output buffer and disarms the output. Start/stop flags
+//!   are ignored (their meaning is not public).
+//! - **Active bits** read 1 from an input trigger until the record's last scan is
+//!   converted (or it is discarded), and from an output trigger until output done.
 //! - **Faults** ([`Dt9836Fault`], from `faults` in the config or `inject`): `stall`,
 //!   `short_transfer`, `babble`, `disconnect`, `reenumerate`, `fifo_overflow`; each
 //!   documented on its variant.

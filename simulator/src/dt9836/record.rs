@@ -15,6 +15,9 @@ use vinescan_dt9836::assumptions::{
 };
 use vinescan_protocol::waveform::Waveform;
 
+/// Later than any deadline a transfer has in practice (a day).
+pub(crate) const FAR: Duration = Duration::from_secs(86_400);
+
 /// One 16-bit sample in wire order, under the assumptions of
 /// [`vinescan_dt9836::assumptions`] (the exact inverse of its `sample`).
 pub(crate) fn wire_bytes(count: i16) -> [u8; 2] {
@@ -203,8 +206,10 @@ impl Stream {
     pub(crate) fn ready_at(&self, bytes: usize) -> Instant {
         let scans = bytes.div_ceil(self.scan_bytes) as f64;
         // A microsecond late, so that `produced` (which rounds down) has them.
-        let s = (scans * self.scan_period_s).max(0.0);
-        self.started + Duration::from_secs_f64(s) + Duration::from_micros(1)
+        let s = Duration::try_from_secs_f64(scans * self.scan_period_s).unwrap_or(FAR);
+        self.started
+            .checked_add(s + Duration::from_micros(1))
+            .unwrap_or(self.started + FAR)
     }
 
     /// When `more` bytes past those read have been converted.
@@ -215,7 +220,8 @@ impl Stream {
     /// Whether the host lags the conversions by more than the FIFO holds at `now`; if
     /// so the stream stops (true is returned once).
     pub(crate) fn overflows(&mut self, now: Instant) -> bool {
-        if self.stopped {
+        // At time scale 0 the record is there at once: the FIFO is not modelled.
+        if self.stopped || self.scan_period_s <= 0.0 {
             return false;
         }
         if self.produced(now).saturating_sub(self.consumed) > self.fifo_bytes {

@@ -767,3 +767,25 @@ async fn with_the_chirp_attached_sim_daq_differs_by_the_interpolation() {
     let peak = u32::from(analytic.iter().map(|v| v.unsigned_abs()).max().unwrap());
     assert!(diff > 0 && diff * 10 < peak, "diff {diff}, peak {peak}");
 }
+
+#[tokio::test]
+async fn at_time_scale_zero_a_record_larger_than_the_fifo_does_not_overflow() {
+    let (_, w) = chirp();
+    let emu = emulator_with(
+        Dt9836EmulatorConfig {
+            input_fifo_samples: 64,
+            ..running()
+        },
+        0.0,
+    );
+    let bus = emu.bus();
+    let mut dev = open(&*bus, 0x3698).await;
+    acquire(&mut *dev, &w).await;
+    let (bytes, err) = read_stream(&mut *dev, RECORD_BYTES, T).await;
+    assert!(err.is_none(), "{err:?}");
+    assert_eq!(bytes.len(), RECORD_BYTES);
+    let status = read(&mut *dev, reg::INTERRUPT_STATUS).await;
+    assert_eq!(status, reg::STATUS_OUTPUT_DONE);
+    // Active bits: none once the record is in and the output done.
+    assert_eq!(read(&mut *dev, reg::IO_OPERATION_CONTROL).await & 0x0600, 0);
+}

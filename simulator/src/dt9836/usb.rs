@@ -6,7 +6,7 @@ use super::board::{Board, RecordFaults};
 use super::boot::{Fx2Boot, Released};
 use super::config::Dt9836EmulatorConfig;
 use super::faults::Dt9836Fault;
-use super::record::Synth;
+use super::record::{Synth, FAR};
 use crate::clock::SimClock;
 use crate::world::SharedWorld;
 use crate::SimError;
@@ -230,7 +230,7 @@ impl Shared {
 }
 
 /// A DT9836 board emulated behind the transport traits of `vinescan-dt9836`, sharing
-/// the rig's world and clock (see the [module docs](super)).
+/// the rig's world and clock (see the [module docs](super)). Clones share the board.
 #[derive(Debug, Clone)]
 pub struct Dt9836Emulator {
     shared: Arc<Shared>,
@@ -401,7 +401,8 @@ impl EmulatedDevice {
         mut look: impl FnMut(&mut State, Instant, bool) -> Look<T>,
     ) -> Result<T, TransportError> {
         let what = format!("reading {}", endpoint.name());
-        let deadline = Instant::now() + timeout;
+        let now = Instant::now();
+        let deadline = now.checked_add(timeout).unwrap_or(now + FAR);
         {
             let mut s = self.shared.lock();
             s.begin(self.session, Some(endpoint), &what, Instant::now())?;
