@@ -8,6 +8,35 @@
 //! seed; [`Dt9836Emulator::bus`] is the bus it sits on. Sim-only controls carry a
 //! `sim_` prefix; [`Dt9836Emulator::inject`] arms a [`Dt9836Fault`].
 //!
+//! ```
+//! use std::sync::{Arc, Mutex};
+//! use std::time::Duration;
+//! use vinescan_dt9836::command::{Command, Reply};
+//! use vinescan_dt9836::transport::Endpoint;
+//! use vinescan_protocol::config::WorldConfig;
+//! use vinescan_protocol::time::Timestamp;
+//! use vinescan_simulator::{Dt9836Emulator, Dt9836EmulatorConfig, SimClock, World};
+//!
+//! let world = Arc::new(Mutex::new(World::new(&WorldConfig::default(), 1, Timestamp(0))));
+//! let clock = Arc::new(SimClock::new(Timestamp(0), 0.0));
+//! let cfg = Dt9836EmulatorConfig { firmware_loaded: true, ..Default::default() };
+//! let emu = Dt9836Emulator::new(cfg, world, clock, 1)?;
+//! let rt = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
+//! let version = rt.block_on(async {
+//!     let bus = emu.bus();
+//!     let found = bus.find(0x0867).await?;
+//!     assert_eq!(found[0].product_id, 0x3698);
+//!     let mut dev = bus.open(&found[0]).await?;
+//!     let read = Command::ReadRegister { address: 0x020 };
+//!     let t = Duration::from_secs(5);
+//!     dev.bulk_out(Endpoint::Command, &read.encode()?, t).await?;
+//!     let answer = dev.bulk_in(Endpoint::Reply, read.reply_len(), t).await?;
+//!     Ok::<_, Box<dyn std::error::Error>>(read.decode_reply(&answer)?)
+//! })?;
+//! assert_eq!(version, Reply::Word(0x4));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! ## What is emulated
 //! - **Enumeration.** Vendor 0x0867 on bus 1. A fresh board (`firmware_loaded =
 //!   false`) is 0x9836 and its bulk endpoints stall. Vendor request 0xA0 writes FX2
@@ -45,8 +74,8 @@
 //!   at 36 MHz / output period (volts = counts × 10 V / 32768, no chirp attached), and
 //!   the buffer is emptied unless waveform generator mode (0x0020) keeps it for the
 //!   next trigger. Input soft trigger (0x0008) starts the record once the output has
-//!   been triggered too (in the same write or a later one; or at once if the output is
-//!   not armed, transmitting silence): the channels of the mask (0x003, bits 0–11, or
+//!   been triggered since the input arm (before, in the same write, or later; at once
+//!   if the output is not armed, transmitting silence then): the channels of the mask (0x003, bits 0–11, or
 //!   0–5 on a 6-channel board), `samples per trigger` (0x001/0x002) scans at 36 MHz /
 //!   input period (0x009/0x00A). The record is synthesized exactly as [`crate::SimDaq`]
 //!   does it ([`crate::echo`]: a world snapshot at `clock.now()`, the same seed), and

@@ -282,11 +282,14 @@ async fn registers_write_and_read_back_with_their_read_only_bits() {
     ));
     dev.clear_halt(Endpoint::Command).await.unwrap();
     assert_eq!(read(&mut *dev, reg::VERSION_ID).await, 0x4);
-    // Nothing asked, nothing answered.
-    let r = dev
-        .bulk_in(Endpoint::Reply, 64, Duration::from_millis(20))
-        .await;
-    assert!(matches!(r, Err(TransportError::Timeout { .. })), "{r:?}");
+    // Nothing asked, nothing answered; no asynchronous message ever.
+    for e in [Endpoint::Reply, Endpoint::Messages] {
+        let r = dev.bulk_in(e, 64, Duration::from_millis(20)).await;
+        assert!(matches!(r, Err(TransportError::Timeout { .. })), "{r:?}");
+    }
+    // Directions are checked.
+    assert!(dev.bulk_in(Endpoint::Command, 64, T).await.is_err());
+    assert!(dev.bulk_out(Endpoint::Reply, &[0], T).await.is_err());
 }
 
 #[tokio::test]
