@@ -31,6 +31,14 @@
 //!   enabled A/D channel in ascending channel number (bit order of the channel mask,
 //!   register 0x003), and nothing else (DIN, counter/timer and quadrature bits of the
 //!   mask are left off).
+//!
+//! ## D/A sample stream (endpoint 0x06)
+//! - [`DAC_SAMPLE_BYTE_ORDER`]: low byte first, for the same reason as the A/D stream
+//!   (the FX2 FIFO, not the 8051, moves it).
+//! - [`DAC_SAMPLE_CODING`]: two's complement, because the driver is to set the DAC
+//!   two's-complement bit (0x2) of the misc controls register (0x010).
+//! - Frame by frame: each frame holds one sample of every selected D/A channel (output
+//!   control bits 0–3) in ascending channel number.
 
 /// Byte order of one 16-bit sample on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -66,6 +74,25 @@ pub const SAMPLE_CODING: Coding = Coding::TwosComplement;
 /// Assumed order of A/D samples in the stream (unconfirmed).
 pub const SCAN_ORDER: ScanOrder = ScanOrder::InterleavedAscending;
 
+/// Assumed byte order of D/A samples (unconfirmed).
+pub const DAC_SAMPLE_BYTE_ORDER: ByteOrder = ByteOrder::LittleEndian;
+
+/// Assumed coding of D/A samples (unconfirmed; follows the misc controls setting).
+pub const DAC_SAMPLE_CODING: Coding = Coding::TwosComplement;
+
+/// One sample's two bytes in wire order from its count: the inverse of [`sample`].
+pub fn sample_bytes(count: i16, order: ByteOrder, coding: Coding) -> [u8; 2] {
+    let twos = u16::from_ne_bytes(count.to_ne_bytes());
+    let raw = match coding {
+        Coding::TwosComplement => twos,
+        Coding::OffsetBinary => twos ^ 0x8000,
+    };
+    match order {
+        ByteOrder::LittleEndian => raw.to_le_bytes(),
+        ByteOrder::BigEndian => raw.to_be_bytes(),
+    }
+}
+
 /// One sample's count from its two bytes in wire order, under the given assumptions.
 pub fn sample(bytes: [u8; 2], order: ByteOrder, coding: Coding) -> i16 {
     let raw = match order {
@@ -82,6 +109,25 @@ pub fn sample(bytes: [u8; 2], order: ByteOrder, coding: Coding) -> i16 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sample_bytes_is_the_inverse_of_sample() {
+        for order in [ByteOrder::LittleEndian, ByteOrder::BigEndian] {
+            for coding in [Coding::TwosComplement, Coding::OffsetBinary] {
+                for v in [i16::MIN, -32767, -2, -1, 0, 1, 0x1234, i16::MAX] {
+                    assert_eq!(sample(sample_bytes(v, order, coding), order, coding), v);
+                }
+            }
+        }
+        assert_eq!(
+            sample_bytes(-2, ByteOrder::LittleEndian, Coding::TwosComplement),
+            [0xFE, 0xFF]
+        );
+        assert_eq!(
+            sample_bytes(0, ByteOrder::BigEndian, Coding::OffsetBinary),
+            [0x80, 0x00]
+        );
+    }
 
     #[test]
     fn samples_decode_under_each_assumption() {

@@ -126,7 +126,8 @@
 //! - Only the soft triggers; external triggers and clocks, triggered scans,
 //!   retrigger, pre-trigger, DIN/counter/quadrature entries of the mask, the 2 V range
 //!   bit, gains, calibration and the misc control codings are stored, not acted on
-//!   (samples are always two's complement, little-endian, the D/A stream likewise).
+//!   (the A/D and D/A streams always follow `vinescan_dt9836::assumptions`: 16-bit
+//!   little-endian two's complement, whatever the misc controls say).
 //!   The FIFO control/flag registers are plain storage.
 //! - A record is synthesized in full at the trigger and played out; at most 2²⁰ scans
 //!   (the SimDaq memory guard), a larger `samples per trigger` is cut.

@@ -11,25 +11,18 @@ use std::time::Duration;
 use tokio::time::Instant;
 use vinescan_drivers::Clock;
 use vinescan_dt9836::assumptions::{
-    sample, ByteOrder, Coding, SAMPLE_BYTE_ORDER, SAMPLE_CODING, SCAN_ORDER,
+    sample, sample_bytes, DAC_SAMPLE_BYTE_ORDER, DAC_SAMPLE_CODING, SAMPLE_BYTE_ORDER,
+    SAMPLE_CODING, SCAN_ORDER,
 };
 use vinescan_protocol::waveform::Waveform;
 
 /// Later than any deadline a transfer has in practice (a day).
 pub(crate) const FAR: Duration = Duration::from_secs(86_400);
 
-/// One 16-bit sample in wire order, under the assumptions of
-/// [`vinescan_dt9836::assumptions`] (the exact inverse of its `sample`).
+/// One A/D sample in wire order, under the assumptions of
+/// [`vinescan_dt9836::assumptions`] (the exact inverse of what the driver decodes).
 pub(crate) fn wire_bytes(count: i16) -> [u8; 2] {
-    let raw = u16::from_ne_bytes(count.to_ne_bytes());
-    let raw = match SAMPLE_CODING {
-        Coding::TwosComplement => raw,
-        Coding::OffsetBinary => raw ^ 0x8000,
-    };
-    match SAMPLE_BYTE_ORDER {
-        ByteOrder::LittleEndian => raw.to_le_bytes(),
-        ByteOrder::BigEndian => raw.to_be_bytes(),
-    }
+    sample_bytes(count, SAMPLE_BYTE_ORDER, SAMPLE_CODING)
 }
 
 /// The D/A stream's whole frames (`channels` samples each, interleaved) as a waveform:
@@ -39,7 +32,7 @@ pub(crate) fn waveform_from_dac(bytes: &[u8], channels: usize, rate_hz: f64) -> 
     let channels = channels.max(1);
     let counts: Vec<i16> = bytes
         .chunks_exact(2)
-        .map(|b| sample([b[0], b[1]], SAMPLE_BYTE_ORDER, SAMPLE_CODING))
+        .map(|b| sample([b[0], b[1]], DAC_SAMPLE_BYTE_ORDER, DAC_SAMPLE_CODING))
         .collect();
     let frames = counts.len() / channels;
     let mut samples = vec![0i16; frames * channels];
