@@ -304,7 +304,6 @@ impl Board {
 
     /// Input trigger met: synthesize the record and start its stream.
     fn start_record(&mut self, now: Instant, synth: &mut Synth) {
-        let faults = std::mem::take(&mut self.record_faults);
         self.stream = None;
         let transmitted = self.transmitted.take();
         let mask = self.stored(reg::INPUT_CHANNEL_MASK_LOW) & self.board_mask();
@@ -322,6 +321,8 @@ impl Board {
         if rate > MAX_ADC_RATE_HZ {
             self.set_status(reg::STATUS_ADC_OVER_SAMPLE);
         }
+        // An armed fault waits for a record that is made.
+        let faults = std::mem::take(&mut self.record_faults);
         let top = 16 - mask.leading_zeros() as usize;
         let w = transmitted.unwrap_or_else(|| record::silence(rate));
         let counts = synth.record(rate, samples, top, &w);
