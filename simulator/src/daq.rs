@@ -125,6 +125,12 @@ impl SimDaq {
         self.faults.calls()
     }
 
+    /// The seed of this DAQ's noise: a [`crate::dt9836::Dt9836Emulator`] given the
+    /// same seed records the same samples.
+    pub fn sim_seed(&self) -> u64 {
+        self.seed
+    }
+
     /// The world this DAQ records.
     pub fn sim_world(&self) -> SharedWorld {
         Arc::clone(&self.world)

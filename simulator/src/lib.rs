@@ -14,9 +14,10 @@
 //! | [`SimEnv`] | [`vinescan_drivers::EnvSensor`] | thermometer/hygrometer |
 //! | [`SimFan`] | [`vinescan_drivers::Fan`] | the foliage fan |
 //!
-//! Emulators of real devices, for their drivers' tests: [`grbl`] (a GRBL 1.1 controller
-//! on a pseudo-terminal) and [`temper`] (a TEMPerHUM stick behind the TEMPer driver's
-//! HID seam).
+//! Emulators of real devices, for their drivers' tests: [`GrblEmulator`] (GRBL 1.1 on a
+//! pseudo-terminal), [`Dt9836Emulator`] (the DT9836 board behind `vinescan-dt9836`'s USB
+//! traits, its records the same as [`SimDaq`]'s) and [`temper`] (a TEMPerHUM stick
+//! behind the TEMPer driver's HID seam).
 //!
 //! Each module lists its device's differences from the real one and the assumptions of
 //! the model. Sim-only controls carry a `sim_` prefix (`sim_fail_next`, `sim_alarm`, …);
@@ -47,6 +48,7 @@
 mod camera;
 mod clock;
 mod daq;
+pub mod dt9836;
 pub mod echo;
 mod env;
 mod error;
@@ -66,6 +68,7 @@ pub use clock::SimClock;
 pub use daq::{
     SimDaq, ADC_CHANNELS, BOARD_CLOCK_HZ, DAC_CHANNELS, MAX_ADC_RATE_HZ, MAX_DAC_RATE_HZ,
 };
+pub use dt9836::{Dt9836Emulator, Dt9836EmulatorConfig, Dt9836Fault};
 pub use env::SimEnv;
 pub use error::SimError;
 pub use fan::{SimFan, SPIN_TIME};

@@ -420,7 +420,11 @@ pub fn dac_stream(waveform: &Waveform, range_v: f64) -> Result<Vec<u8>, Dt9836Er
                     .round()
                     .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
             };
-            out.extend(assumptions::encode_sample(counts));
+            out.extend(assumptions::sample_bytes(
+                counts,
+                assumptions::DAC_SAMPLE_BYTE_ORDER,
+                assumptions::DAC_SAMPLE_CODING,
+            ));
         }
     }
     Ok(out)

@@ -43,6 +43,9 @@
 //! - [`hex`]: the Intel HEX parser for the FX2 loader and the board firmware file.
 //! - [`command`]: the firmware's command packets (encode, split at the 64-byte limit)
 //!   and the exact-length check and decoding of their answers.
+//! - [`packet`]: the board's side of the codec: a command packet back into its
+//!   [`command::Command`] (exact inverse of `encode`) and a read command's answer into
+//!   bytes, for the board emulator.
 //! - [`eeprom`]: the board's EEPROM (identity, serial number) and its read commands.
 //! - [`registers`]: the local-bus registers used, the doc's initialisation sequence,
 //!   clock periods, channel masks and the interrupt status check.
@@ -80,6 +83,7 @@ pub mod eeprom;
 mod error;
 pub mod firmware;
 pub mod hex;
+pub mod packet;
 pub mod registers;
 pub mod stream;
 pub mod transport;
