@@ -1,4 +1,4 @@
-//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | sim`.
+//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -39,6 +39,9 @@ pub enum CliCommand {
     /// estop. Opens only the gantry (the port must be free: with a daemon running, use
     /// `vinescan ctl gantry …`).
     Gantry(GantryArgs),
+    /// The DAQ alone: `info` (board, serial, firmware) or `acquire` (one recording, as a
+    /// scan makes it, optionally to MCAP). Opens only the DAQ.
+    Daq(DaqArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {
@@ -72,6 +75,39 @@ pub struct SimGrblArgs {
     /// keys, e.g. `kind = "alarm", code = 1, after_lines = 20` (repeatable).
     #[arg(long)]
     pub fault: Vec<String>,
+}
+
+/// `vinescan daq`.
+#[derive(Debug, Args, Clone)]
+pub struct DaqArgs {
+    /// Configuration file (`[devices.daq]`, `[acquisition]` and `[emulators]`).
+    #[arg(long, short, default_value = "configs/sim.toml", global = true)]
+    pub config: PathBuf,
+    /// Override `sim.time_scale` (0 = as fast as possible).
+    #[arg(long, global = true)]
+    pub time_scale: Option<f64>,
+    /// Write every USB transfer to FILE in the Linux usbmon pcap format (`dt9836` only).
+    #[arg(long, value_name = "FILE.pcap", global = true)]
+    pub usb_trace: Option<PathBuf>,
+    /// Print one JSON object instead of text.
+    #[arg(long, global = true)]
+    pub json: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: DaqCommand,
+}
+
+/// `vinescan daq` commands.
+#[derive(Debug, Subcommand, Clone)]
+pub enum DaqCommand {
+    /// Open the board and print what it is.
+    Info,
+    /// Make one recording with the config's `[acquisition]` setup and chirp.
+    Acquire {
+        /// Write it to this `.mcap` file, recorded as a scan records it.
+        #[arg(long, value_name = "FILE.mcap")]
+        out: Option<PathBuf>,
+    },
 }
 
 /// `vinescan gantry`.
@@ -177,6 +213,28 @@ pub struct ConfigArgs {
     /// `127.0.0.1:8765`.
     #[arg(long, value_name = "HOST:PORT")]
     pub foxglove: Option<String>,
+    /// Write every USB transfer of the DAQ to FILE in the Linux usbmon pcap format
+    /// (Wireshark reads it); sets `devices.daq.usb_trace` (`dt9836` driver only).
+    #[arg(long, value_name = "FILE.pcap")]
+    pub usb_trace: Option<PathBuf>,
+}
+
+/// Sets `devices.daq.usb_trace`, refusing it for a DAQ driver that does not talk USB.
+pub fn set_usb_trace(
+    c: &mut vinescan_protocol::config::Config,
+    path: &std::path::Path,
+) -> Result<(), CliError> {
+    if c.devices.daq.kind.as_str() != "dt9836" {
+        return Err(CliError::Input(format!(
+            "--usb-trace: devices.daq.kind is `{}`; only the `dt9836` driver talks USB",
+            c.devices.daq.kind
+        )));
+    }
+    c.devices.daq.driver.insert(
+        "usb_trace".into(),
+        serde_json::Value::String(path.display().to_string()),
+    );
+    Ok(())
 }
 
 /// Overrides of the config's `[scan]` table.
@@ -395,6 +453,9 @@ pub fn load_config(args: &ConfigArgs) -> Result<LoadedConfig, CliError> {
     }
     if let Some(f) = &args.foxglove {
         c.foxglove.listen = Some(f.clone());
+    }
+    if let Some(p) = &args.usb_trace {
+        set_usb_trace(c, p)?;
     }
     c.validate().map_err(|e| {
         let mut fe = ConfigFileError::from_validation(&args.config, e);

@@ -11,8 +11,10 @@ use std::time::Duration;
 use vinescan_drivers::{
     AcquisitionSetup, Clock, Daq, DepthCamera, DeviceError, DeviceInfo, EnvSensor, ErrorKind, Fan,
 };
+use vinescan_dt9836::transport::UsbBus;
 use vinescan_protocol::config::Config;
 use vinescan_protocol::waveform::Waveform;
+use vinescan_simulator::dt9836::Dt9836Emulator;
 use vinescan_simulator::{GrblEmulator, SimRig};
 
 /// A device's role in the rig.
@@ -87,7 +89,16 @@ pub struct Devices {
     pub deadlines: Deadlines,
     /// Emulators serving this rig's real drivers (`[emulators]`), stopped when the
     /// devices are dropped (after the drivers, declared before).
-    emulators: Vec<GrblEmulator>,
+    emulators: Vec<RunningEmulator>,
+}
+
+/// An emulator started for this rig.
+#[derive(Debug)]
+pub enum RunningEmulator {
+    /// The GRBL 1.1 controller on its pseudo-terminal.
+    Grbl(GrblEmulator),
+    /// The DT9836 board behind the USB transport the `dt9836` driver uses.
+    Dt9836(Dt9836Emulator),
 }
 
 /// Awaits a device call for at most `limit`; past it, a `timeout` error naming the
@@ -134,11 +145,13 @@ impl Devices {
         let drivers = Drivers::from_config(cfg).context("choosing the drivers")?;
         let emulators = Emulators::from_config(cfg).context("reading [emulators]")?;
         let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
+        let world = sim.world();
+        let daq_seed = sim.daq.sim_seed();
         let mut emulated = Vec::new();
         if let Some(e) = &emulators.grbl {
             let started = GrblEmulator::start(e, sim.world(), sim.clock.clone())
                 .with_context(|| format!("starting the GRBL emulator on {}", e.pty.display()))?;
-            emulated.push(started);
+            emulated.push(RunningEmulator::Grbl(started));
         }
         let clock: Arc<dyn Clock> = sim.clock.clone();
         let deadlines = Deadlines::from_config(cfg);
@@ -160,10 +173,38 @@ impl Devices {
             FanDriver::Sim => Some(Box::new(sim.fan)),
             FanDriver::None => None,
         };
-        let DaqDriver::Sim = drivers.daq;
+        let daq: Box<dyn Daq> = match drivers.daq {
+            DaqDriver::Sim => Box::new(sim.daq),
+            DaqDriver::Dt9836(c) => {
+                let bus: Arc<dyn UsbBus> = match &emulators.dt9836 {
+                    Some(e) => {
+                        let board = Dt9836Emulator::new(
+                            e.clone(),
+                            Arc::clone(&world),
+                            sim.clock.clone(),
+                            daq_seed,
+                        )
+                        .context("starting the DT9836 emulator")?;
+                        let bus = board.bus();
+                        emulated.push(RunningEmulator::Dt9836(board));
+                        bus
+                    }
+                    None => Arc::new(vinescan_dt9836::usb_nusb::NusbBus::new()),
+                };
+                let bus: Arc<dyn UsbBus> = match &c.usb_trace {
+                    Some(path) => {
+                        let trace = vinescan_dt9836::usbmon::UsbTrace::create(path)
+                            .context("opening the USB trace (devices.daq.usb_trace)")?;
+                        Arc::new(vinescan_dt9836::usbmon::TracedBus::new(bus, trace))
+                    }
+                    None => bus,
+                };
+                Box::new(vinescan_dt9836::Dt9836Daq::new(*c, bus, clock.clone()))
+            }
+        };
         let EnvDriver::Sim = drivers.env;
         Ok(Self {
-            daq: Box::new(sim.daq),
+            daq,
             gantry,
             camera,
             env: Box::new(sim.env),
@@ -236,8 +277,24 @@ impl Devices {
     }
 
     /// The emulators started for this rig.
-    pub fn emulators(&self) -> &[GrblEmulator] {
+    pub fn emulators(&self) -> &[RunningEmulator] {
         &self.emulators
+    }
+
+    /// The GRBL emulator, if this rig runs one.
+    pub fn grbl_emulator(&self) -> Option<&GrblEmulator> {
+        self.emulators.iter().find_map(|e| match e {
+            RunningEmulator::Grbl(g) => Some(g),
+            _ => None,
+        })
+    }
+
+    /// The DT9836 emulator, if this rig runs one.
+    pub fn dt9836_emulator(&self) -> Option<&Dt9836Emulator> {
+        self.emulators.iter().find_map(|e| match e {
+            RunningEmulator::Dt9836(d) => Some(d),
+            _ => None,
+        })
     }
 
     /// What every device says about itself.

@@ -15,6 +15,8 @@ use vinescan_protocol::config::{Config, ConfigError, DriverKind, DriverSettings}
 pub enum DaqDriver {
     /// The simulated DT9836.
     Sim,
+    /// A Data Translation DT9836 over USB (`vinescan-dt9836`).
+    Dt9836(Box<vinescan_dt9836::Dt9836Config>),
 }
 
 /// The gantry's driver.
@@ -71,10 +73,13 @@ pub struct Drivers {
 pub struct Emulators {
     /// `[emulators.grbl]`: a GRBL 1.1 board on a pseudo-terminal.
     pub grbl: Option<vinescan_simulator::GrblEmulatorConfig>,
+    /// `[emulators.dt9836]`: a DT9836 board behind the USB transport of the `dt9836`
+    /// driver (which then talks to it instead of the USB bus).
+    pub dt9836: Option<vinescan_simulator::dt9836::Dt9836EmulatorConfig>,
 }
 
 /// Emulator names this build has.
-pub const EMULATORS: [&str; 1] = ["grbl"];
+pub const EMULATORS: [&str; 2] = ["grbl", "dt9836"];
 
 impl Drivers {
     /// Chooses every role's driver by its `kind` and parses the driver's keys. An
@@ -86,7 +91,16 @@ impl Drivers {
             DriverKind::SIM => {
                 no_settings("devices.daq", &d.daq.kind, &d.daq.driver).map(|()| DaqDriver::Sim)?
             }
-            _ => return Err(unknown_kind("devices.daq", &d.daq.kind, &["sim"])),
+            "dt9836" => {
+                let c: vinescan_dt9836::Dt9836Config = settings(
+                    "devices.daq",
+                    "the `dt9836` driver, besides the table's own (configs/sim.toml)",
+                    &d.daq.driver,
+                )?;
+                c.validate()?;
+                DaqDriver::Dt9836(Box::new(c))
+            }
+            _ => return Err(unknown_kind("devices.daq", &d.daq.kind, &["sim", "dt9836"])),
         };
         let gantry = match d.gantry.kind.as_str() {
             DriverKind::SIM => no_settings("devices.gantry", &d.gantry.kind, &d.gantry.driver)
@@ -158,6 +172,23 @@ impl Emulators {
                         settings(&key, "the GRBL emulator", table)?;
                     c.validate()?;
                     out.grbl = Some(c);
+                }
+                "dt9836" => {
+                    if cfg.devices.daq.kind.as_str() != "dt9836" {
+                        return Err(ConfigError::new(
+                            key,
+                            format!(
+                                "the DT9836 emulator sits behind the `dt9836` driver's USB \
+                                 transport, and devices.daq.kind is `{}`: set it to \
+                                 \"dt9836\" or remove this table",
+                                cfg.devices.daq.kind
+                            ),
+                        ));
+                    }
+                    let c: vinescan_simulator::dt9836::Dt9836EmulatorConfig =
+                        settings(&key, "the DT9836 emulator", table)?;
+                    c.validate()?;
+                    out.dt9836 = Some(c);
                 }
                 _ => {
                     return Err(ConfigError::new(

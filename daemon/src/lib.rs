@@ -24,6 +24,7 @@ pub mod cli;
 pub mod commands;
 pub mod config_file;
 pub mod control;
+pub mod daq_ops;
 pub mod devices;
 pub mod drivers;
 pub mod drop_queue;

@@ -37,6 +37,7 @@ fn main() -> ExitCode {
             CliCommand::Ctl(a) => commands::ctl(a).await,
             CliCommand::Plan(a) => commands::plan(a),
             CliCommand::Gantry(a) => commands::gantry(a).await,
+            CliCommand::Daq(a) => vinescan::daq_ops::run(a).await,
             CliCommand::Sim { emulator } => commands::sim(emulator).await,
         }
     });

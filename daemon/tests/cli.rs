@@ -776,3 +776,110 @@ fn sigterm_is_named_in_the_outcome() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["mcap"].as_str().unwrap().ends_with(".mcap"), "{v}");
 }
+
+/// `configs/emulated.toml` with the GRBL emulator's pty in `dir` (tests do not share one).
+fn emulated_toml(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("configs/emulated.toml")).unwrap();
+    let pty = dir.join("grbl");
+    let text = text.replace("/tmp/vinescan-grbl", &pty.display().to_string());
+    let path = dir.join("emulated.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn daq_info_without_a_board_says_what_was_looked_for_and_how_to_check_permissions() {
+    let mut c = bin();
+    c.args(["daq", "--config", "configs/lab.toml", "info"]);
+    let out = run(c, Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    for words in [
+        "no DT9836 found",
+        "0867:9836",
+        "0867:3698",
+        "configs/99-vinescan.rules",
+    ] {
+        assert!(err.contains(words), "{words:?} in {err}");
+    }
+}
+
+#[test]
+fn daq_acquire_on_the_emulator_records_one_recording_and_traces_its_usb_traffic() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = emulated_toml(dir.path());
+    let mcap = dir.path().join("one.mcap");
+    let pcap = dir.path().join("one.pcap");
+    let mut c = bin();
+    c.arg("daq")
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--json")
+        .arg("acquire")
+        .arg("--out")
+        .arg(&mcap)
+        .arg("--usb-trace")
+        .arg(&pcap);
+    let out = run(c, Duration::from_secs(120));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], true, "{v}");
+    assert_eq!(v["daq"]["serial"], "00123456", "{v}");
+    assert_eq!(v["recording"]["channels"], 12, "{v}");
+    assert_eq!(v["recording"]["samples_per_channel"], 4500, "{v}");
+    let scan = vinescan_recording::ScanFile::open(&mcap).unwrap();
+    let recs: Vec<_> = scan.recordings().collect();
+    assert_eq!(recs.len(), 1);
+    assert_eq!(recs[0].frame.samples.len(), 12 * 4500);
+    // The trace, read back by an independent decoder: every transfer of the recording.
+    let py = Command::new("python3")
+        .arg(repo().join("tests/python/read_usbmon.py"))
+        .arg(&pcap)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let t: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(t["link_type"], 220, "{t}");
+    assert_eq!(t["unmatched_submits"], 0, "{t}");
+    assert_eq!(
+        t["endpoints"]["0x82"]["bytes"],
+        12 * 4500 * 2,
+        "the whole A/D record: {t}"
+    );
+    // 1.5 ms of chirp at 500 kHz on 2 DACs, 2 bytes a sample.
+    assert_eq!(
+        t["endpoints"]["0x06"]["bytes"],
+        750 * 2 * 2,
+        "the D/A waveform: {t}"
+    );
+    let codes = t["command_codes"].as_array().unwrap();
+    assert!(
+        codes.contains(&serde_json::json!(30)),
+        "a start command: {t}"
+    );
+}
+
+#[test]
+fn usb_trace_is_refused_for_a_daq_that_does_not_talk_usb() {
+    let mut c = bin();
+    c.args([
+        "daq",
+        "--config",
+        "configs/sim.toml",
+        "--usb-trace",
+        "/tmp/x.pcap",
+        "info",
+    ]);
+    let out = run(c, Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("only the `dt9836` driver talks USB"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -48,17 +48,20 @@ impl Board {
         let mut joined: Option<Reply> = None;
         for part in command.split() {
             let packet = part.encode()?;
-            self.device
+            let sent = self
+                .device
                 .bulk_out(Endpoint::Command, &packet, self.command_timeout)
-                .await?;
+                .await;
+            self.after(Endpoint::Command, sent).await?;
             let len = part.reply_len();
             let reply = if len == 0 {
                 Reply::None
             } else {
-                let bytes = self
+                let got = self
                     .device
                     .bulk_in(Endpoint::Reply, len, self.command_timeout)
-                    .await?;
+                    .await;
+                let bytes = self.after(Endpoint::Reply, got).await?;
                 part.decode_reply(&bytes)?
             };
             joined = Some(match (joined, reply) {
@@ -75,6 +78,19 @@ impl Board {
             });
         }
         Ok(joined.unwrap_or(Reply::None))
+    }
+
+    /// Passes a transfer's result on; after a stall, first clears the endpoint's halt
+    /// (best effort), so that the next transfer can succeed: the stalled one is lost.
+    async fn after<T>(
+        &mut self,
+        endpoint: Endpoint,
+        result: Result<T, TransportError>,
+    ) -> Result<T, Dt9836Error> {
+        if let Err(TransportError::Stall(_)) = &result {
+            let _ = self.device.clear_halt(endpoint).await;
+        }
+        result.map_err(Dt9836Error::from)
     }
 
     /// Writes one register.
@@ -110,10 +126,11 @@ impl Board {
     /// Sends the D/A samples as one transfer on the D/A stream.
     pub async fn send_da(&mut self, bytes: &[u8]) -> Result<(), Dt9836Error> {
         let timeout = self.command_timeout;
-        self.device
+        let sent = self
+            .device
             .bulk_out(Endpoint::DaStream, bytes, timeout)
-            .await
-            .map_err(Dt9836Error::from)
+            .await;
+        self.after(Endpoint::DaStream, sent).await
     }
 
     /// Reads exactly `len` bytes of the A/D stream by `deadline`, handing each
@@ -141,7 +158,7 @@ impl Board {
                 Err(TransportError::Timeout { .. }) => {
                     return Err(Dt9836Error::StreamTimeout { got, expected: len })
                 }
-                Err(e) => return Err(e.into()),
+                Err(e) => return self.after(Endpoint::AdStream, Err(e)).await,
             };
             if got + bytes.len() > len {
                 return Err(TransportError::Babble(format!(

@@ -21,7 +21,7 @@ use crate::eeprom::{self, PRODUCT_ID_BOOT, PRODUCT_ID_RUNNING, VENDOR_ID};
 use crate::error::Dt9836Error;
 use crate::registers as reg;
 use crate::stream::Deinterleaver;
-use crate::transport::{UsbBus, UsbId};
+use crate::transport::{TransportError, UsbBus, UsbId};
 use async_trait::async_trait;
 use std::sync::Arc;
 use std::time::Duration;
@@ -177,7 +177,15 @@ impl Dt9836Daq {
     }
 
     async fn find(&self) -> Result<Vec<UsbId>, Dt9836Error> {
-        Ok(self.bus.find(VENDOR_ID).await?)
+        match self.bus.find(VENDOR_ID).await {
+            Ok(found) => Ok(found),
+            // The board cannot be there if the bus cannot be listed: say both.
+            Err(e @ TransportError::Other { .. }) => Err(Dt9836Error::NotFound(format!(
+                "{} ({e})",
+                not_found_text(&[])
+            ))),
+            Err(e) => Err(e.into()),
+        }
     }
 
     async fn download_firmware(&mut self, boot: &UsbId) -> Result<(), Dt9836Error> {
@@ -327,9 +335,14 @@ impl Dt9836Daq {
         let mut decoder = Deinterleaver::new(setup.adc_channels)?;
         decoder.reserve(setup.samples_per_channel);
         let len = setup.adc_channels * setup.samples_per_channel * 2;
-        board.read_ad(len, deadline, |b| decoder.push(b)).await?;
-        let status = board.read(reg::INTERRUPT_STATUS).await?;
-        reg::check_interrupt_status(status)?;
+        let streamed = board.read_ad(len, deadline, |b| decoder.push(b)).await;
+        let status = board.read(reg::INTERRUPT_STATUS).await;
+        // A stream that stopped early because the FIFO overflowed says so.
+        if let (Err(Dt9836Error::StreamTimeout { .. }), Ok(st)) = (&streamed, &status) {
+            reg::check_interrupt_status(*st)?;
+        }
+        streamed?;
+        reg::check_interrupt_status(status?)?;
         self.stop_all().await?;
         let samples: Vec<i16> = decoder.finish()?.concat();
         Ok(AcousticFrame {
@@ -365,6 +378,10 @@ async fn read_serial(board: &mut Board) -> Result<[u8; 4], Dt9836Error> {
 }
 
 fn not_found(found: &[UsbId]) -> Dt9836Error {
+    Dt9836Error::NotFound(not_found_text(found))
+}
+
+fn not_found_text(found: &[UsbId]) -> String {
     let others = if found.is_empty() {
         String::new()
     } else {
@@ -377,13 +394,13 @@ fn not_found(found: &[UsbId]) -> Dt9836Error {
                 .join(", ")
         )
     };
-    Dt9836Error::NotFound(format!(
+    format!(
         "no DT9836 found on USB (looked for {VENDOR_ID:04x}:{PRODUCT_ID_BOOT:04x} before \
          firmware and {VENDOR_ID:04x}:{PRODUCT_ID_RUNNING:04x} after){others}. Is it \
          plugged in and powered? `lsusb -d {VENDOR_ID:04x}:` lists it; if it is listed \
          there, this user may lack permission: install configs/99-vinescan.rules \
          (see its first lines)"
-    ))
+    )
 }
 
 /// DAC counts of a waveform, interleaved sample by sample across channels, in the

@@ -306,10 +306,7 @@ async fn the_eeprom_holds_the_serial_number() {
     let cmd = eeprom::serial_command();
     send(&mut *dev, &cmd).await;
     let b = dev.bulk_in(Endpoint::Reply, 4, T).await.unwrap();
-    assert_eq!(
-        eeprom::parse_serial(&b).unwrap(),
-        [0x87, 0x65, 0x43, 0x21]
-    );
+    assert_eq!(eeprom::parse_serial(&b).unwrap(), [0x87, 0x65, 0x43, 0x21]);
     let cmd = eeprom::read_command();
     send(&mut *dev, &cmd).await;
     let b = dev.bulk_in(Endpoint::Reply, 16, T).await.unwrap();

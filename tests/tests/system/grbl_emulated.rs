@@ -1,5 +1,6 @@
 //! The real `grbl` driver on the GRBL emulator's pseudo-terminal, through the daemon:
-//! a default scan recorded like a simulated one, and each fault the emulator can inject
+//! a default scan (with the `dt9836` driver on its emulator too) recorded like a
+//! simulated one, with the same echoes, and each fault the emulator can inject
 //! ending in a suspended scan with the gantry held and the fault named, which a resume
 //! then finishes with no point skipped.
 
@@ -67,10 +68,50 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
     assert_eq!(em, sm, "same metadata");
     let scan = ScanFile::open(&emulated.mcap).unwrap();
     let devices = scan.metadata("devices").cloned().unwrap_or_default();
-    assert!(
-        devices.values().any(|v| v.contains("grbl")),
-        "the recording names the grbl driver: {devices:?}"
-    );
+    for driver in ["grbl", "dt9836"] {
+        assert!(
+            devices.values().any(|v| v.contains(driver)),
+            "the recording names the {driver} driver: {devices:?}"
+        );
+    }
+    // The same echoes: the DT9836 emulator records the same world with the same noise
+    // as the simulated DAQ, from the D/A counts the driver sent rather than the
+    // analytic chirp, so the records agree closely but not to the count.
+    let sim = ScanFile::open(&simulated.mcap).unwrap();
+    let mut compared = 0;
+    for (e, s) in scan.recordings().zip(sim.recordings()).step_by(97) {
+        assert_eq!(
+            (
+                e.context.phase_index,
+                e.context.point.index,
+                e.recording_index
+            ),
+            (
+                s.context.phase_index,
+                s.context.point.index,
+                s.recording_index
+            )
+        );
+        assert_eq!(e.frame.acquired_at, s.frame.acquired_at, "same clock");
+        for c in 0..e.frame.channel_count {
+            let (a, b) = (e.frame.channel(c).unwrap(), s.frame.channel(c).unwrap());
+            let dot: f64 = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| f64::from(*x) * f64::from(*y))
+                .sum();
+            let na: f64 = a.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
+            let nb: f64 = b.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
+            let r = dot / (na * nb);
+            assert!(
+                r > 0.99,
+                "point {} channel {c}: correlation {r}",
+                e.context.point.index
+            );
+        }
+        compared += 1;
+    }
+    assert!(compared >= 40, "compared {compared} recordings");
 }
 
 fn plan() -> PlanOverrides {
