@@ -87,6 +87,9 @@ pub struct Devices {
     pub clock: Arc<dyn Clock>,
     /// The deadline of every call.
     pub deadlines: Deadlines,
+    /// `devices.env.fallback_temperature_c`: the temperature a failed reading is
+    /// replaced by, if any.
+    pub env_fallback_c: Option<f64>,
     /// Emulators serving this rig's real drivers (`[emulators]`), stopped when the
     /// devices are dropped (after the drivers, declared before).
     emulators: Vec<RunningEmulator>,
@@ -99,6 +102,8 @@ pub enum RunningEmulator {
     Grbl(GrblEmulator),
     /// The DT9836 board behind the USB transport the `dt9836` driver uses.
     Dt9836(Dt9836Emulator),
+    /// The TEMPerHUM stick behind the HID transport the `temper` driver uses.
+    Temper(vinescan_simulator::TemperEmulatorHandle),
 }
 
 /// Awaits a device call for at most `limit`; past it, a `timeout` error naming the
@@ -202,15 +207,37 @@ impl Devices {
                 Box::new(vinescan_dt9836::Dt9836Daq::new(*c, bus, clock.clone()))
             }
         };
-        let EnvDriver::Sim = drivers.env;
+        let env: Box<dyn EnvSensor> = match drivers.env {
+            EnvDriver::Sim => Box::new(sim.env),
+            EnvDriver::Temper(c) => {
+                let transport: Box<dyn vinescan_temper::HidTransport> = match &emulators.temper {
+                    Some(e) => {
+                        let stick = vinescan_simulator::TemperEmulator::new(
+                            Arc::clone(&world),
+                            sim.clock.clone(),
+                            e.clone(),
+                        );
+                        emulated.push(RunningEmulator::Temper(stick.handle()));
+                        Box::new(stick)
+                    }
+                    None => Box::new(vinescan_temper::HidapiTransport::new()),
+                };
+                Box::new(vinescan_temper::TemperSensor::new(
+                    *c,
+                    transport,
+                    clock.clone(),
+                ))
+            }
+        };
         Ok(Self {
             daq,
             gantry,
             camera,
-            env: Box::new(sim.env),
+            env,
             fan,
             clock,
             deadlines,
+            env_fallback_c: d.env.fallback_temperature_c,
             emulators: emulated,
         })
     }

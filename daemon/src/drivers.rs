@@ -42,6 +42,8 @@ pub enum CameraDriver {
 pub enum EnvDriver {
     /// The simulated thermometer.
     Sim,
+    /// A PCsensor TEMPerHUM USB HID stick (`vinescan-temper`).
+    Temper(Box<vinescan_temper::TemperConfig>),
 }
 
 /// The fan's driver.
@@ -76,10 +78,13 @@ pub struct Emulators {
     /// `[emulators.dt9836]`: a DT9836 board behind the USB transport of the `dt9836`
     /// driver (which then talks to it instead of the USB bus).
     pub dt9836: Option<vinescan_simulator::dt9836::Dt9836EmulatorConfig>,
+    /// `[emulators.temper]`: a TEMPerHUM stick behind the HID transport of the `temper`
+    /// driver.
+    pub temper: Option<vinescan_simulator::TemperEmulatorConfig>,
 }
 
 /// Emulator names this build has.
-pub const EMULATORS: [&str; 2] = ["grbl", "dt9836"];
+pub const EMULATORS: [&str; 3] = ["grbl", "dt9836", "temper"];
 
 impl Drivers {
     /// Chooses every role's driver by its `kind` and parses the driver's keys. An
@@ -139,7 +144,16 @@ impl Drivers {
             DriverKind::SIM => {
                 no_settings("devices.env", &d.env.kind, &d.env.driver).map(|()| EnvDriver::Sim)?
             }
-            _ => return Err(unknown_kind("devices.env", &d.env.kind, &["sim"])),
+            "temper" => {
+                let c: vinescan_temper::TemperConfig = settings(
+                    "devices.env",
+                    "the `temper` driver, besides the table's own (configs/sim.toml)",
+                    &d.env.driver,
+                )?;
+                c.validate()?;
+                EnvDriver::Temper(Box::new(c))
+            }
+            _ => return Err(unknown_kind("devices.env", &d.env.kind, &["sim", "temper"])),
         };
         let fan =
             match d.fan.kind.as_str() {
@@ -174,21 +188,35 @@ impl Emulators {
                     out.grbl = Some(c);
                 }
                 "dt9836" => {
-                    if cfg.devices.daq.kind.as_str() != "dt9836" {
-                        return Err(ConfigError::new(
-                            key,
-                            format!(
-                                "the DT9836 emulator sits behind the `dt9836` driver's USB \
-                                 transport, and devices.daq.kind is `{}`: set it to \
-                                 \"dt9836\" or remove this table",
-                                cfg.devices.daq.kind
-                            ),
-                        ));
-                    }
+                    behind_driver(
+                        &key,
+                        "DT9836",
+                        "devices.daq",
+                        &cfg.devices.daq.kind,
+                        "dt9836",
+                    )?;
                     let c: vinescan_simulator::dt9836::Dt9836EmulatorConfig =
                         settings(&key, "the DT9836 emulator", table)?;
                     c.validate()?;
                     out.dt9836 = Some(c);
+                }
+                "temper" => {
+                    behind_driver(
+                        &key,
+                        "TEMPerHUM",
+                        "devices.env",
+                        &cfg.devices.env.kind,
+                        "temper",
+                    )?;
+                    let c: vinescan_simulator::TemperEmulatorConfig =
+                        settings(&key, "the TEMPerHUM emulator", table)?;
+                    c.validate().map_err(|e| match e {
+                        vinescan_simulator::SimError::Config { key, reason } => {
+                            ConfigError::new(key, reason)
+                        }
+                        other => ConfigError::new(key.clone(), other.to_string()),
+                    })?;
+                    out.temper = Some(c);
                 }
                 _ => {
                     return Err(ConfigError::new(
@@ -200,6 +228,27 @@ impl Emulators {
         }
         Ok(out)
     }
+}
+
+/// An emulator that sits behind a driver's transport is reached only through that
+/// driver: refuses its table when the role names another.
+fn behind_driver(
+    key: &str,
+    device: &str,
+    table: &str,
+    kind: &DriverKind,
+    driver: &str,
+) -> Result<(), ConfigError> {
+    if kind.as_str() == driver {
+        return Ok(());
+    }
+    Err(ConfigError::new(
+        key,
+        format!(
+            "the {device} emulator sits behind the `{driver}` driver's transport, and \
+             {table}.kind is `{kind}`: set it to \"{driver}\" or remove this table"
+        ),
+    ))
 }
 
 fn list(names: &[&str]) -> String {

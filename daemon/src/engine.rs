@@ -21,7 +21,7 @@ use std::pin::Pin;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 use vinescan_drivers::{AcquisitionSetup, DeviceError, ErrorKind};
-use vinescan_protocol::capture::DepthFrame;
+use vinescan_protocol::capture::{DepthFrame, EnvReading};
 use vinescan_protocol::config::AcquisitionConfig;
 use vinescan_protocol::convert::{self, CaptureContext};
 use vinescan_protocol::plan::{ScanPlan, ScanPoint};
@@ -433,6 +433,45 @@ impl Engine<'_, '_> {
         }
     }
 
+    /// The point's air temperature and its source: the sensor's model, or with
+    /// `devices.env.fallback_temperature_c` set and the reading failed, the fallback
+    /// (with a warning). Without a fallback a failed reading is a fault like any other.
+    async fn read_env(&mut self) -> Result<(EnvReading, String), Stop> {
+        const WHAT: &str = "reading the temperature";
+        let Some(fallback_c) = self.devices.env_fallback_c else {
+            let reading = self.step(Role::Env, WHAT, |d| d.env.read()).await?;
+            return Ok((reading, self.devices.env.info().model));
+        };
+        let (device, limit) = self.device_and_deadline(Role::Env);
+        let fut = self.devices.env.read();
+        match self.s.wait(&device, WHAT, limit, fut).await? {
+            Ok(reading) => Ok((reading, self.devices.env.info().model)),
+            Err(err) => {
+                self.s
+                    .event(
+                        LogLevel::Warning,
+                        format!(
+                            "{err}; this point uses devices.env.fallback_temperature_c = \
+                             {fallback_c} °C"
+                        ),
+                    )
+                    .await?;
+                let reading = EnvReading {
+                    acquired_at: self.devices.clock.now(),
+                    temperature_c: fallback_c,
+                    relative_humidity_pct: None,
+                };
+                Ok((
+                    reading,
+                    format!(
+                        "fallback: devices.env.fallback_temperature_c (the sensor, {}, failed)",
+                        self.devices.env.info().model
+                    ),
+                ))
+            }
+        }
+    }
+
     fn device_and_deadline(&self, role: Role) -> (String, Option<Duration>) {
         let d = &self.devices;
         let dl = d.deadlines;
@@ -722,10 +761,7 @@ impl Engine<'_, '_> {
             },
         )
         .await?;
-        let reading = self
-            .step(Role::Env, "reading the temperature", |d| d.env.read())
-            .await?;
-        let sensor = self.devices.env.info().model;
+        let (reading, sensor) = self.read_env().await?;
         self.s
             .emit(Capture::Env {
                 reading: &reading,

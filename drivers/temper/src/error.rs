@@ -4,7 +4,7 @@ use std::time::Duration;
 use vinescan_drivers::{DriverError, ErrorKind};
 
 /// Where the udev rule giving the `plugdev` group access to the sensor lives.
-pub const UDEV_RULES: &str = "configs/99-temper.rules";
+pub const UDEV_RULES: &str = "configs/99-vinescan.rules";
 
 /// What went wrong talking to a TEMPer sensor.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -53,7 +53,7 @@
 //! ## Setup
 //! The stick shows up as two HID interfaces: 0 is a keyboard (it types readings when
 //! its button is pressed: leave it off), 1 answers the queries. The daemon's user needs
-//! read-write access to its `/dev/hidraw*` node: install `configs/99-temper.rules` in
+//! read-write access to its `/dev/hidraw*` node: install `configs/99-vinescan.rules` in
 //! `/etc/udev/rules.d/` (group `plugdev`, mode 0660) and re-plug the stick. Building
 //! the `hidapi` feature needs `pkg-config` and `libudev-dev`. The tests need no
 //! hardware: they run the emulator of `vinescan-simulator`.

@@ -176,7 +176,7 @@ async fn a_disconnect_closes_the_sensor_until_the_stick_is_back() {
     expect_kind(&e, ErrorKind::Disconnected, "not open");
     let e = bounded(r.sensor.open()).await.unwrap_err();
     expect_kind(&e, ErrorKind::Disconnected, "413d:2107 interface 1");
-    assert!(e.to_string().contains("99-temper.rules"), "{e}");
+    assert!(e.to_string().contains("99-vinescan.rules"), "{e}");
     r.stick.sim_plug();
     bounded(r.sensor.open()).await.unwrap();
     bounded(r.sensor.read()).await.unwrap();

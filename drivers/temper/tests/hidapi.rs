@@ -21,7 +21,7 @@ fn assert_clearly_absent(e: &vinescan_drivers::DeviceError, ids: &str) {
         ErrorKind::Disconnected => {
             assert!(s.contains("no TEMPer sensor found"), "{s}");
             assert!(s.contains(ids), "{s}");
-            assert!(s.contains("99-temper.rules"), "{s}");
+            assert!(s.contains("99-vinescan.rules"), "{s}");
         }
         ErrorKind::Unsupported => assert!(s.contains("HID library could not start"), "{s}"),
         other => panic!("unexpected kind {other}: {s}"),

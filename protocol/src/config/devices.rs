@@ -304,6 +304,12 @@ pub struct EnvConfig {
     /// Deadline of one reading, s (0.001 to 3600).
     #[serde(default = "default_device_timeout_s")]
     pub timeout_s: f64,
+    /// The air temperature to use when a reading fails, °C (−40 to 60). Unset (the
+    /// default): a failed reading is a fault like any other, and the scan suspends. Set:
+    /// the point is recorded with this temperature instead, a warning says so, and the
+    /// recording's `/env` message names it as the source.
+    #[serde(default)]
+    pub fallback_temperature_c: Option<f64>,
     /// Every other key of the table: the settings of the driver `kind` names, parsed
     /// (and unknown keys rejected) by that driver.
     #[serde(flatten)]
@@ -316,14 +322,26 @@ impl Default for EnvConfig {
             kind: DriverKind::sim(),
             driver: DriverSettings::new(),
             timeout_s: default_device_timeout_s(),
+            fallback_temperature_c: None,
         }
     }
 }
 
+/// Air temperatures accepted as a fallback, °C.
+pub const FALLBACK_TEMPERATURE_C: bounds::FloatRange =
+    bounds::FloatRange::closed(-40.0, 60.0, "°C");
+
 impl EnvConfig {
-    /// Checks the deadline.
+    /// Checks the deadline and the fallback temperature.
     pub fn validate(&self) -> Result<(), ConfigError> {
         bounds::float("devices.env.timeout_s", self.timeout_s, DEADLINE_S)?;
+        if let Some(t) = self.fallback_temperature_c {
+            bounds::float(
+                "devices.env.fallback_temperature_c",
+                t,
+                FALLBACK_TEMPERATURE_C,
+            )?;
+        }
         Ok(())
     }
 }

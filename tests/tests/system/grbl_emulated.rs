@@ -68,7 +68,7 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
     assert_eq!(em, sm, "same metadata");
     let scan = ScanFile::open(&emulated.mcap).unwrap();
     let devices = scan.metadata("devices").cloned().unwrap_or_default();
-    for driver in ["grbl", "dt9836"] {
+    for driver in ["grbl", "dt9836", "temper"] {
         assert!(
             devices.values().any(|v| v.contains(driver)),
             "the recording names the {driver} driver: {devices:?}"

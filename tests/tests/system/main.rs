@@ -15,4 +15,5 @@ mod gantry_control;
 mod grbl_emulated;
 mod grbl_pyserial;
 mod mcap_independent_reader;
+mod temper_emulated;
 mod zenoh_live_python;
