@@ -230,7 +230,10 @@ async fn record(
                 frame,
                 ctx: &ctx,
                 index: 0,
-                temperature_c: loaded.config.sim.world.temperature_c,
+                air: convert::Air {
+                    temperature_c: loaded.config.sim.world.temperature_c,
+                    relative_humidity_pct: None,
+                },
                 waveform: &convert::waveform(waveform),
             })
             .await?;

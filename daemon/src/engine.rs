@@ -831,7 +831,10 @@ impl Engine<'_, '_> {
                     frame: &frame,
                     ctx: &ctx,
                     index: r,
-                    temperature_c: reading.temperature_c,
+                    air: convert::Air {
+                        temperature_c: reading.temperature_c,
+                        relative_humidity_pct: reading.relative_humidity_pct,
+                    },
                     waveform: waveform_msg,
                 })
                 .await?;

@@ -57,8 +57,8 @@ pub enum Capture<'a> {
         ctx: &'a CaptureContext,
         /// Index at the point, from 0.
         index: u32,
-        /// The point's air temperature, °C.
-        temperature_c: f64,
+        /// The point's air (temperature, humidity).
+        air: convert::Air,
         /// The fired waveform, encoded once per scan.
         waveform: &'a v1::Waveform,
     },
@@ -165,12 +165,12 @@ impl Capture<'_> {
                 frame,
                 ctx,
                 index,
-                temperature_c,
+                air,
                 waveform,
             } => vec![enc(
                 &topics::ACOUSTIC,
                 frame.acquired_at,
-                &convert::acoustic_recording(frame, ctx, *index, *temperature_c, waveform),
+                &convert::acoustic_recording(frame, ctx, *index, *air, waveform),
             )],
             Capture::Event { at, level, text } => vec![enc(
                 &topics::EVENTS,

@@ -94,10 +94,13 @@ pub fn acoustic_recording(
     frame: &AcousticFrame,
     ctx: &CaptureContext,
     recording_index: u32,
-    temperature_c: f64,
+    air: Air,
     waveform: &v1::Waveform,
 ) -> v1::AcousticRecording {
+    let temperature_c = air.temperature_c;
     v1::AcousticRecording {
+        relative_humidity_pct: air.relative_humidity_pct,
+        air_absorption_db_m: air.absorption_db_m(waveform),
         timestamp: Some(frame.acquired_at.to_proto()),
         context: Some(ctx.to_proto()),
         recording_index,
@@ -109,6 +112,38 @@ pub fn acoustic_recording(
         volts_per_count: frame.volts_per_count,
         samples: i16_le_bytes(&frame.samples),
         waveform: Some(waveform.clone()),
+    }
+}
+
+/// The air a recording was made in, as read at its point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Air {
+    /// Temperature, °C.
+    pub temperature_c: f64,
+    /// Relative humidity, percent, when the sensor measures it.
+    pub relative_humidity_pct: Option<f64>,
+}
+
+impl Air {
+    /// Air absorption at the centre of `waveform`'s chirp (its sample rate / 10 when it
+    /// is not a chirp), dB/m; 50 % humidity assumed when none was read
+    /// ([`crate::acoustics::ASSUMED_RELATIVE_HUMIDITY_PCT`]).
+    pub fn absorption_db_m(&self, waveform: &v1::Waveform) -> f64 {
+        crate::acoustics::air_absorption_db_m(
+            centre_frequency_hz(waveform),
+            self.temperature_c,
+            self.relative_humidity_pct
+                .unwrap_or(crate::acoustics::ASSUMED_RELATIVE_HUMIDITY_PCT),
+        )
+    }
+}
+
+/// The centre frequency of a fired waveform, Hz: the chirp's mid-band, or a tenth of the
+/// sample rate for samples of unknown origin.
+pub fn centre_frequency_hz(waveform: &v1::Waveform) -> f64 {
+    match &waveform.chirp {
+        Some(c) => (c.start_hz + c.end_hz) / 2.0,
+        None => waveform.sample_rate_hz / 10.0,
     }
 }
 
@@ -319,7 +354,16 @@ mod tests {
             gantry_position: Position::new(610.0, 500.0),
         };
         let w = waveform(&Chirp::default().to_waveform(2, 1.0));
-        let msg = acoustic_recording(&frame, &ctx, 3, 23.0, &w);
+        let msg = acoustic_recording(
+            &frame,
+            &ctx,
+            3,
+            Air {
+                temperature_c: 23.0,
+                relative_humidity_pct: None,
+            },
+            &w,
+        );
         let back = v1::AcousticRecording::decode(msg.encode_to_vec().as_slice()).unwrap();
         assert_eq!(back.recording_index, 3);
         assert_eq!(back.context.as_ref().unwrap().point_index, 7);

@@ -289,13 +289,19 @@ fn write_scan(f: &mut FileWriter, plan: &ScanPlan) -> Vec<Expected> {
                         .map(|i| i * 100 - r as i16 - point.index as i16)
                         .collect(),
                 };
-                let m = convert::acoustic_recording(&a, &ctx, r, env.temperature_c, &w_msg);
+                let air = convert::Air {
+                    temperature_c: env.temperature_c,
+                    relative_humidity_pct: env.relative_humidity_pct,
+                };
+                let m = convert::acoustic_recording(&a, &ctx, r, air, &w_msg);
                 f.msg(&topics::ACOUSTIC, a.acquired_at, &m);
                 recordings.push(AcousticRecord {
                     frame: a,
                     context: ctx.clone(),
                     recording_index: r,
                     temperature_c: env.temperature_c,
+                    relative_humidity_pct: env.relative_humidity_pct,
+                    air_absorption_db_m: air.absorption_db_m(&w_msg),
                     waveform: w.clone(),
                 });
             }
@@ -521,7 +527,10 @@ fn an_undecodable_message_names_its_topic_and_log_time() {
             gantry_position: Position::new(470.0, 500.0),
         },
         0,
-        20.0,
+        convert::Air {
+            temperature_c: 20.0,
+            relative_humidity_pct: None,
+        },
         &convert::waveform(&fired()),
     );
     m.samples = vec![1u8, 2, 3].into();

@@ -24,6 +24,10 @@ pub struct AcousticRecord {
     pub recording_index: u32,
     /// Air temperature read for the point, °C.
     pub temperature_c: f64,
+    /// Relative humidity read for the point, percent, when the sensor has it.
+    pub relative_humidity_pct: Option<f64>,
+    /// Air absorption at the chirp's centre frequency, dB/m (ISO 9613-1).
+    pub air_absorption_db_m: f64,
     /// The waveform the DAC fired.
     pub waveform: Waveform,
 }
@@ -32,7 +36,8 @@ pub struct AcousticRecord {
 ///
 /// Checks the timestamp, the context, the shape against the sample bytes (even count,
 /// `channel_count × samples_per_channel` samples), positive rate and scale, that the
-/// speed of sound is the one the temperature gives, and the waveform.
+/// speed of sound is the one the temperature gives, the humidity's range, that the air
+/// absorption is the one temperature and humidity give, and the waveform.
 pub fn acoustic_recording(
     m: &v1::AcousticRecording,
     plan: Option<&ScanPlan>,
@@ -65,12 +70,41 @@ pub fn acoustic_recording(
             m.samples_per_channel,
         )?,
     };
-    let waveform = waveform(required(RECORDING, "waveform", m.waveform.as_ref())?)?;
+    let fired = required(RECORDING, "waveform", m.waveform.as_ref())?;
+    let waveform = waveform(fired)?;
+    let relative_humidity_pct = match m.relative_humidity_pct {
+        Some(h) if h.is_finite() && (0.0..=100.0).contains(&h) => Some(h),
+        Some(h) => {
+            return Err(DecodeError::invalid(
+                RECORDING,
+                "relative_humidity_pct",
+                "0 to 100 %",
+                h,
+            ))
+        }
+        None => None,
+    };
+    let air = crate::convert::Air {
+        temperature_c,
+        relative_humidity_pct,
+    };
+    let expected = air.absorption_db_m(fired);
+    let close = (m.air_absorption_db_m - expected).abs() <= 1e-6 * expected.abs().max(1.0);
+    if !close {
+        return Err(DecodeError::invalid(
+            RECORDING,
+            "air_absorption_db_m",
+            format!("{expected} dB/m (ISO 9613-1 from the temperature and humidity)"),
+            m.air_absorption_db_m,
+        ));
+    }
     Ok(AcousticRecord {
         frame,
         context,
         recording_index: m.recording_index,
         temperature_c,
+        relative_humidity_pct,
+        air_absorption_db_m: m.air_absorption_db_m,
         waveform,
     })
 }
@@ -169,7 +203,16 @@ mod tests {
     }
 
     fn message() -> v1::AcousticRecording {
-        convert::acoustic_recording(&frame(), &context(2), 3, 23.5, &convert::waveform(&fired()))
+        convert::acoustic_recording(
+            &frame(),
+            &context(2),
+            3,
+            convert::Air {
+                temperature_c: 23.5,
+                relative_humidity_pct: Some(40.0),
+            },
+            &convert::waveform(&fired()),
+        )
     }
 
     #[test]
@@ -184,9 +227,28 @@ mod tests {
                 context: context(2),
                 recording_index: 3,
                 temperature_c: 23.5,
+                relative_humidity_pct: Some(40.0),
+                air_absorption_db_m: m.air_absorption_db_m,
                 waveform: fired(),
             }
         );
+        // ISO 9613-1 at the chirp's centre, from the recorded temperature and humidity.
+        let centre = convert::centre_frequency_hz(m.waveform.as_ref().unwrap());
+        let expected = crate::acoustics::air_absorption_db_m(centre, 23.5, 40.0);
+        assert_eq!(m.air_absorption_db_m, expected);
+        assert!(expected > 0.5 && expected < 5.0, "{expected} dB/m");
+    }
+
+    #[test]
+    fn an_absorption_or_humidity_that_cannot_be_is_refused() {
+        let mut m = message();
+        m.air_absorption_db_m *= 2.0;
+        let e = acoustic_recording(&m, None).unwrap_err();
+        assert!(e.to_string().contains("air_absorption_db_m"), "{e}");
+        let mut m = message();
+        m.relative_humidity_pct = Some(140.0);
+        let e = acoustic_recording(&m, None).unwrap_err();
+        assert!(e.to_string().contains("relative_humidity_pct"), "{e}");
     }
 
     #[test]

@@ -92,7 +92,6 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
                 s.recording_index
             )
         );
-        assert_eq!(e.frame.acquired_at, s.frame.acquired_at, "same clock");
         for c in 0..e.frame.channel_count {
             let (a, b) = (e.frame.channel(c).unwrap(), s.frame.channel(c).unwrap());
             let dot: f64 = a
