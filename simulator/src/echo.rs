@@ -15,9 +15,11 @@
 //! - Beam pattern: one Gaussian in the off-axis angle θ for TX and RX combined, the same
 //!   for every ring, with a 3.3° full width at −3 dB (the thesis's measured combined
 //!   beamwidth); no sidelobes. Reflectors below −60 dB of it are culled.
-//! - Air absorption 1.98 dB/m over the whole path (ISO 9613-1 at 60 kHz, 20 °C, 50 % RH,
-//!   thesis ch. 5 §4) at every frequency of the chirp; speed of sound from the world's
-//!   *true* temperature with [`speed_of_sound_m_s`].
+//! - Air absorption over the whole path by ISO 9613-1 ([`air_absorption_db_m`]) at
+//!   [`ABSORPTION_REFERENCE_HZ`] for the world's *true* temperature and the simulated
+//!   humidity (50 %, as the simulated sensor reads; 1.98 dB/m at 20 °C, the thesis's
+//!   figure), the same at every frequency of the chirp; speed of sound from the same
+//!   temperature with [`speed_of_sound_m_s`].
 //! - A berry is a point reflector at its specular point (the surface point nearest the
 //!   array) with reflectivity `radius / 8 mm`; a leaf is 7 diffuse points (its centre and
 //!   6 points at 0.6 of its radius) of reflectivity `0.8 · |n_z| · (radius / 60 mm)²`
@@ -42,7 +44,7 @@ use crate::geometry::{self, Vec3};
 use crate::world::Snapshot;
 use rand::rngs::SmallRng;
 use rand::{RngCore, SeedableRng};
-use vinescan_protocol::acoustics::{speed_of_sound_m_s, MIC_RING_RADII_MM};
+use vinescan_protocol::acoustics::{air_absorption_db_m, speed_of_sound_m_s, MIC_RING_RADII_MM};
 use vinescan_protocol::waveform::Waveform;
 
 /// Echo gain `G`, counts · mm², for a unit-amplitude transmission (assumption).
@@ -53,8 +55,8 @@ pub const COUPLING_COUNTS: f64 = 8000.0;
 pub const RINGING_COUNTS: f64 = 3000.0;
 /// Combined TX/RX full beamwidth at −3 dB, degrees (thesis ch. 5 §3).
 pub const BEAMWIDTH_DEG: f64 = 3.3;
-/// Air absorption, dB/m (ISO 9613-1 at 60 kHz, thesis ch. 5 §4).
-pub const ABSORPTION_DB_PER_M: f64 = 1.98;
+/// The one frequency air absorption is evaluated at, Hz (thesis ch. 5 §4: 60 kHz).
+pub const ABSORPTION_REFERENCE_HZ: f64 = 60_000.0;
 
 const OVERSAMPLE: usize = 32;
 const RINGING_TAU_S: f64 = 0.5e-3;
@@ -230,7 +232,7 @@ impl EchoModel {
                     }
                 })
                 .collect();
-            self.add_reflectors(table, &mut samples, &berries, c);
+            self.add_reflectors(table, &mut samples, &berries, c, snap.temperature_c);
             self.add_coupling(table, &mut samples, c);
             self.cache = Some(StaticEcho {
                 vine_offset_mm: snap.vine_offset_mm,
@@ -243,7 +245,7 @@ impl EchoModel {
             None => vec![0.0f32; self.channels * self.samples],
         };
         let leaves = leaf_reflectors(snap);
-        self.add_reflectors(table, &mut out, &leaves, c);
+        self.add_reflectors(table, &mut out, &leaves, c, snap.temperature_c);
         let sigma = self.noise_counts as f32;
         out.iter()
             .map(|&v| {
@@ -257,9 +259,21 @@ impl EchoModel {
             .collect()
     }
 
-    fn add_reflectors(&self, table: &WaveTable, out: &mut [f32], refl: &[Reflector], c_m_s: f64) {
+    fn add_reflectors(
+        &self,
+        table: &WaveTable,
+        out: &mut [f32],
+        refl: &[Reflector],
+        c_m_s: f64,
+        temperature_c: f64,
+    ) {
         let two_sigma2 = 2.0 * self.sigma_rad * self.sigma_rad;
-        let alpha = ABSORPTION_DB_PER_M / 1000.0 / 20.0 * std::f64::consts::LN_10; // per mm, natural log
+        let db_m = air_absorption_db_m(
+            ABSORPTION_REFERENCE_HZ,
+            temperature_c,
+            crate::env::RELATIVE_HUMIDITY_PCT,
+        );
+        let alpha = db_m / 1000.0 / 20.0 * std::f64::consts::LN_10; // per mm, natural log
         for r in refl {
             let [x, y, z] = r.pos;
             if z <= 0.0 {

@@ -76,7 +76,10 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
     }
     // The same echoes: the DT9836 emulator records the same world with the same noise
     // as the simulated DAQ, from the D/A counts the driver sent rather than the
-    // analytic chirp, so the records agree closely but not to the count.
+    // analytic chirp, so the records agree closely but not to the count. The two scans'
+    // timelines also differ (GRBL's moves and polling against the simulated gantry's),
+    // and the world's air temperature drifts with time: the speed of sound, so the echo
+    // delays, differ by a little at each recording.
     let sim = ScanFile::open(&simulated.mcap).unwrap();
     let mut compared = 0;
     for (e, s) in scan.recordings().zip(sim.recordings()).step_by(97) {
@@ -92,6 +95,12 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
                 s.recording_index
             )
         );
+        assert!(
+            (e.temperature_c - s.temperature_c).abs() < 0.5,
+            "air temperatures {} and {} °C",
+            e.temperature_c,
+            s.temperature_c
+        );
         for c in 0..e.frame.channel_count {
             let (a, b) = (e.frame.channel(c).unwrap(), s.frame.channel(c).unwrap());
             let dot: f64 = a
@@ -103,7 +112,7 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
             let nb: f64 = b.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
             let r = dot / (na * nb);
             assert!(
-                r > 0.99,
+                r > 0.97,
                 "point {} channel {c}: correlation {r}",
                 e.context.point.index
             );
