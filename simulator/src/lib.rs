@@ -46,6 +46,7 @@
 //! ```
 
 mod camera;
+pub mod camera_model;
 mod clock;
 mod daq;
 pub mod dt9836;
@@ -64,6 +65,7 @@ pub mod temper;
 mod world;
 
 pub use camera::{SimCamera, FRAME_PERIOD};
+pub use camera_model::{CameraModel, Lighting, Optics, SimCameraSettings};
 pub use clock::SimClock;
 pub use daq::{
     SimDaq, ADC_CHANNELS, BOARD_CLOCK_HZ, DAC_CHANNELS, MAX_ADC_RATE_HZ, MAX_DAC_RATE_HZ,
@@ -148,6 +150,17 @@ impl SimRig {
     /// Fails on a `[sim]` value it cannot use, e.g. a fault `kind` that is not an
     /// [`vinescan_drivers::ErrorKind`] name (the error names the key).
     pub fn from_config(cfg: &Config) -> Result<SimRig, SimError> {
+        Self::with_camera_settings(cfg, SimCameraSettings::default())
+    }
+
+    /// As [`SimRig::from_config`], the camera imitating `camera` (the sim camera's
+    /// driver keys `devices.camera.model` and `.lighting`, which the daemon parses).
+    /// Fails if the configured camera size or FOV contradicts the model's (the error
+    /// names the key; see [`SimCamera`]).
+    pub fn with_camera_settings(
+        cfg: &Config,
+        camera: SimCameraSettings,
+    ) -> Result<SimRig, SimError> {
         check_sim_config(cfg)?;
         let faults = |role: &'static str| faults::FaultInjector::from_config(role, &cfg.sim.faults);
         let (f_daq, f_gantry, f_camera, f_env, f_fan) = (
@@ -184,9 +197,10 @@ impl SimRig {
                 Arc::clone(&world),
                 Arc::clone(&clock),
                 &cfg.devices.camera,
+                camera,
                 derive_seed(seed, 2),
                 f_camera,
-            ),
+            )?,
             env: SimEnv::new(
                 Arc::clone(&world),
                 Arc::clone(&clock),

@@ -35,26 +35,36 @@ const BERRY_RGB: [f64; 3] = [70.0, 25.0, 85.0];
 const LEAF_RGB: [f64; 3] = [45.0, 125.0, 35.0];
 const BACKGROUND_RGB: [u8; 3] = [40, 40, 40];
 
+/// What a pixel's ray hit first.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Material {
+pub(crate) enum Material {
+    /// Nothing within range (background).
     None,
+    /// A berry (sphere).
     Berry,
+    /// A leaf (disc).
     Leaf,
 }
 
-/// One rendered frame.
+/// One rendered frame (the pre-model renderer's output, kept for the regression test).
+#[cfg(test)]
 pub(crate) struct Rendered {
     pub(crate) depth: Vec<u16>,
     pub(crate) confidence: Vec<u8>,
     pub(crate) rgb: Option<Vec<u8>>,
 }
 
-struct Buffers {
-    w: usize,
-    h: usize,
-    z: Vec<f32>,
-    cos: Vec<f32>,
-    material: Vec<Material>,
+/// The ideal ray-cast of one frame, before any camera's error character: true optical
+/// depth, cosine of incidence and material per pixel (row-major).
+#[derive(Debug, Clone)]
+pub(crate) struct Buffers {
+    pub(crate) w: usize,
+    pub(crate) h: usize,
+    /// Optical z of the nearest hit, mm (`INFINITY` where nothing was hit).
+    pub(crate) z: Vec<f32>,
+    /// Cosine of the angle between the surface normal and the viewing ray.
+    pub(crate) cos: Vec<f32>,
+    pub(crate) material: Vec<Material>,
 }
 
 /// Pixel bounding box `(u0, u1, v0, v1)` (inclusive) of a sphere of radius `r` centred at
@@ -161,14 +171,8 @@ fn to_camera(p: Vec3, cam: Vec3) -> Vec3 {
     [p[0] - cam[0], -(p[1] - cam[1]), p[2] - cam[2]]
 }
 
-/// Renders `snap` seen from `camera_mm` (rig frame) through `k`.
-pub(crate) fn render(
-    snap: &Snapshot,
-    k: &Intrinsics,
-    camera_mm: Vec3,
-    color: bool,
-    rng: &mut SmallRng,
-) -> Rendered {
+/// Ray-casts `snap` seen from `camera_mm` (rig frame) through `k`: no noise, no bias.
+pub(crate) fn raster(snap: &Snapshot, k: &Intrinsics, camera_mm: Vec3) -> Buffers {
     let (w, h) = (k.width as usize, k.height as usize);
     let mut b = Buffers {
         w,
@@ -188,12 +192,21 @@ pub(crate) fn render(
         let n = [leaf.normal[0], -leaf.normal[1], leaf.normal[2]];
         b.disc(k, to_camera(*centre, camera_mm), n, leaf.radius_mm);
     }
-    let mut depth = vec![0u16; w * h];
-    let mut confidence = vec![0u8; w * h];
-    let mut rgb = color.then(|| vec![0u8; 3 * w * h]);
+    b
+}
+
+/// The confidence of the ideal camera: `255·cos θ`, at least 8.
+pub(crate) fn cos_confidence(cos: f32) -> u8 {
+    (255.0 * f64::from(cos)).round().clamp(8.0, 255.0) as u8
+}
+
+/// The ideal camera's depth and confidence (the module's assumptions: white 1 mm noise,
+/// 8 mm berry bias, `cos θ` confidence, range limit).
+pub(crate) fn ideal_depth(b: &Buffers, rng: &mut SmallRng) -> (Vec<u16>, Vec<u8>) {
+    let mut depth = vec![0u16; b.w * b.h];
+    let mut confidence = vec![0u8; b.w * b.h];
     for i in 0..b.w * b.h {
         let m = b.material[i];
-        let mut shade_rgb = BACKGROUND_RGB;
         if m != Material::None {
             let bias = if m == Material::Berry {
                 BERRY_DEPTH_BIAS_MM
@@ -204,8 +217,20 @@ pub(crate) fn render(
             let z = f64::from(b.z[i]) + bias + DEPTH_NOISE_MM * noise;
             if z > 0.0 && z <= MAX_RANGE_MM {
                 depth[i] = z.round() as u16;
-                confidence[i] = (255.0 * f64::from(b.cos[i])).round().clamp(8.0, 255.0) as u8;
+                confidence[i] = cos_confidence(b.cos[i]);
             }
+        }
+    }
+    (depth, confidence)
+}
+
+/// The registered colour image, Lambert-shaded.
+pub(crate) fn shade(b: &Buffers) -> Vec<u8> {
+    let mut rgb = vec![0u8; 3 * b.w * b.h];
+    for i in 0..b.w * b.h {
+        let m = b.material[i];
+        let mut shade_rgb = BACKGROUND_RGB;
+        if m != Material::None {
             let base = if m == Material::Berry {
                 BERRY_RGB
             } else {
@@ -214,13 +239,123 @@ pub(crate) fn render(
             let s = 0.35 + 0.65 * f64::from(b.cos[i]);
             shade_rgb = base.map(|c| (c * s).round().clamp(0.0, 255.0) as u8);
         }
-        if let Some(rgb) = rgb.as_mut() {
-            rgb[3 * i..3 * i + 3].copy_from_slice(&shade_rgb);
-        }
+        rgb[3 * i..3 * i + 3].copy_from_slice(&shade_rgb);
     }
+    rgb
+}
+
+/// Renders `snap` seen from `camera_mm` (rig frame) through `k` as the ideal camera.
+#[cfg(test)]
+pub(crate) fn render(
+    snap: &Snapshot,
+    k: &Intrinsics,
+    camera_mm: Vec3,
+    color: bool,
+    rng: &mut SmallRng,
+) -> Rendered {
+    let b = raster(snap, k, camera_mm);
+    let (depth, confidence) = ideal_depth(&b, rng);
     Rendered {
         depth,
         confidence,
-        rgb,
+        rgb: color.then(|| shade(&b)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::World;
+    use rand::SeedableRng;
+    use vinescan_protocol::capture::Position;
+    use vinescan_protocol::config::WorldConfig;
+    use vinescan_protocol::time::Timestamp;
+
+    /// The renderer as it was before camera models (commit 0d2925d), kept verbatim to
+    /// prove the `ideal` model still draws the same frames bit for bit.
+    fn legacy_render(
+        snap: &Snapshot,
+        k: &Intrinsics,
+        camera_mm: Vec3,
+        color: bool,
+        rng: &mut SmallRng,
+    ) -> Rendered {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut b = Buffers {
+            w,
+            h,
+            z: vec![f32::INFINITY; w * h],
+            cos: vec![0.0; w * h],
+            material: vec![Material::None; w * h],
+        };
+        for berry in &snap.scene.berries {
+            b.sphere(
+                k,
+                to_camera(snap.to_rig(berry.centre_mm), camera_mm),
+                berry.radius_mm,
+            );
+        }
+        for (leaf, centre) in snap.scene.leaves.iter().zip(&snap.leaf_centres_mm) {
+            let n = [leaf.normal[0], -leaf.normal[1], leaf.normal[2]];
+            b.disc(k, to_camera(*centre, camera_mm), n, leaf.radius_mm);
+        }
+        let mut depth = vec![0u16; w * h];
+        let mut confidence = vec![0u8; w * h];
+        let mut rgb = color.then(|| vec![0u8; 3 * w * h]);
+        for i in 0..b.w * b.h {
+            let m = b.material[i];
+            let mut shade_rgb = BACKGROUND_RGB;
+            if m != Material::None {
+                let bias = if m == Material::Berry {
+                    BERRY_DEPTH_BIAS_MM
+                } else {
+                    0.0
+                };
+                let noise: f64 = StandardNormal.sample(rng);
+                let z = f64::from(b.z[i]) + bias + DEPTH_NOISE_MM * noise;
+                if z > 0.0 && z <= MAX_RANGE_MM {
+                    depth[i] = z.round() as u16;
+                    confidence[i] = (255.0 * f64::from(b.cos[i])).round().clamp(8.0, 255.0) as u8;
+                }
+                let base = if m == Material::Berry {
+                    BERRY_RGB
+                } else {
+                    LEAF_RGB
+                };
+                let s = 0.35 + 0.65 * f64::from(b.cos[i]);
+                shade_rgb = base.map(|c| (c * s).round().clamp(0.0, 255.0) as u8);
+            }
+            if let Some(rgb) = rgb.as_mut() {
+                rgb[3 * i..3 * i + 3].copy_from_slice(&shade_rgb);
+            }
+        }
+        Rendered {
+            depth,
+            confidence,
+            rgb,
+        }
+    }
+
+    pub(crate) fn test_snapshot() -> Snapshot {
+        let mut w = World::new(&WorldConfig::default(), 7, Timestamp(0));
+        w.set_gantry_position(Position::new(700.0, 700.0));
+        w.snapshot(Timestamp(0))
+    }
+
+    #[test]
+    fn refactored_render_is_bit_identical_to_the_legacy_one() {
+        let snap = test_snapshot();
+        let k = Intrinsics::from_fov(640, 480, 58.5, 46.6);
+        let cam = [0.0, 150.0, 0.0];
+        let mut a = SmallRng::seed_from_u64(11);
+        let mut b = SmallRng::seed_from_u64(11);
+        for _ in 0..3 {
+            let new = render(&snap, &k, cam, true, &mut a);
+            let old = legacy_render(&snap, &k, cam, true, &mut b);
+            assert!(new.depth.iter().any(|&d| d > 0));
+            assert_eq!(new.depth, old.depth);
+            assert_eq!(new.confidence, old.confidence);
+            assert_eq!(new.rgb, old.rgb);
+        }
     }
 }
