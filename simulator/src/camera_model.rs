@@ -42,7 +42,9 @@
 //! - No berry bias for Kinect V1 and D415 (the thesis gives it for ToF and LiDAR); no
 //!   extra noise in sunlight for any model, only loss; no multipath, no IR shadowing.
 
+use crate::geometry::Vec3;
 use crate::render::{self, Buffers, Material, BERRY_DEPTH_BIAS_MM, MAX_RANGE_MM};
+use crate::world::Snapshot;
 use rand::rngs::SmallRng;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -364,6 +366,20 @@ fn median3(z: &[f64], w: usize, h: usize) -> Vec<f64> {
         }
     }
     out
+}
+
+/// Renders the depth and confidence images (row-major) `settings` gives of `snap`, seen
+/// from `camera_mm` (rig frame) through `k`, whatever the model's own size: the
+/// [`crate::SimCamera`] pipeline without colour, for benches and offline studies.
+pub fn render_depth(
+    snap: &Snapshot,
+    k: &Intrinsics,
+    camera_mm: Vec3,
+    settings: SimCameraSettings,
+    rng: &mut SmallRng,
+) -> (Vec<u16>, Vec<u8>) {
+    let b = render::raster(snap, k, camera_mm);
+    apply(settings, &b, k, rng)
 }
 
 /// Applies `settings` to the ray-cast `b` seen through `k`: depth (mm) and confidence.

@@ -14,7 +14,8 @@ use vinescan_protocol::capture::{AcousticFrame, Position};
 use vinescan_protocol::config::*;
 use vinescan_protocol::waveform::Waveform;
 use vinescan_simulator::{
-    lock_world, trapezoid_move_time, SimError, SimRig, FRAME_PERIOD, SPIN_TIME,
+    lock_world, trapezoid_move_time, CameraModel, Lighting, SimCameraSettings, SimError, SimRig,
+    FRAME_PERIOD, SPIN_TIME,
 };
 
 const CENTRE: Position = Position::new(700.0, 700.0);
@@ -598,4 +599,58 @@ async fn env_reads_the_world_temperature_and_devices_describe_themselves() {
         .iter()
         .all(|i| i.kind == "sim" && i.serial.as_deref().is_some_and(|s| s.starts_with("SIM-"))));
     assert_eq!(infos[0].model, "simulated DT9836");
+}
+
+fn model(model: CameraModel, lighting: Lighting) -> SimCameraSettings {
+    SimCameraSettings { model, lighting }
+}
+
+#[test]
+fn a_camera_model_brings_its_size_and_a_contradicting_key_is_named() {
+    let mut cfg = config();
+    let rig = SimRig::with_camera_settings(&cfg, model(CameraModel::D415, Lighting::Indoor))
+        .expect("defaults give way to the model");
+    let m = rig.camera.mode();
+    assert_eq!((m.width, m.height), (1280, 720));
+    assert!(rig.camera.info().model.contains("d415"));
+    assert_eq!(rig.camera.berry_depth_bias_mm(), 0.0);
+    cfg.devices.camera.width = 1280;
+    cfg.devices.camera.hfov_deg = 69.4;
+    SimRig::with_camera_settings(&cfg, model(CameraModel::D415, Lighting::Indoor))
+        .expect("the model's own values");
+    cfg.devices.camera.vfov_deg = 40.0;
+    match SimRig::with_camera_settings(&cfg, model(CameraModel::D415, Lighting::Indoor)) {
+        Err(SimError::Config { key, reason }) => {
+            assert_eq!(key, "devices.camera.vfov_deg");
+            assert!(
+                reason.contains("d415") && reason.contains("42.5"),
+                "{reason}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    // `ideal` keeps the configured size.
+    let rig = SimRig::with_camera_settings(&cfg, SimCameraSettings::default()).expect("ideal");
+    assert_eq!(rig.camera.mode().width, 1280);
+}
+
+#[tokio::test]
+async fn models_see_the_vine_and_kinect_v1_is_blind_in_sun() {
+    let cfg = config();
+    for (settings, seeing) in [
+        (model(CameraModel::KinectV2, Lighting::Indoor), true),
+        (model(CameraModel::AzureKinect, Lighting::Sun), true),
+        (model(CameraModel::KinectV1, Lighting::Shade), true),
+        (model(CameraModel::KinectV1, Lighting::Sun), false),
+    ] {
+        let mut rig = SimRig::with_camera_settings(&cfg, settings).expect("valid");
+        bounded(rig.gantry.move_to(CENTRE, 3000.0))
+            .await
+            .expect("move");
+        let f = bounded(rig.camera.capture()).await.expect("capture");
+        let k = rig.camera.intrinsics();
+        assert_eq!(f.depth.len(), (k.width * k.height) as usize);
+        let valid = f.depth.iter().filter(|&&d| d > 0).count();
+        assert_eq!(valid > 1000, seeing, "{settings:?}: {valid}");
+    }
 }
