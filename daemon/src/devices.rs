@@ -15,7 +15,7 @@ use vinescan_dt9836::transport::UsbBus;
 use vinescan_protocol::config::Config;
 use vinescan_protocol::waveform::Waveform;
 use vinescan_simulator::dt9836::Dt9836Emulator;
-use vinescan_simulator::{GrblEmulator, SimRig};
+use vinescan_simulator::{GrblEmulator, SimCameraSettings, SimRig};
 
 /// A device's role in the rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,7 +149,12 @@ impl Devices {
         let d = &cfg.devices;
         let drivers = Drivers::from_config(cfg).context("choosing the drivers")?;
         let emulators = Emulators::from_config(cfg).context("reading [emulators]")?;
-        let sim = SimRig::from_config(cfg).context("building the simulated rig from [sim]")?;
+        let camera_settings = match &drivers.camera {
+            CameraDriver::Sim(s) => *s,
+            CameraDriver::None => SimCameraSettings::default(),
+        };
+        let sim = SimRig::with_camera_settings(cfg, camera_settings)
+            .context("building the simulated rig from [sim] and [devices]")?;
         let world = sim.world();
         let daq_seed = sim.daq.sim_seed();
         let mut emulated = Vec::new();
@@ -171,7 +176,7 @@ impl Devices {
             deadlines.gantry_command,
         );
         let camera: Option<Box<dyn DepthCamera>> = match drivers.camera {
-            CameraDriver::Sim => Some(Box::new(sim.camera)),
+            CameraDriver::Sim(_) => Some(Box::new(sim.camera)),
             CameraDriver::None => None,
         };
         let fan: Option<Box<dyn Fan>> = match drivers.fan {

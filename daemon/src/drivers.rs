@@ -31,8 +31,9 @@ pub enum GantryDriver {
 /// The depth camera's driver.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CameraDriver {
-    /// The simulated camera.
-    Sim,
+    /// The simulated camera, imitating the camera model its keys `model` and `lighting`
+    /// name (`vinescan_simulator::camera_model`).
+    Sim(vinescan_simulator::SimCameraSettings),
     /// No camera.
     None,
 }
@@ -128,8 +129,11 @@ impl Drivers {
             }
         };
         let camera = match d.camera.kind.as_str() {
-            DriverKind::SIM => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
-                .map(|()| CameraDriver::Sim)?,
+            DriverKind::SIM => CameraDriver::Sim(settings(
+                "devices.camera",
+                "the `sim` camera: model, lighting; besides the table's own (configs/sim.toml)",
+                &d.camera.driver,
+            )?),
             DriverKind::NONE => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
                 .map(|()| CameraDriver::None)?,
             _ => {
@@ -318,7 +322,48 @@ mod tests {
     fn the_defaults_are_simulated() {
         let d = cfg(|_| {}).unwrap();
         assert_eq!(d.gantry, GantryDriver::Sim);
-        assert_eq!(d.camera, CameraDriver::Sim);
+        assert_eq!(
+            d.camera,
+            CameraDriver::Sim(vinescan_simulator::SimCameraSettings::default())
+        );
+    }
+
+    #[test]
+    fn the_sim_camera_takes_a_model_and_lighting_and_names_the_known_models() {
+        use vinescan_simulator::{CameraModel, Lighting, SimCameraSettings};
+        let d = cfg(|c| {
+            let s = &mut c.devices.camera.driver;
+            s.insert("model".into(), serde_json::json!("kinect-v2"));
+            s.insert("lighting".into(), serde_json::json!("sun"));
+        })
+        .unwrap();
+        assert_eq!(
+            d.camera,
+            CameraDriver::Sim(SimCameraSettings {
+                model: CameraModel::KinectV2,
+                lighting: Lighting::Sun,
+            })
+        );
+        let e = cfg(|c| {
+            c.devices
+                .camera
+                .driver
+                .insert("model".into(), serde_json::json!("kinect-v3"));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.camera.model", "{e}");
+        for m in CameraModel::ALL {
+            assert!(e.reason.contains(m.name()), "{e}");
+        }
+        let e = cfg(|c| {
+            c.devices
+                .camera
+                .driver
+                .insert("lightning".into(), serde_json::json!("sun"));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.camera.lightning", "{e}");
+        assert!(e.reason.contains("model, lighting"), "{e}");
     }
 
     #[test]
