@@ -41,6 +41,13 @@
 //!   aggregation window), which fills the valleys between berries.
 //! - No berry bias for Kinect V1 and D415 (the thesis gives it for ToF and LiDAR); no
 //!   extra noise in sunlight for any model, only loss; no multipath, no IR shadowing.
+//!
+//! Not modelled: the pointed depth peak at each berry centre (thesis ch. 3: the bias is
+//! a constant 8 mm here); clustered holes; confidence maps of Kinect V1 and D415 (they
+//! keep the ideal camera's `cos θ`); lens distortion and the colour camera's own
+//! resolution and extrinsics (colour stays registered to depth). The depth image keeps
+//! its 1 mm unit, so Kinect V1's 0.7 mm disparity step at 0.5 m shows as 1 mm steps
+//! there (steps above 1 mm, from about 0.6 m on, show as they are).
 
 use crate::geometry::Vec3;
 use crate::render::{self, Buffers, Material, BERRY_DEPTH_BIAS_MM, MAX_RANGE_MM};
