@@ -1,4 +1,4 @@
-//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | sim`.
+//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -42,6 +42,9 @@ pub enum CliCommand {
     /// The DAQ alone: `info` (board, serial, firmware) or `acquire` (one recording, as a
     /// scan makes it, optionally to MCAP). Opens only the DAQ.
     Daq(DaqArgs),
+    /// The depth camera alone: `info` (modes, calibration) or `capture` (frames as a scan
+    /// takes them, optionally to MCAP). Opens only the camera.
+    Camera(CameraArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {
@@ -95,6 +98,40 @@ pub struct DaqArgs {
     /// What to do.
     #[command(subcommand)]
     pub command: DaqCommand,
+}
+
+/// `vinescan camera`.
+#[derive(Debug, Args, Clone)]
+pub struct CameraArgs {
+    /// Configuration file (`[devices.camera]` and `[emulators]`).
+    #[arg(long, short, default_value = "configs/sim.toml", global = true)]
+    pub config: PathBuf,
+    /// Override `sim.time_scale` (0 = as fast as possible).
+    #[arg(long, global = true)]
+    pub time_scale: Option<f64>,
+    /// Print one JSON object instead of text.
+    #[arg(long, global = true)]
+    pub json: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: CameraCommand,
+}
+
+/// `vinescan camera` commands.
+#[derive(Debug, Subcommand, Clone)]
+pub enum CameraCommand {
+    /// Open the camera and print its modes and calibration.
+    Info,
+    /// Take frames as a scan takes them.
+    Capture {
+        /// How many frames (1 to 100).
+        #[arg(long, default_value_t = 1)]
+        frames: u32,
+        /// Write them to this `.mcap` file, with their calibration, as a scan records
+        /// them.
+        #[arg(long, value_name = "FILE.mcap")]
+        out: Option<PathBuf>,
+    },
 }
 
 /// `vinescan daq` commands.

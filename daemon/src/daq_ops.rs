@@ -4,16 +4,14 @@
 
 use crate::cli::{CliError, DaqArgs, DaqCommand};
 use crate::config_file::LoadedConfig;
+use crate::device_recording::DeviceRecording;
 use crate::devices::{Devices, Role};
-use crate::recorder::Recorder;
-use crate::sinks::{Capture, Sinks};
-use std::collections::BTreeMap;
+use crate::sinks::Capture;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use vinescan_drivers::{AcquisitionSetup, DaqCapabilities, DeviceError, DeviceInfo};
-use vinescan_protocol::capture::{AcousticFrame, Position};
-use vinescan_protocol::convert::{self, CaptureContext};
-use vinescan_protocol::plan::ScanPoint;
+use vinescan_protocol::capture::AcousticFrame;
+use vinescan_protocol::convert;
 
 /// Runs `vinescan daq`. Exit 0 when done, 2 for a setup the board cannot make, 1 for a
 /// device that fails.
@@ -44,31 +42,7 @@ pub async fn run(args: DaqArgs) -> Result<ExitCode, CliError> {
         }
     };
     let _ = devices.daq.close().await;
-    match result {
-        Ok(report) => {
-            if args.json {
-                println!("{report}");
-            } else {
-                print_text(&report);
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Err(e) => {
-            if args.json {
-                println!(
-                    "{}",
-                    serde_json::json!({"ok": false, "error": e.to_string(), "kind": e.kind.name()})
-                );
-            } else {
-                eprintln!("error: {e}");
-            }
-            Ok(if e.kind == vinescan_drivers::ErrorKind::InvalidArgument {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            })
-        }
-    }
+    Ok(crate::device_report::finish(result, args.json, print_text))
 }
 
 fn info_report(info: &DeviceInfo, caps: &DaqCapabilities) -> serde_json::Value {
@@ -142,9 +116,7 @@ fn frame_summary(f: &AcousticFrame) -> serde_json::Value {
     })
 }
 
-/// Writes the one recording to `path` (an `.mcap` file), with the scan's header
-/// metadata and the config attached; the gantry is not read, so the recording's
-/// position is the rig origin and the metadata says so.
+/// Writes the one recording to `path` (an `.mcap` file) as a scan records it.
 async fn record(
     devices: &Devices,
     loaded: &LoadedConfig,
@@ -152,115 +124,34 @@ async fn record(
     waveform: &vinescan_protocol::waveform::Waveform,
     path: &Path,
 ) -> Result<PathBuf, String> {
-    let file = path
-        .file_name()
-        .and_then(|n| n.to_str())
-        .ok_or_else(|| format!("--out {}: not a file name", path.display()))?;
-    let Some(id) = file.strip_suffix(".mcap").filter(|s| !s.is_empty()) else {
-        return Err(format!(
-            "--out {}: the file name must end in .mcap",
-            path.display()
-        ));
-    };
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let recorder =
-        Recorder::create(&dir, id, &loaded.config.recording).map_err(|e| e.to_string())?;
-    let started = frame.acquired_at;
-    let meta = |k: &str, v: String| (k.to_string(), v);
-    let written = async {
-        recorder
-            .metadata(
-                "vinescan",
-                BTreeMap::from([
-                    meta("version", env!("CARGO_PKG_VERSION").into()),
-                    meta("scan_id", id.into()),
-                    meta("rig", loaded.config.rig.name.clone()),
-                    meta("started_at", started.to_rfc3339()),
-                    meta("config_path", loaded.path.display().to_string()),
-                    meta("schema_package", "vinescan.v1".into()),
-                    meta(
-                        "made_by",
-                        "vinescan daq acquire: one recording, DAQ only; the gantry was not \
-                         read (position = rig origin) and the temperature is \
-                         sim.world.temperature_c"
-                            .into(),
-                    ),
-                ]),
-            )
-            .await?;
-        let info = devices.daq.info();
-        recorder
-            .metadata(
-                "devices",
-                BTreeMap::from([meta(
-                    &info.role,
-                    serde_json::to_string(&info).unwrap_or_default(),
-                )]),
-            )
-            .await?;
-        recorder
-            .attach(
-                "config.toml",
-                "application/toml",
-                started,
-                loaded.text.clone().into_bytes(),
-            )
-            .await?;
-        let ctx = CaptureContext {
-            scan_id: id.into(),
-            phase: "daq".into(),
-            phase_index: 0,
-            point: ScanPoint {
-                index: 0,
-                grid_x: 0,
-                grid_y: 0,
-                position: Position::new(0.0, 0.0),
-            },
-            gantry_position: Position::new(0.0, 0.0),
-        };
-        let sinks = Sinks {
-            recorder: &recorder,
-            live: Vec::new(),
-        };
-        sinks
-            .emit(Capture::Recording {
-                frame,
-                ctx: &ctx,
-                index: 0,
-                air: convert::Air {
-                    temperature_c: loaded.config.sim.world.temperature_c,
-                    relative_humidity_pct: None,
-                },
-                waveform: &convert::waveform(waveform),
-            })
-            .await?;
-        recorder
-            .metadata(
-                "scan_outcome",
-                BTreeMap::from([
-                    meta("state", "finished".into()),
-                    meta("points_done", "1".into()),
-                    meta("recordings", "1".into()),
-                    meta("depth_frames", "0".into()),
-                    meta("live_dropped", "0".into()),
-                    meta("message", "one recording (vinescan daq acquire)".into()),
-                    meta("ended_at", devices.clock.now().to_rfc3339()),
-                ]),
-            )
-            .await
-    }
-    .await;
-    match written {
-        Ok(()) => recorder
-            .finish()
-            .await
-            .map(|s| s.path)
-            .map_err(|e| e.to_string()),
-        Err(e) => Err(e.to_string()),
-    }
+    let file = DeviceRecording::create(
+        path,
+        loaded,
+        frame.acquired_at,
+        "vinescan daq acquire: one recording, DAQ only; the temperature is \
+         sim.world.temperature_c",
+        &[devices.daq.info()],
+    )
+    .await?;
+    let ctx = file.context("daq");
+    file.emit(Capture::Recording {
+        frame,
+        ctx: &ctx,
+        index: 0,
+        air: convert::Air {
+            temperature_c: loaded.config.sim.world.temperature_c,
+            relative_humidity_pct: None,
+        },
+        waveform: &convert::waveform(waveform),
+    })
+    .await
+    .map_err(|e| e.to_string())?;
+    file.finish(
+        devices.clock.now(),
+        &[("recordings", 1)],
+        "one recording (vinescan daq acquire)",
+    )
+    .await
 }
 
 fn print_text(report: &serde_json::Value) {

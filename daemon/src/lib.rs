@@ -20,11 +20,14 @@
 //! | [`control`] | `control/{start,pause,resume,abort,status}` |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
 
+pub mod camera_ops;
 pub mod cli;
 pub mod commands;
 pub mod config_file;
 pub mod control;
 pub mod daq_ops;
+pub mod device_recording;
+pub mod device_report;
 pub mod devices;
 pub mod drivers;
 pub mod drop_queue;

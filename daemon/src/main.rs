@@ -38,6 +38,7 @@ fn main() -> ExitCode {
             CliCommand::Plan(a) => commands::plan(a),
             CliCommand::Gantry(a) => commands::gantry(a).await,
             CliCommand::Daq(a) => vinescan::daq_ops::run(a).await,
+            CliCommand::Camera(a) => vinescan::camera_ops::run(a).await,
             CliCommand::Sim { emulator } => commands::sim(emulator).await,
         }
     });

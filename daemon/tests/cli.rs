@@ -883,3 +883,61 @@ fn usb_trace_is_refused_for_a_daq_that_does_not_talk_usb() {
         stderr(&out)
     );
 }
+
+#[test]
+fn camera_info_and_capture_record_frames_with_their_calibration() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("frames.mcap");
+    let mut c = bin();
+    c.args([
+        "camera",
+        "--config",
+        "configs/sim.toml",
+        "--json",
+        "capture",
+        "--frames",
+        "3",
+    ])
+    .arg("--out")
+    .arg(&mcap);
+    let out = run(c, Duration::from_secs(120));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["camera"]["depth"]["width"], 640, "{v}");
+    assert_eq!(v["frames"].as_array().unwrap().len(), 3, "{v}");
+    let scan = vinescan_recording::ScanFile::open(&mcap).unwrap();
+    let point = scan.point(0, 0).unwrap();
+    assert_eq!(point.depth_frames.len(), 3);
+    assert_eq!(
+        scan.topic_counts().get("/tf_static"),
+        Some(&3),
+        "{:?}",
+        scan.topic_counts()
+    );
+    assert_eq!(scan.topic_counts().get("/depth/calibration"), Some(&3));
+}
+
+#[test]
+fn camera_refuses_a_rig_without_one_and_a_frame_count_out_of_range() {
+    let mut c = bin();
+    c.args(["camera", "--config", "configs/lab.toml", "info"]);
+    let out = run(c, Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("devices.camera.kind is `none`"),
+        "{}",
+        stderr(&out)
+    );
+    let mut c = bin();
+    c.args([
+        "camera",
+        "--config",
+        "configs/sim.toml",
+        "capture",
+        "--frames",
+        "0",
+    ]);
+    let out = run(c, Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--frames"), "{}", stderr(&out));
+}
