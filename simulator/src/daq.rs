@@ -18,7 +18,6 @@
 //!   the simulated time, which has already advanced.
 //! - Only the mean of the DAC channels is transmitted (all transducer rings at one point
 //!   at the array centre), and the ADC never clips except on extreme settings.
-//! - Samples per channel are limited to 2²⁰ (a simulator memory guard).
 //! - Assumption: one ±10 V range on both converters (DT9836.md names a "2 V range"
 //!   control bit whose effect is not public).
 //! - Failed calls (injected or invalid) take no simulated time.
@@ -37,35 +36,20 @@ use vinescan_drivers::{
 use vinescan_protocol::capture::AcousticFrame;
 use vinescan_protocol::waveform::Waveform;
 
-/// The DT9836 board clock, Hz.
-pub const BOARD_CLOCK_HZ: f64 = 36_000_000.0;
-/// Highest ADC rate per channel, Hz.
-pub const MAX_ADC_RATE_HZ: f64 = 225_000.0;
-/// Highest DAC rate, Hz.
-pub const MAX_DAC_RATE_HZ: f64 = 500_000.0;
+/// The board's numbers are the DT9836 driver's ([`vinescan_dt9836::daq`]): the
+/// simulator stands in for that board.
+pub use vinescan_dt9836::daq::{
+    BOARD_CLOCK_HZ, DAC_CHANNELS, MAX_ADC_RATE_HZ, MAX_DAC_RATE_HZ, MAX_SAMPLES_PER_CHANNEL,
+    RANGE_V,
+};
 /// ADC channels of the board.
-pub const ADC_CHANNELS: usize = 12;
-/// DAC channels of the board.
-pub const DAC_CHANNELS: usize = 2;
-/// The one input and output range, ±V.
-pub const RANGE_V: f64 = 10.0;
-/// Largest record the simulator accepts, samples per channel.
-pub const MAX_SAMPLES_PER_CHANNEL: usize = 1 << 20;
+pub const ADC_CHANNELS: usize = vinescan_dt9836::stream::MAX_CHANNELS;
 
 const DEVICE: &str = "daq (sim)";
 
-/// What the DT9836 can do, as the simulator models it.
+/// What the DT9836 can do: the driver's [`vinescan_dt9836::daq::capabilities`].
 pub fn board_capabilities() -> DaqCapabilities {
-    DaqCapabilities {
-        base_clock_hz: Some(BOARD_CLOCK_HZ),
-        max_adc_rate_hz: MAX_ADC_RATE_HZ,
-        max_dac_rate_hz: MAX_DAC_RATE_HZ,
-        adc_channels: ADC_CHANNELS,
-        dac_channels: DAC_CHANNELS,
-        adc_ranges_v: vec![RANGE_V],
-        dac_ranges_v: vec![RANGE_V],
-        max_samples_per_channel: MAX_SAMPLES_PER_CHANNEL,
-    }
+    vinescan_dt9836::daq::capabilities()
 }
 
 /// A simulated DT9836 sharing the rig's world and clock.
@@ -149,37 +133,6 @@ impl SimDaq {
             Err(SimError::Disconnected)
         }
     }
-
-    fn check_waveform(setup: &AcquisitionSetup, w: &Waveform) -> Result<(), SimError> {
-        if (w.sample_rate_hz - setup.dac_sample_rate_hz).abs() > 1e-9 * setup.dac_sample_rate_hz {
-            return Err(SimError::InvalidArgument(format!(
-                "waveform at {} Hz, DAC configured for {} Hz",
-                w.sample_rate_hz, setup.dac_sample_rate_hz
-            )));
-        }
-        if w.channel_count == 0 || w.channel_count > setup.dac_channels {
-            return Err(SimError::InvalidArgument(format!(
-                "waveform has {} channels, DAC configured for {}",
-                w.channel_count, setup.dac_channels
-            )));
-        }
-        if w.samples.len() != w.channel_count * w.samples_per_channel {
-            return Err(SimError::InvalidArgument(format!(
-                "waveform has {} samples, expected {} × {}",
-                w.samples.len(),
-                w.channel_count,
-                w.samples_per_channel
-            )));
-        }
-        let record_s = setup.samples_per_channel as f64 / setup.adc_sample_rate_hz;
-        if w.duration_s() > record_s {
-            return Err(SimError::InvalidArgument(format!(
-                "waveform of {} s is longer than the {record_s} s record",
-                w.duration_s()
-            )));
-        }
-        Ok(())
-    }
 }
 
 #[async_trait]
@@ -244,7 +197,9 @@ impl Daq for SimDaq {
         let Some(setup) = self.setup.as_ref() else {
             return Err(wrap(SimError::NotConfigured));
         };
-        Self::check_waveform(setup, waveform).map_err(wrap)?;
+        setup
+            .check_waveform(waveform)
+            .map_err(|reason| wrap(SimError::InvalidArgument(reason)))?;
         self.waveform = Some(waveform.clone());
         Ok(())
     }

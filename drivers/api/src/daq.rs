@@ -27,6 +27,40 @@ pub struct AcquisitionSetup {
 }
 
 impl AcquisitionSetup {
+    /// Whether `w` can be fired under this setup: its rate is the DAC's, it has 1 to
+    /// `dac_channels` channels, as many samples as its shape says, and it is no longer
+    /// than the record. The reason, in words, if not.
+    pub fn check_waveform(&self, w: &Waveform) -> Result<(), String> {
+        if (w.sample_rate_hz - self.dac_sample_rate_hz).abs() > 1e-9 * self.dac_sample_rate_hz {
+            return Err(format!(
+                "waveform at {} Hz, DAC configured for {} Hz",
+                w.sample_rate_hz, self.dac_sample_rate_hz
+            ));
+        }
+        if w.channel_count == 0 || w.channel_count > self.dac_channels {
+            return Err(format!(
+                "waveform has {} channels, DAC configured for {}",
+                w.channel_count, self.dac_channels
+            ));
+        }
+        if w.samples.len() != w.channel_count * w.samples_per_channel {
+            return Err(format!(
+                "waveform has {} samples, expected {} × {}",
+                w.samples.len(),
+                w.channel_count,
+                w.samples_per_channel
+            ));
+        }
+        let record_s = self.samples_per_channel as f64 / self.adc_sample_rate_hz;
+        if w.duration_s() > record_s {
+            return Err(format!(
+                "waveform of {} s is longer than the {record_s} s record",
+                w.duration_s()
+            ));
+        }
+        Ok(())
+    }
+
     /// The setup an `[acquisition]` table asks for.
     pub fn from_config(a: &AcquisitionConfig) -> Self {
         Self {

@@ -520,7 +520,9 @@ impl Daq for Dt9836Daq {
                 "the DAQ is not configured (configure before loading a waveform)",
             )));
         };
-        check_waveform(setup, waveform).map_err(&w)?;
+        setup
+            .check_waveform(waveform)
+            .map_err(|reason| w(Dt9836Error::Invalid(reason)))?;
         self.dac_bytes = Some(dac_stream(waveform, setup.dac_range_v).map_err(&w)?);
         Ok(())
     }
@@ -534,27 +536,4 @@ impl Daq for Dt9836Daq {
         };
         self.record(&setup, &dac).await.map_err(w)
     }
-}
-
-fn check_waveform(setup: &AcquisitionSetup, w: &Waveform) -> Result<(), Dt9836Error> {
-    if (w.sample_rate_hz - setup.dac_sample_rate_hz).abs() > 1e-9 * setup.dac_sample_rate_hz {
-        return Err(Dt9836Error::Invalid(format!(
-            "waveform at {} Hz, DAC configured for {} Hz",
-            w.sample_rate_hz, setup.dac_sample_rate_hz
-        )));
-    }
-    if w.channel_count == 0 || w.channel_count > setup.dac_channels {
-        return Err(Dt9836Error::Invalid(format!(
-            "waveform has {} channels, DAC configured for {}",
-            w.channel_count, setup.dac_channels
-        )));
-    }
-    let record_s = setup.samples_per_channel as f64 / setup.adc_sample_rate_hz;
-    if w.duration_s() > record_s {
-        return Err(Dt9836Error::Invalid(format!(
-            "waveform of {} s is longer than the {record_s} s record",
-            w.duration_s()
-        )));
-    }
-    Ok(())
 }
