@@ -3,7 +3,32 @@
 
 use crate::SimError;
 use vinescan_drivers::ErrorKind;
-use vinescan_protocol::config::SimFault;
+use vinescan_protocol::config::{ConfigError, SimFault};
+
+/// Most faults an emulator's `faults` list may hold.
+pub const MAX_EMULATOR_FAULTS: usize = 64;
+
+/// Checks an emulator's `faults` list (at most [`MAX_EMULATOR_FAULTS`], each by
+/// `check`), naming `<table>.faults` or `<table>.faults[i]`.
+pub(crate) fn check_fault_list<F>(
+    table: &str,
+    faults: &[F],
+    check: impl Fn(&F) -> Result<(), String>,
+) -> Result<(), ConfigError> {
+    if faults.len() > MAX_EMULATOR_FAULTS {
+        return Err(ConfigError::new(
+            format!("{table}.faults"),
+            format!(
+                "at most {MAX_EMULATOR_FAULTS} faults (got {})",
+                faults.len()
+            ),
+        ));
+    }
+    for (i, f) in faults.iter().enumerate() {
+        check(f).map_err(|reason| ConfigError::new(format!("{table}.faults[{i}]"), reason))?;
+    }
+    Ok(())
+}
 
 /// Device roles that accept faults, as in `sim.faults[].device`.
 pub(crate) const ROLES: [&str; 5] = ["daq", "gantry", "camera", "env", "fan"];

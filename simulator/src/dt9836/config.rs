@@ -43,8 +43,8 @@ pub const MAX_REENUMERATE_MS: u64 = 60_000;
 pub const MIN_FIFO_SAMPLES: usize = 64;
 /// Largest input FIFO accepted, samples.
 pub const MAX_FIFO_SAMPLES: usize = 1 << 24;
-/// Most faults a config may list.
-pub const MAX_FAULTS: usize = 64;
+/// Most faults a config may list (the same for every emulator).
+pub use crate::faults::MAX_EMULATOR_FAULTS as MAX_FAULTS;
 
 fn default_serial() -> String {
     "00123456".into()
@@ -111,17 +111,7 @@ impl Dt9836EmulatorConfig {
                 ),
             ));
         }
-        if self.faults.len() > MAX_FAULTS {
-            return Err(ConfigError::new(
-                key("faults"),
-                format!("at most {MAX_FAULTS} faults (got {})", self.faults.len()),
-            ));
-        }
-        for (i, f) in self.faults.iter().enumerate() {
-            f.validate()
-                .map_err(|reason| ConfigError::new(key(&format!("faults[{i}]")), reason))?;
-        }
-        Ok(())
+        crate::faults::check_fault_list("emulators.dt9836", &self.faults, |f| f.validate())
     }
 }
 

@@ -81,8 +81,8 @@ fn yes() -> bool {
     true
 }
 
-/// Most faults a config may list.
-pub const MAX_FAULTS: usize = 64;
+/// Most faults a config may list (the same for every emulator).
+pub use crate::faults::MAX_EMULATOR_FAULTS as MAX_FAULTS;
 
 impl GrblEmulatorConfig {
     /// A configuration with every default, serving at `pty`.
@@ -152,17 +152,7 @@ impl GrblEmulatorConfig {
                 ));
             }
         }
-        if self.faults.len() > MAX_FAULTS {
-            return Err(ConfigError::new(
-                key("faults"),
-                format!("at most {MAX_FAULTS} faults (got {})", self.faults.len()),
-            ));
-        }
-        for (i, f) in self.faults.iter().enumerate() {
-            f.validate()
-                .map_err(|reason| ConfigError::new(key(&format!("faults[{i}]")), reason))?;
-        }
-        Ok(())
+        crate::faults::check_fault_list("emulators.grbl", &self.faults, |f| f.validate())
     }
 }
 
