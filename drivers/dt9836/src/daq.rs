@@ -83,6 +83,9 @@ pub struct Dt9836Daq {
     identity: Option<BoardIdentity>,
     setup: Option<AcquisitionSetup>,
     dac_bytes: Option<Vec<u8>>,
+    /// Whether the subsystems may be running: false only after a stop that succeeded,
+    /// so that a record after a clean one does not stop the board a second time.
+    maybe_running: bool,
 }
 
 impl std::fmt::Debug for Dt9836Daq {
@@ -106,6 +109,7 @@ impl Dt9836Daq {
             identity: None,
             setup: None,
             dac_bytes: None,
+            maybe_running: true,
         }
     }
 
@@ -127,6 +131,7 @@ impl Dt9836Daq {
 
     async fn open_board(&mut self) -> Result<(), Dt9836Error> {
         self.board = None;
+        self.maybe_running = true;
         self.identity = None;
         let mut firmware_loaded_now = false;
         let mut found = self.find().await?;
@@ -242,6 +247,7 @@ impl Dt9836Daq {
     }
 
     async fn stop_all(&mut self) -> Result<(), Dt9836Error> {
+        self.maybe_running = true;
         let board = self.board()?;
         board
             .write(reg::IO_OPERATION_CONTROL, reg::IO_INPUT_SCAN_STOP)
@@ -254,7 +260,9 @@ impl Dt9836Daq {
                 })
                 .await?;
         }
-        board.write(reg::IO_OPERATION_CONTROL, 0).await
+        board.write(reg::IO_OPERATION_CONTROL, 0).await?;
+        self.maybe_running = false;
+        Ok(())
     }
 
     async fn program(&mut self, setup: &AcquisitionSetup) -> Result<(), Dt9836Error> {
@@ -297,8 +305,12 @@ impl Dt9836Daq {
         setup: &AcquisitionSetup,
         dac: &[u8],
     ) -> Result<AcousticFrame, Dt9836Error> {
-        // Whatever a cancelled acquisition left running is stopped and discarded.
-        self.stop_all().await?;
+        // Whatever a cancelled or failed acquisition left running is stopped and
+        // discarded; after a clean one the board is stopped already.
+        if self.maybe_running {
+            self.stop_all().await?;
+        }
+        self.maybe_running = true;
         let margin = self.config.stream_margin();
         let board = self.board()?;
         board
