@@ -19,16 +19,7 @@ pub const MAX_FRAMES: u32 = 100;
 /// Runs `vinescan camera`. Exit 0 when done, 2 for bad input (no camera configured, a
 /// frame count out of range), 1 for a camera that fails.
 pub async fn run(args: CameraArgs) -> Result<ExitCode, CliError> {
-    let mut loaded = crate::config_file::load(&args.config).map_err(CliError::Config)?;
-    if let Some(t) = args.time_scale {
-        loaded.config.sim.time_scale = t;
-    }
-    loaded.config.validate().map_err(|e| {
-        CliError::Input(format!(
-            "{} (with command-line overrides): {e}",
-            args.config.display()
-        ))
-    })?;
+    let loaded = crate::cli::load_with_time_scale(&args.config, args.time_scale)?;
     if let CameraCommand::Capture { frames, .. } = &args.command {
         if !(1..=MAX_FRAMES).contains(frames) {
             return Err(CliError::Input(format!(

@@ -505,6 +505,24 @@ pub fn load_config(args: &ConfigArgs) -> Result<LoadedConfig, CliError> {
     Ok(loaded)
 }
 
+/// Loads `path` (checked as it is loaded) for a one-device command (`gantry`, `daq`,
+/// `camera`), with `sim.time_scale` overridden; a bad override is one message naming
+/// `--time-scale` and the key.
+pub fn load_with_time_scale(
+    path: &std::path::Path,
+    time_scale: Option<f64>,
+) -> Result<LoadedConfig, CliError> {
+    let mut loaded = config_file::load(path).map_err(CliError::Config)?;
+    if let Some(t) = time_scale {
+        loaded.config.sim.time_scale = t;
+        loaded
+            .config
+            .validate()
+            .map_err(|e| CliError::Input(format!("--time-scale: {e}")))?;
+    }
+    Ok(loaded)
+}
+
 /// What `run_scan` needs besides the config.
 pub struct ScanRequest {
     /// The loaded config.

@@ -234,14 +234,7 @@ pub fn plan(args: PlanArgs) -> Result<ExitCode, CliError> {
 /// outside the limits is refused before anything is sent), 1 when the gantry failed.
 pub async fn gantry(args: GantryArgs) -> Result<ExitCode, CliError> {
     let op = args.command.op()?;
-    let mut loaded = crate::config_file::load(&args.config).map_err(CliError::Config)?;
-    if let Some(t) = args.time_scale {
-        loaded.config.sim.time_scale = t;
-        loaded
-            .config
-            .validate()
-            .map_err(|e| CliError::Input(format!("--time-scale: {}", e.reason)))?;
-    }
+    let loaded = crate::cli::load_with_time_scale(&args.config, args.time_scale)?;
     let cfg = &loaded.config;
     let mut devices = crate::devices::Devices::build(cfg)?;
     devices

@@ -16,19 +16,10 @@ use vinescan_protocol::convert;
 /// Runs `vinescan daq`. Exit 0 when done, 2 for a setup the board cannot make, 1 for a
 /// device that fails.
 pub async fn run(args: DaqArgs) -> Result<ExitCode, CliError> {
-    let mut loaded = crate::config_file::load(&args.config).map_err(CliError::Config)?;
-    if let Some(t) = args.time_scale {
-        loaded.config.sim.time_scale = t;
-    }
+    let mut loaded = crate::cli::load_with_time_scale(&args.config, args.time_scale)?;
     if let Some(p) = &args.usb_trace {
         crate::cli::set_usb_trace(&mut loaded.config, p)?;
     }
-    loaded.config.validate().map_err(|e| {
-        CliError::Input(format!(
-            "{} (with command-line overrides): {e}",
-            args.config.display()
-        ))
-    })?;
     let mut devices = Devices::build(&loaded.config)?;
     let opened = devices.reopen(Role::Daq).await;
     let result = match (&args.command, opened) {
