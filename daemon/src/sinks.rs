@@ -159,6 +159,9 @@ impl Capture<'_> {
                     ));
                     v.push(enc(&topics::COLOR_IMAGE, t, &img));
                 }
+                if let Some(img) = convert::ir_image(frame) {
+                    v.push(enc(&topics::IR_IMAGE, t, &img));
+                }
                 v
             }
             Capture::Recording {
@@ -282,6 +285,11 @@ mod tests {
                 distortion: vinescan_protocol::capture::Distortion::None,
                 rgb: vec![0; 24],
             }),
+            ir: Some(vinescan_protocol::capture::IrImage {
+                width: 4,
+                height: 2,
+                mono16: vec![0; 8],
+            }),
             depth_to_color: Extrinsics::IDENTITY,
         };
         let ctx = CaptureContext {
@@ -311,7 +319,8 @@ mod tests {
                 "depth/image",
                 "depth/confidence",
                 "color/calibration",
-                "color/image"
+                "color/image",
+                "ir/image"
             ]
         );
         assert!(m.iter().all(|e| e.at == Timestamp(7)));

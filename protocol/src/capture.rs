@@ -267,7 +267,22 @@ pub struct ColorImage {
     pub rgb: Vec<u8>,
 }
 
-/// One depth camera capture: depth in millimetres, per-pixel confidence, optional colour.
+/// A 16-bit infrared image from the depth sensor's own IR camera (OpenNI2 `GRAY16`,
+/// V4L2 `Y16`; an 8-bit sensor's values are widened by × 257 so that full scale stays
+/// full scale). It is recorded in the depth camera's frame (`depth_camera`): on the
+/// structured-light and ToF cameras the IR image is what the depth was computed from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IrImage {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Row-major intensities, `width * height` values.
+    pub mono16: Vec<u16>,
+}
+
+/// One depth camera capture: depth in millimetres, per-pixel confidence, optional colour
+/// and infrared.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthFrame {
     /// Acquisition time on the scan clock.
@@ -284,6 +299,8 @@ pub struct DepthFrame {
     pub confidence: Vec<u8>,
     /// Colour image, when the camera has one.
     pub color: Option<ColorImage>,
+    /// Infrared image, when the camera has one and it is enabled.
+    pub ir: Option<IrImage>,
     /// Depth optical frame to colour optical frame.
     pub depth_to_color: Extrinsics,
 }

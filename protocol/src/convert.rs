@@ -191,6 +191,24 @@ pub fn color_image(f: &DepthFrame) -> Option<foxglove::RawImage> {
     })
 }
 
+/// The `mono16` infrared image of a capture, if it has one.
+pub fn ir_image(f: &DepthFrame) -> Option<foxglove::RawImage> {
+    let ir = f.ir.as_ref()?;
+    let mut data = Vec::with_capacity(ir.mono16.len() * 2);
+    for v in &ir.mono16 {
+        data.extend_from_slice(&v.to_le_bytes());
+    }
+    Some(foxglove::RawImage {
+        timestamp: Some(f.acquired_at.to_proto()),
+        frame_id: frames::DEPTH_CAMERA.into(),
+        width: ir.width,
+        height: ir.height,
+        encoding: "mono16".into(),
+        step: ir.width * 2,
+        data: Bytes::from(data),
+    })
+}
+
 /// A camera stream's calibration for Foxglove: pinhole intrinsics and `plumb_bob`
 /// distortion (zeros for an ideal pinhole).
 pub fn camera_calibration(

@@ -123,8 +123,17 @@ pub const SCAN_STATUS: Stream = Stream {
     live: LivePolicy::Reliable,
 };
 
-/// Every stream, in catalog order.
-pub const ALL_STREAMS: [Stream; 12] = [
+/// Infrared images from the depth sensor, `mono16` (`foxglove.RawImage`), when the
+/// camera has IR and it is enabled.
+pub const IR_IMAGE: Stream = Stream {
+    name: "ir/image",
+    schema: "foxglove.RawImage",
+    live: LivePolicy::DropOldest,
+};
+
+/// Every stream, in catalog order (new streams go last: the Foxglove WebSocket's
+/// channel ids are positions in this list).
+pub const ALL_STREAMS: [Stream; 13] = [
     ACOUSTIC,
     DEPTH_IMAGE,
     DEPTH_CONFIDENCE,
@@ -137,6 +146,7 @@ pub const ALL_STREAMS: [Stream; 12] = [
     ENV,
     EVENTS,
     SCAN_STATUS,
+    IR_IMAGE,
 ];
 
 /// Foxglove frame ids used in poses and images.

@@ -59,6 +59,7 @@ struct DepthGroup {
     confidence: Option<foxglove::RawImage>,
     color_calibration: Option<foxglove::CameraCalibration>,
     color: Option<foxglove::RawImage>,
+    ir: Option<foxglove::RawImage>,
 }
 
 /// Builds the [`Index`] from messages fed in file order.
@@ -150,6 +151,7 @@ impl<'a> Builder<'a> {
         } else if stream == topics::DEPTH_IMAGE
             || stream == topics::DEPTH_CONFIDENCE
             || stream == topics::COLOR_IMAGE
+            || stream == topics::IR_IMAGE
         {
             let m: foxglove::RawImage =
                 decode::protobuf(stream.schema, data).map_err(|e| err(self, e))?;
@@ -158,8 +160,10 @@ impl<'a> Builder<'a> {
                 &mut group.depth
             } else if stream == topics::DEPTH_CONFIDENCE {
                 &mut group.confidence
-            } else {
+            } else if stream == topics::COLOR_IMAGE {
                 &mut group.color
+            } else {
+                &mut group.ir
             };
             let dup = field.replace(m).is_some();
             self.no_duplicate(dup, topic, log_time)?;
@@ -284,6 +288,7 @@ impl<'a> Builder<'a> {
                 depth,
                 confidence,
                 color,
+                ir: g.ir.as_ref(),
             };
             let record = decode::depth_frame(&parts, self.plan)
                 .map_err(|e| self.message_error(&g.topic, log_time, e))?;

@@ -10,7 +10,7 @@ use std::io::Cursor;
 use std::path::Path;
 use std::time::Duration;
 use vinescan_protocol::capture::{
-    AcousticFrame, ColorImage, DepthFrame, EnvReading, Extrinsics, Intrinsics, Position,
+    AcousticFrame, ColorImage, DepthFrame, EnvReading, Extrinsics, Intrinsics, IrImage, Position,
 };
 use vinescan_protocol::convert::{self, CaptureContext};
 use vinescan_protocol::decode::{AcousticRecord, DepthRecord};
@@ -184,6 +184,11 @@ fn depth_frame(at: Timestamp, seed: u16) -> DepthFrame {
             distortion: vinescan_protocol::capture::Distortion::None,
             rgb: (0..12).map(|i| (i as u16 + seed) as u8).collect(),
         }),
+        ir: Some(IrImage {
+            width: 4,
+            height: 3,
+            mono16: (0..12).map(|i| i * 5000 + seed).collect(),
+        }),
         depth_to_color: Extrinsics::IDENTITY,
     }
 }
@@ -277,6 +282,7 @@ fn write_scan(f: &mut FileWriter, plan: &ScanPlan) -> Vec<Expected> {
                 ft,
                 &convert::color_image(&frame).unwrap(),
             );
+            f.msg(&topics::IR_IMAGE, ft, &convert::ir_image(&frame).unwrap());
             let mut recordings = Vec::new();
             for r in 0..plan.recordings_per_point {
                 let a = AcousticFrame {
@@ -400,9 +406,10 @@ fn a_whole_scan_reads_back_point_by_point() {
     assert_eq!(scan.count(&topics::ACOUSTIC), 24);
     assert_eq!(scan.count(&topics::GANTRY_POSE), 12);
     assert_eq!(scan.count(&topics::COLOR_IMAGE), 12);
+    assert_eq!(scan.count(&topics::IR_IMAGE), 12);
     assert_eq!(scan.count(&topics::TF_STATIC), 3);
     assert_eq!(scan.topic_counts()["/depth/image"], 12);
-    assert_eq!(scan.message_count(), 3 + 1 + 12 * (1 + 1 + 6 + 2 + 1));
+    assert_eq!(scan.message_count(), 3 + 1 + 12 * (1 + 1 + 7 + 2 + 1));
     assert_eq!(scan.events().len(), 1);
     assert_eq!(scan.events()[0].message, "scan starting");
 }

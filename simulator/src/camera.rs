@@ -239,6 +239,7 @@ impl DepthCamera for SimCamera {
                 distortion: Distortion::None,
                 rgb,
             }),
+            ir: None,
             depth_to_color: Extrinsics::IDENTITY,
         })
     }

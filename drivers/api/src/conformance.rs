@@ -749,6 +749,7 @@ mod tests {
                 depth_unit_mm: 1.0,
                 confidence: vec![0; 8],
                 color: None,
+                ir: None,
                 depth_to_color: Extrinsics::IDENTITY,
             })
         }

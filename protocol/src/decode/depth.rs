@@ -1,9 +1,10 @@
 //! One depth capture back to a [`DepthFrame`]: its `vinescan.v1.DepthCapture`, the
 //! `16UC1` depth and `mono8` confidence `foxglove.RawImage`s with their
-//! `foxglove.CameraCalibration`, and optionally the `rgb8` colour image and calibration.
+//! `foxglove.CameraCalibration`, and optionally the `rgb8` colour image and calibration
+//! and the `mono16` infrared image.
 
 use super::{capture_context, positive, timestamp, DecodeError};
-use crate::capture::{ColorImage, DepthFrame, Distortion, Extrinsics, Intrinsics};
+use crate::capture::{ColorImage, DepthFrame, Distortion, Extrinsics, Intrinsics, IrImage};
 use crate::convert::CaptureContext;
 use crate::plan::ScanPlan;
 use crate::proto::{foxglove, v1};
@@ -14,6 +15,7 @@ const CAPTURE: &str = "vinescan.v1.DepthCapture";
 const DEPTH_IMAGE: &str = "foxglove.RawImage (depth)";
 const CONFIDENCE_IMAGE: &str = "foxglove.RawImage (confidence)";
 const COLOR_IMAGE: &str = "foxglove.RawImage (colour)";
+const IR_IMAGE: &str = "foxglove.RawImage (infrared)";
 const DEPTH_CALIBRATION: &str = "foxglove.CameraCalibration (depth)";
 const COLOR_CALIBRATION: &str = "foxglove.CameraCalibration (colour)";
 
@@ -30,6 +32,8 @@ pub struct DepthParts<'a> {
     pub confidence: &'a foxglove::RawImage,
     /// The colour image, when the camera has one.
     pub color: Option<ColorParts<'a>>,
+    /// `/ir/image` (`mono16`), when the camera has one.
+    pub ir: Option<&'a foxglove::RawImage>,
 }
 
 /// The colour messages of a depth capture.
@@ -112,6 +116,25 @@ pub fn depth_frame(
             })
         }
     };
+    let ir = match parts.ir {
+        None => None,
+        Some(img) => {
+            let size = Intrinsics {
+                width: img.width,
+                height: img.height,
+                ..k
+            };
+            let bytes = image(IR_IMAGE, img, &size, Layout::IR, acquired_at)?;
+            Some(IrImage {
+                width: img.width,
+                height: img.height,
+                mono16: bytes
+                    .chunks_exact(2)
+                    .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                    .collect(),
+            })
+        }
+    };
     Ok(DepthRecord {
         frame: DepthFrame {
             acquired_at,
@@ -121,6 +144,7 @@ pub fn depth_frame(
             depth_unit_mm,
             confidence,
             color,
+            ir,
             depth_to_color: Extrinsics {
                 rotation,
                 translation_mm,
@@ -229,6 +253,11 @@ impl Layout {
         bytes_per_pixel: 3,
         frame_id: frames::COLOR_CAMERA,
     };
+    const IR: Layout = Layout {
+        encoding: "mono16",
+        bytes_per_pixel: 2,
+        frame_id: frames::DEPTH_CAMERA,
+    };
 }
 
 /// The pixel bytes of `img`, after checking it against `layout` and the size in `k`.
@@ -325,6 +354,10 @@ mod tests {
     use bytes::Bytes;
 
     fn frame(color: bool) -> DepthFrame {
+        frame_with(color, false)
+    }
+
+    fn frame_with(color: bool, ir: bool) -> DepthFrame {
         let k = Intrinsics::from_fov(4, 3, 87.0, 58.0);
         let kc = Intrinsics::from_fov(2, 2, 69.0, 42.0);
         DepthFrame {
@@ -345,6 +378,11 @@ mod tests {
                 distortion: Distortion::None,
                 rgb: (0..12).collect(),
             }),
+            ir: ir.then(|| IrImage {
+                width: 2,
+                height: 3,
+                mono16: (0..6).map(|i| i * 10_000 + 3).collect(),
+            }),
             depth_to_color: Extrinsics {
                 rotation: Extrinsics::IDENTITY.rotation,
                 translation_mm: [15.0, 0.0, -1.5],
@@ -358,6 +396,7 @@ mod tests {
         depth: foxglove::RawImage,
         confidence: foxglove::RawImage,
         color: Option<(foxglove::CameraCalibration, foxglove::RawImage)>,
+        ir: Option<foxglove::RawImage>,
     }
 
     fn msgs(f: &DepthFrame) -> Msgs {
@@ -383,6 +422,7 @@ mod tests {
                     convert::color_image(f).unwrap(),
                 )
             }),
+            ir: convert::ir_image(f),
         }
     }
 
@@ -397,15 +437,16 @@ mod tests {
                     calibration: c,
                     image: i,
                 }),
+                ir: m.ir.as_ref(),
             },
             Some(&plan()),
         )
     }
 
     #[test]
-    fn depth_frames_round_trip_with_and_without_colour() {
-        for color in [true, false] {
-            let f = frame(color);
+    fn depth_frames_round_trip_with_and_without_colour_and_infrared() {
+        for (color, ir) in [(true, false), (false, false), (true, true), (false, true)] {
+            let f = frame_with(color, ir);
             let back = decode(&msgs(&f)).unwrap();
             assert_eq!(
                 back,
@@ -451,6 +492,20 @@ mod tests {
         let mut m = msgs(&f);
         m.depth.frame_id = "camera".into();
         assert!(decode(&m).unwrap_err().to_string().contains("frame_id"));
+        let f = frame_with(false, true);
+        let mut m = msgs(&f);
+        if let Some(img) = m.ir.as_mut() {
+            img.encoding = "mono8".into();
+        }
+        assert_eq!(
+            decode(&m).unwrap_err().to_string(),
+            "foxglove.RawImage (infrared).encoding: expected `mono16`, got `mono8`"
+        );
+        let mut m = msgs(&f);
+        if let Some(img) = m.ir.as_mut() {
+            img.data = Bytes::from(vec![0u8; 11]);
+        }
+        assert!(decode(&m).unwrap_err().to_string().contains("(infrared)"));
     }
 
     #[test]
