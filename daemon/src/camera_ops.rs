@@ -70,6 +70,7 @@ fn info_report(devices: &Devices) -> serde_json::Value {
             "modes": c.modes().iter().map(ToString::to_string).collect::<Vec<_>>(),
             "depth": intrinsics_json(&cal.depth.intrinsics),
             "color": cal.color.as_ref().map(|s| intrinsics_json(&s.intrinsics)),
+            "notes": c.notes(),
         }
     })
 }
@@ -87,6 +88,7 @@ fn frame_summary(f: &DepthFrame) -> serde_json::Value {
         "valid_fraction": valid.len() as f64 / f.depth.len().max(1) as f64,
         "median_depth_mm": median_mm,
         "color": f.color.is_some(),
+        "ir": f.ir.is_some(),
     })
 }
 
@@ -171,6 +173,7 @@ fn print_text(report: &serde_json::Value) {
     };
     println!("camera    {} ({})", s(&c["model"]), s(&c["kind"]));
     println!("serial    {}", s(&c["serial"]));
+    println!("firmware  {}", s(&c["firmware"]));
     println!("mode      {}", s(&c["mode"]));
     if let Some(modes) = c["modes"].as_array() {
         let all: Vec<String> = modes.iter().map(s).collect();
@@ -190,6 +193,11 @@ fn print_text(report: &serde_json::Value) {
         "colour    {}",
         if c["color"].is_null() { "none" } else { "yes" }
     );
+    if let Some(notes) = c["notes"].as_array() {
+        for n in notes {
+            println!("note      {}", s(n));
+        }
+    }
     if let Some(frames) = report["frames"].as_array() {
         for (i, f) in frames.iter().enumerate() {
             println!(

@@ -125,8 +125,11 @@ pub fn load(path: &Path) -> Result<LoadedConfig, ConfigFileError> {
     let config = parse(path, &text)?;
     config
         .validate()
-        .and_then(|()| crate::drivers::Drivers::from_config(&config).map(drop))
-        .and_then(|()| crate::drivers::Emulators::from_config(&config).map(drop))
+        .and_then(|()| {
+            let drivers = crate::drivers::Drivers::from_config(&config)?;
+            let emulators = crate::drivers::Emulators::from_config(&config)?;
+            crate::drivers::check_time_scale(&config, &drivers, &emulators)
+        })
         .map_err(|e| ConfigFileError::from_validation_in(path, &text, e))?;
     Ok(LoadedConfig {
         path: path.to_owned(),

@@ -15,7 +15,7 @@ use vinescan_dt9836::transport::UsbBus;
 use vinescan_protocol::config::Config;
 use vinescan_protocol::waveform::Waveform;
 use vinescan_simulator::dt9836::Dt9836Emulator;
-use vinescan_simulator::{GrblEmulator, SimCameraSettings, SimRig};
+use vinescan_simulator::{GrblEmulator, SimCameraSettings, SimClock, SimRig};
 
 /// A device's role in the rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -151,9 +151,17 @@ impl Devices {
         let emulators = Emulators::from_config(cfg).context("reading [emulators]")?;
         let camera_settings = match &drivers.camera {
             CameraDriver::Sim(s) => *s,
-            CameraDriver::None => SimCameraSettings::default(),
+            _ => SimCameraSettings::default(),
         };
-        let sim = SimRig::with_camera_settings(cfg, camera_settings)
+        crate::drivers::check_time_scale(cfg, &drivers, &emulators)?;
+        // Real devices keep real time; a rig of simulated and emulated ones runs on
+        // simulated time at sim.time_scale.
+        let clock = if drivers.real_devices(&emulators).is_empty() {
+            SimClock::starting_now(cfg.sim.time_scale)
+        } else {
+            SimClock::real_time()
+        };
+        let sim = SimRig::on_clock(cfg, camera_settings, Arc::new(clock))
             .context("building the simulated rig from [sim] and [devices]")?;
         let world = sim.world();
         let daq_seed = sim.daq.sim_seed();
@@ -177,6 +185,12 @@ impl Devices {
         );
         let camera: Option<Box<dyn DepthCamera>> = match drivers.camera {
             CameraDriver::Sim(_) => Some(Box::new(sim.camera)),
+            #[cfg(feature = "openni2")]
+            CameraDriver::Openni2(c) => Some(Box::new(vinescan_openni2::Openni2Camera::new(
+                d.camera.clone(),
+                *c,
+                clock.clone(),
+            ))),
             CameraDriver::None => None,
         };
         let fan: Option<Box<dyn Fan>> = match drivers.fan {

@@ -34,9 +34,20 @@ pub enum CameraDriver {
     /// The simulated camera, imitating the camera model its keys `model` and `lighting`
     /// name (`vinescan_simulator::camera_model`).
     Sim(vinescan_simulator::SimCameraSettings),
+    /// An OpenNI2 device (`vinescan-openni2`; feature `openni2`).
+    #[cfg(feature = "openni2")]
+    Openni2(Box<vinescan_openni2::Openni2Config>),
     /// No camera.
     None,
 }
+
+/// The camera drivers this build has.
+pub const CAMERA_KINDS: &[&str] = &[
+    "sim",
+    "none",
+    #[cfg(feature = "openni2")]
+    "openni2",
+];
 
 /// The environment sensor's driver.
 #[derive(Debug, Clone, PartialEq)]
@@ -136,13 +147,17 @@ impl Drivers {
             )?),
             DriverKind::NONE => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
                 .map(|()| CameraDriver::None)?,
-            _ => {
-                return Err(unknown_kind(
+            #[cfg(feature = "openni2")]
+            "openni2" => {
+                let c: vinescan_openni2::Openni2Config = settings(
                     "devices.camera",
-                    &d.camera.kind,
-                    &["sim", "none"],
-                ))
+                    "the `openni2` driver, besides the table's own (configs/openni2-dummy.toml)",
+                    &d.camera.driver,
+                )?;
+                c.validate(d.camera.color)?;
+                CameraDriver::Openni2(Box::new(c))
             }
+            _ => return Err(unknown_kind("devices.camera", &d.camera.kind, CAMERA_KINDS)),
         };
         let env = match d.env.kind.as_str() {
             DriverKind::SIM => {
@@ -274,6 +289,58 @@ fn unknown_kind(table: &str, kind: &DriverKind, known: &[&str]) -> ConfigError {
     )
 }
 
+impl Drivers {
+    /// The devices of this rig that are really there: a real driver with no emulator
+    /// behind it, as `devices.camera (openni2)`.
+    pub fn real_devices(&self, emulators: &Emulators) -> Vec<String> {
+        let mut out = Vec::new();
+        if let DaqDriver::Dt9836(_) = self.daq {
+            if emulators.dt9836.is_none() {
+                out.push("devices.daq (dt9836)".to_owned());
+            }
+        }
+        if let GantryDriver::Grbl(_) = self.gantry {
+            if emulators.grbl.is_none() {
+                out.push("devices.gantry (grbl)".to_owned());
+            }
+        }
+        #[cfg(feature = "openni2")]
+        if let CameraDriver::Openni2(_) = self.camera {
+            out.push("devices.camera (openni2)".to_owned());
+        }
+        if let EnvDriver::Temper(_) = self.env {
+            if emulators.temper.is_none() {
+                out.push("devices.env (temper)".to_owned());
+            }
+        }
+        out
+    }
+}
+
+/// A rig with a device that is really there runs on real time (a
+/// [`vinescan_simulator::SimClock::real_time`] clock): its simulated devices, if any,
+/// must then wait in real time too, so `sim.time_scale` must be 1.
+pub fn check_time_scale(
+    cfg: &Config,
+    drivers: &Drivers,
+    emulators: &Emulators,
+) -> Result<(), ConfigError> {
+    let real = drivers.real_devices(emulators);
+    if !real.is_empty() && cfg.sim.time_scale != 1.0 {
+        return Err(ConfigError::new(
+            "sim.time_scale",
+            format!(
+                "is {}, but {} {} really there, so the rig runs on real time: set it to 1 \
+                 (only a rig of simulated and emulated devices can run faster or slower)",
+                vinescan_protocol::config::bounds::show(cfg.sim.time_scale),
+                real.join(", "),
+                if real.len() == 1 { "is" } else { "are" }
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A driver without settings of its own: any key left over is unknown.
 fn no_settings(table: &str, kind: &DriverKind, s: &DriverSettings) -> Result<(), ConfigError> {
     match s.keys().next() {
@@ -364,6 +431,72 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.key, "devices.camera.lightning", "{e}");
         assert!(e.reason.contains("model, lighting"), "{e}");
+    }
+
+    #[cfg(feature = "openni2")]
+    #[test]
+    fn the_openni2_camera_takes_its_own_keys_and_bounds_them() {
+        let d = cfg(|c| {
+            let cam = &mut c.devices.camera;
+            cam.kind = "openni2".into();
+            cam.driver.insert("uri".into(), serde_json::json!("Dummy"));
+            cam.driver.insert("fps".into(), serde_json::json!(15));
+        })
+        .unwrap();
+        let CameraDriver::Openni2(c) = d.camera else {
+            panic!("{:?}", d.camera)
+        };
+        assert_eq!((c.uri.as_deref(), c.fps), (Some("Dummy"), 15));
+        let e = cfg(|c| {
+            let cam = &mut c.devices.camera;
+            cam.kind = "openni2".into();
+            cam.driver.insert("fps".into(), serde_json::json!(0));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.camera.fps", "{e}");
+        let e = cfg(|c| {
+            let cam = &mut c.devices.camera;
+            cam.kind = "openni2".into();
+            cam.driver
+                .insert("model".into(), serde_json::json!("kinect-v1"));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.camera.model", "{e}");
+        assert!(e.reason.contains("the `openni2` driver"), "{e}");
+    }
+
+    #[test]
+    fn a_rig_with_a_real_device_must_run_in_real_time() {
+        let check = |f: &dyn Fn(&mut Config)| {
+            let mut c = Config::with_rig("t");
+            f(&mut c);
+            let d = Drivers::from_config(&c).unwrap();
+            let e = Emulators::from_config(&c).unwrap();
+            (d.real_devices(&e), check_time_scale(&c, &d, &e))
+        };
+        let (real, ok) = check(&|c| c.sim.time_scale = 0.0);
+        assert!(real.is_empty() && ok.is_ok());
+        let real_daq = |c: &mut Config| c.devices.daq.kind = "dt9836".into();
+        let (real, ok) = check(&|c| real_daq(c));
+        assert_eq!(real, ["devices.daq (dt9836)"]);
+        assert!(ok.is_ok(), "time_scale defaults to 1");
+        let (_, e) = check(&|c| {
+            real_daq(c);
+            c.sim.time_scale = 0.0;
+        });
+        let e = e.unwrap_err();
+        assert_eq!(e.key, "sim.time_scale");
+        assert!(
+            e.reason.contains("devices.daq (dt9836) is really there"),
+            "{e}"
+        );
+        // Behind its emulator the same driver is not a real device.
+        let (real, ok) = check(&|c| {
+            real_daq(c);
+            c.sim.time_scale = 0.0;
+            c.emulators.insert("dt9836".into(), DriverSettings::new());
+        });
+        assert!(real.is_empty() && ok.is_ok(), "{real:?}");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The simulated rig clock.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use vinescan_drivers::Clock;
 use vinescan_protocol::time::Timestamp;
 
@@ -14,11 +14,18 @@ use vinescan_protocol::time::Timestamp;
 /// Every acquisition advances the clock by its own duration before returning, so
 /// successive acquisitions are strictly increasing in time. [`Clock::now`] never goes
 /// backwards.
+///
+/// A rig with a device that is really there (not simulated, not emulated) runs on
+/// [`SimClock::real_time`] instead: it never reads earlier than the wall time since its
+/// start, so the real device's own waits count, and every simulated wait sleeps its
+/// full duration.
 #[derive(Debug)]
 pub struct SimClock {
     now_ns: AtomicU64,
     start: Timestamp,
     time_scale: f64,
+    /// For a real-time clock: when it started, on the monotonic clock.
+    real_since: Option<Instant>,
 }
 
 impl SimClock {
@@ -34,6 +41,33 @@ impl SimClock {
             now_ns: AtomicU64::new(start.as_nanos()),
             start,
             time_scale,
+            real_since: None,
+        }
+    }
+
+    /// A clock starting at the current wall-clock time that runs at least as fast as
+    /// real time: a reading is the later of the simulated time and the start plus the
+    /// monotonic time elapsed since (so a real device's waits count), and simulated
+    /// waits sleep their full duration (time scale 1).
+    pub fn real_time() -> Self {
+        let mut c = Self::starting_now(1.0);
+        c.real_since = Some(Instant::now());
+        c
+    }
+
+    /// Whether this is a [`SimClock::real_time`] clock.
+    pub fn is_real_time(&self) -> bool {
+        self.real_since.is_some()
+    }
+
+    /// Moves a real-time clock up to real time (no-op otherwise).
+    fn catch_up(&self) {
+        if let Some(since) = self.real_since {
+            let elapsed = u64::try_from(since.elapsed().as_nanos()).unwrap_or(u64::MAX);
+            self.now_ns.fetch_max(
+                self.start.as_nanos().saturating_add(elapsed),
+                Ordering::AcqRel,
+            );
         }
     }
 
@@ -63,6 +97,7 @@ impl SimClock {
 
     /// Advances simulated time by `d` at once, without sleeping.
     pub fn sim_advance_now(&self, d: Duration) {
+        self.catch_up();
         let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
         // fetch_update never fails with a closure that always returns Some.
         let _ = self
@@ -88,6 +123,7 @@ impl SimClock {
 #[async_trait::async_trait]
 impl Clock for SimClock {
     fn now(&self) -> Timestamp {
+        self.catch_up();
         Timestamp(self.now_ns.load(Ordering::Acquire))
     }
 
@@ -101,6 +137,26 @@ impl Clock for SimClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn a_real_time_clock_counts_real_waits_and_simulated_ones() {
+        let c = SimClock::real_time();
+        let t0 = Clock::now(&c);
+        // A real device's wait, outside the clock: it still shows.
+        std::thread::sleep(Duration::from_millis(30));
+        let t1 = Clock::now(&c);
+        assert!(
+            t1.since(t0) >= Duration::from_millis(30),
+            "{:?}",
+            t1.since(t0)
+        );
+        // A simulated wait advances by its full duration and really sleeps it.
+        let real = Instant::now();
+        c.advance(Duration::from_millis(40)).await;
+        assert!(real.elapsed() >= Duration::from_millis(40));
+        assert!(Clock::now(&c).since(t1) >= Duration::from_millis(40));
+        assert!(c.is_real_time() && !SimClock::new(t0, 0.0).is_real_time());
+    }
 
     #[tokio::test]
     async fn advances_by_full_durations_without_sleeping_at_scale_zero() {

@@ -161,6 +161,20 @@ impl SimRig {
         cfg: &Config,
         camera: SimCameraSettings,
     ) -> Result<SimRig, SimError> {
+        Self::on_clock(
+            cfg,
+            camera,
+            Arc::new(SimClock::starting_now(cfg.sim.time_scale)),
+        )
+    }
+
+    /// As [`SimRig::with_camera_settings`], on `clock` (a [`SimClock::real_time`] one for
+    /// a rig with devices that are really there).
+    pub fn on_clock(
+        cfg: &Config,
+        camera: SimCameraSettings,
+        clock: Arc<SimClock>,
+    ) -> Result<SimRig, SimError> {
         check_sim_config(cfg)?;
         let faults = |role: &'static str| faults::FaultInjector::from_config(role, &cfg.sim.faults);
         let (f_daq, f_gantry, f_camera, f_env, f_fan) = (
@@ -170,7 +184,6 @@ impl SimRig {
             faults("env")?,
             faults("fan")?,
         );
-        let clock = Arc::new(SimClock::starting_now(cfg.sim.time_scale));
         let seed = cfg.sim.seed;
         let world: SharedWorld = Arc::new(Mutex::new(World::new(
             &cfg.sim.world,

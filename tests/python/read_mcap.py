@@ -43,6 +43,10 @@ def main() -> int:
     points_with_pose = set()
     depth_images = 0
     bad_depth_images = 0
+    depth_sizes = set()
+    depth_nonzero = 0
+    ir_images = 0
+    bad_ir_images = 0
     encodings = Counter()
 
     with open(a.file, "rb") as f:
@@ -94,6 +98,16 @@ def main() -> int:
                     depth_images += 1
                     if decoded.encoding != "16UC1" or len(decoded.data) != decoded.height * decoded.step:
                         bad_depth_images += 1
+                    else:
+                        depth_sizes.add((decoded.width, decoded.height))
+                        data = decoded.data
+                        depth_nonzero += sum(
+                            1 for i in range(0, len(data), 2) if data[i] or data[i + 1]
+                        )
+                elif channel.topic == "/ir/image":
+                    ir_images += 1
+                    if decoded.encoding != "mono16" or len(decoded.data) != decoded.height * decoded.step:
+                        bad_ir_images += 1
         except Exception as e:  # a decode error is a finding, not a crash
             failures.append(f"reading messages failed: {type(e).__name__}: {e}")
 
@@ -139,6 +153,8 @@ def main() -> int:
         failures.append(f"/depth/image has {depth_images} messages, expected {a.points * a.depth_frames}")
     if bad_depth_images:
         failures.append(f"{bad_depth_images} depth images are malformed")
+    if bad_ir_images:
+        failures.append(f"{bad_ir_images} infrared images are malformed")
     for topic, want in [
         ("/acoustic", "vinescan.v1.AcousticRecording"),
         ("/gantry/pose", "foxglove.FrameTransform"),
@@ -172,6 +188,10 @@ def main() -> int:
                 "metadata": sorted(metadata),
                 "attachments": attachments,
                 "points_with_recordings": len(recordings_seen),
+                "depth_sizes": sorted(depth_sizes),
+                "depth_nonzero_pixels": depth_nonzero,
+                "ir_images": ir_images,
+                "devices": metadata.get("devices", {}),
                 "poses": len(poses),
                 "static_transforms": sorted(f"{p}->{c}" for p, c in static_frames),
             }

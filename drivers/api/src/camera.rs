@@ -21,6 +21,13 @@ pub trait DepthCamera: Send + Sync {
     /// between them, for the current mode. Every frame carries the same.
     fn calibration(&self) -> CameraCalibration;
 
+    /// What the driver had to assume about this device (a field of view it does not
+    /// report, no distortion…), in sentences, for `vinescan camera info`. Empty by
+    /// default.
+    fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
+
     /// Intrinsics of the depth stream.
     fn intrinsics(&self) -> Intrinsics {
         self.calibration().depth.intrinsics

@@ -23,6 +23,7 @@ pub struct Openni2Camera {
     clock: Arc<dyn Clock>,
     thread: Option<DeviceThread>,
     opened: Option<Opened>,
+    last_delivery: Option<Duration>,
 }
 
 impl std::fmt::Debug for Openni2Camera {
@@ -44,18 +45,20 @@ impl Openni2Camera {
             clock,
             thread: None,
             opened: None,
+            last_delivery: None,
         }
-    }
-
-    /// What the driver had to assume about the open device (fields of view it does
-    /// not report, no distortion), for `vinescan camera info`.
-    pub fn notes(&self) -> &[String] {
-        self.opened.as_ref().map_or(&[], |o| o.notes.as_slice())
     }
 
     /// The device's URI, while open.
     pub fn uri(&self) -> Option<&str> {
         self.opened.as_ref().map(|o| o.uri.as_str())
+    }
+
+    /// The driver's own cost of the last capture: from OpenNI2 saying its depth frame
+    /// was ready to the frame handed back (reading, converting, the hop from the device
+    /// thread), not the wait for the frame.
+    pub fn last_delivery(&self) -> Option<Duration> {
+        self.last_delivery
     }
 
     /// Whether frames carry an infrared image.
@@ -129,7 +132,7 @@ impl Openni2Camera {
             }
         };
         let cal = o.calibration;
-        Ok(DepthFrame {
+        let frame = DepthFrame {
             acquired_at: c.acquired_at,
             intrinsics: cal.depth.intrinsics,
             distortion: cal.depth.distortion,
@@ -153,7 +156,9 @@ impl Openni2Camera {
                 _ => None,
             },
             depth_to_color: cal.depth_to_color,
-        })
+        };
+        self.last_delivery = Some(c.ready_at.elapsed());
+        Ok(frame)
     }
 
     /// The mode the config asks for (what [`DepthCamera::mode`] says before open).
@@ -192,6 +197,12 @@ impl DepthCamera for Openni2Camera {
             serial,
             firmware,
         }
+    }
+
+    fn notes(&self) -> Vec<String> {
+        self.opened
+            .as_ref()
+            .map_or_else(Vec::new, |o| o.notes.clone())
     }
 
     fn modes(&self) -> Vec<CameraMode> {

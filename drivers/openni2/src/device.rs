@@ -44,6 +44,8 @@ pub(crate) struct Opened {
 #[derive(Debug)]
 pub(crate) struct Captured {
     pub acquired_at: Timestamp,
+    /// When OpenNI2 said the depth frame was ready.
+    pub ready_at: Instant,
     pub depth: Vec<u16>,
     pub confidence: Vec<u8>,
     pub rgb: Option<Vec<u8>>,
@@ -301,17 +303,18 @@ impl Feed<'_> {
         while self.ready.try_recv().is_ok() {}
     }
 
-    /// Waits for a frame that became ready at or after `earliest`, until `deadline`.
+    /// Waits for a frame that became ready at or after `earliest`, until `deadline`;
+    /// returns when it became ready.
     fn wait(
         &self,
         earliest: Instant,
         deadline: Instant,
         limit: Duration,
-    ) -> Result<(), Openni2Error> {
+    ) -> Result<Instant, Openni2Error> {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.ready.recv_timeout(left) {
-                Ok(at) if at >= earliest => return Ok(()),
+                Ok(at) if at >= earliest => return Ok(at),
                 Ok(_) => {}
                 Err(_) => {
                     return Err(Openni2Error::NoFrame {
@@ -665,7 +668,7 @@ fn capture_once(
         f.drain();
     }
     let deadline = earliest + limit;
-    depth.wait(earliest, deadline, limit)?;
+    let ready_at = depth.wait(earliest, deadline, limit)?;
     let acquired_at = clock.now();
     let frame = depth
         .stream
@@ -712,6 +715,7 @@ fn capture_once(
     };
     Ok(Captured {
         acquired_at,
+        ready_at,
         depth: depth_px,
         confidence,
         rgb,

@@ -15,5 +15,6 @@ mod gantry_control;
 mod grbl_emulated;
 mod grbl_pyserial;
 mod mcap_independent_reader;
+mod openni2_dummy;
 mod temper_emulated;
 mod zenoh_live_python;
