@@ -409,6 +409,7 @@ mod tests {
             CameraDriver::Sim(SimCameraSettings {
                 model: CameraModel::KinectV2,
                 lighting: Lighting::Sun,
+                ir: false,
             })
         );
         let e = cfg(|c| {

@@ -46,6 +46,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         let settings = SimCameraSettings {
             model,
             lighting: Lighting::Indoor,
+            ir: false,
         };
         let mut rig = SimRig::with_camera_settings(&cfg, settings)?;
         rig.gantry.move_to(centre, 3000.0).await?;

@@ -34,7 +34,7 @@ use std::time::Duration;
 use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo, DriverError, ErrorKind};
 use vinescan_protocol::capture::{
     CameraCalibration, CameraMode, ColorImage, DepthFormat, DepthFrame, Distortion, Extrinsics,
-    Intrinsics, StreamCalibration,
+    Intrinsics, IrImage, StreamCalibration,
 };
 use vinescan_protocol::config::CameraConfig;
 
@@ -226,6 +226,11 @@ impl DepthCamera for SimCamera {
         let (depth, confidence) =
             camera_model::apply(self.settings, &raster, &self.intrinsics, &mut self.rng);
         let rgb = self.color.then(|| render::shade(&raster));
+        let ir = self.settings.ir.then(|| IrImage {
+            width: self.intrinsics.width,
+            height: self.intrinsics.height,
+            mono16: camera_model::infrared(&raster),
+        });
         self.clock.advance(FRAME_PERIOD).await;
         Ok(DepthFrame {
             acquired_at,
@@ -239,7 +244,7 @@ impl DepthCamera for SimCamera {
                 distortion: Distortion::None,
                 rgb,
             }),
-            ir: None,
+            ir,
             depth_to_color: Extrinsics::IDENTITY,
         })
     }

@@ -42,6 +42,11 @@
 //! - No berry bias for Kinect V1 and D415 (the thesis gives it for ToF and LiDAR); no
 //!   extra noise in sunlight for any model, only loss; no multipath, no IR shadowing.
 //!
+//! - The infrared image (`ir = true`, [`infrared`]): the return of the camera's own
+//!   illuminator by the same amplitude law, `ρ·cos θ·(1500/z)² / 0.5` of full scale
+//!   (65535), clipped; 0 where nothing is hit; no noise, no sunlight, no speckle, and
+//!   the same for every model (a Kinect V1's IR shows its dot pattern; not modelled).
+//!
 //! Not modelled: the pointed depth peak at each berry centre (thesis ch. 3: the bias is
 //! a constant 8 mm here); clustered holes; confidence maps of Kinect V1 and D415 (they
 //! keep the ideal camera's `cos θ`); lens distortion and the colour camera's own
@@ -106,6 +111,10 @@ pub struct SimCameraSettings {
     /// `lighting`: `indoor` (default), `shade` or `sun`.
     #[serde(default)]
     pub lighting: Lighting,
+    /// `ir`: also image the camera's own active infrared, recorded on `/ir/image`
+    /// (default false; [`infrared`]).
+    #[serde(default)]
+    pub ir: bool,
 }
 
 /// A depth sensor's image size and fields of view.
@@ -300,6 +309,28 @@ const REFERENCE_RANGE_MM: f64 = 1500.0;
 pub fn tof_confidence(reflectance: f64, cos: f64, z_mm: f64) -> u8 {
     let a = (reflectance / REFERENCE_REFLECTANCE) * cos * (REFERENCE_RANGE_MM / z_mm).powi(2);
     (255.0 * a.min(1.0)).round().clamp(8.0, 255.0) as u8
+}
+
+/// The camera's active infrared image of a ray-cast (module docs): the relative return
+/// amplitude of each pixel, full scale 65535 at the reference return.
+pub(crate) fn infrared(b: &Buffers) -> Vec<u16> {
+    (0..b.w * b.h)
+        .map(|i| {
+            let rho = match b.material[i] {
+                Material::None => return 0,
+                Material::Berry => BERRY_REFLECTANCE,
+                Material::Leaf => LEAF_REFLECTANCE,
+            };
+            let z = f64::from(b.z[i]);
+            if !(z > 0.0 && z.is_finite()) {
+                return 0;
+            }
+            let a = (rho / REFERENCE_REFLECTANCE)
+                * f64::from(b.cos[i])
+                * (REFERENCE_RANGE_MM / z).powi(2);
+            (65535.0 * a.min(1.0)).round() as u16
+        })
+        .collect()
 }
 
 /// Mixes ToF pixels at depth edges (module docs): the true depth per pixel, `0` where

@@ -602,7 +602,11 @@ async fn env_reads_the_world_temperature_and_devices_describe_themselves() {
 }
 
 fn model(model: CameraModel, lighting: Lighting) -> SimCameraSettings {
-    SimCameraSettings { model, lighting }
+    SimCameraSettings {
+        model,
+        lighting,
+        ir: false,
+    }
 }
 
 #[test]

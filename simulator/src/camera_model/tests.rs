@@ -24,7 +24,11 @@ fn k(w: usize, h: usize) -> Intrinsics {
 fn run(model: CameraModel, lighting: Lighting, b: &Buffers) -> (Vec<u16>, Vec<u8>) {
     let mut rng = SmallRng::seed_from_u64(5);
     apply(
-        SimCameraSettings { model, lighting },
+        SimCameraSettings {
+            model,
+            lighting,
+            ir: false,
+        },
         b,
         &k(b.w, b.h),
         &mut rng,
@@ -204,6 +208,7 @@ fn d415_median_fills_a_one_pixel_valley() {
         SimCameraSettings {
             model: CameraModel::D415,
             lighting: Lighting::Indoor,
+            ir: false,
         },
         &b,
         // The noise law needs a real focal length: that of a 640 px wide sensor.
@@ -238,4 +243,23 @@ fn settings_parse_kebab_case_and_refuse_unknown_keys() {
     let e = toml::from_str::<SimCameraSettings>("model = \"kinect\"").unwrap_err();
     assert!(e.to_string().contains("azure-kinect"), "{e}");
     assert!(toml::from_str::<SimCameraSettings>("modle = \"d415\"").is_err());
+}
+
+#[test]
+fn infrared_is_the_illuminators_return_falling_with_range_and_reflectance() {
+    let (w, h) = (4, 1);
+    let near = plane(w, h, |_, _| 750.0, Material::Leaf);
+    let far = plane(w, h, |_, _| 1500.0, Material::Leaf);
+    let berry = plane(w, h, |_, _| 1500.0, Material::Berry);
+    let (a_near, a_far, a_berry) = (infrared(&near)[0], infrared(&far)[0], infrared(&berry)[0]);
+    // The reference return (a leaf, rho 0.5, facing the camera at 1500 mm) is full scale;
+    // at half the range it would be four times brighter, clipped.
+    assert_eq!(a_far, 65535);
+    assert_eq!(a_near, 65535);
+    // A berry (rho 0.3) at the same range returns 0.3 / 0.5 of it.
+    assert_eq!(a_berry, (65535.0_f64 * 0.6).round() as u16);
+    let twice = plane(w, h, |_, _| 3000.0, Material::Leaf);
+    assert_eq!(infrared(&twice)[0], (65535.0_f64 / 4.0).round() as u16);
+    let empty = plane(w, h, |_, _| 1000.0, Material::None);
+    assert!(infrared(&empty).iter().all(|&v| v == 0));
 }

@@ -79,3 +79,48 @@ async fn two_phase_scan_records_each_phase_in_full() {
     assert_eq!(json["points_with_recordings"], 24, "{log}");
     assert_eq!(json["topics"]["/acoustic"], 72, "{log}");
 }
+
+/// A simulated camera with `ir = true` records a `mono16` infrared image beside every
+/// depth frame, on `/ir/image`, which the independent reader decodes and vinescan's own
+/// reader pairs with its depth frame.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infrared_images_are_recorded_beside_their_depth_frames() {
+    let out = tempfile::tempdir().unwrap();
+    let mut loaded = sim_config(None);
+    loaded
+        .config
+        .devices
+        .camera
+        .driver
+        .insert("ir".into(), serde_json::json!(true));
+    let outcome = vinescan_system_tests::finished_scan_of(
+        loaded,
+        out.path(),
+        PlanOverrides {
+            width_mm: Some(100.0),
+            height_mm: Some(50.0),
+            recordings_per_point: Some(1),
+            ..Default::default()
+        },
+        Duration::from_secs(120),
+    )
+    .await;
+    let points = outcome.report.points_done;
+    let (json, log) = read_back(&outcome.mcap, u32::try_from(points).unwrap(), 1).await;
+    assert_eq!(json["ok"], true, "{log}");
+    assert_eq!(json["ir_images"], points, "{log}");
+    let scan = vinescan_recording::ScanFile::open(&outcome.mcap).unwrap();
+    for p in scan.points() {
+        for d in &p.depth_frames {
+            let ir = d.frame.ir.as_ref().expect("an infrared image");
+            assert_eq!(ir.mono16.len(), d.frame.depth.len());
+            // The vine returns light where the camera measured depth.
+            let lit = ir
+                .mono16
+                .iter()
+                .zip(&d.frame.depth)
+                .filter(|(i, z)| **i > 0 && **z > 0);
+            assert!(lit.count() > 0);
+        }
+    }
+}
