@@ -151,7 +151,7 @@ impl Devices {
         let emulators = Emulators::from_config(cfg).context("reading [emulators]")?;
         let camera_settings = match &drivers.camera {
             CameraDriver::Sim(s) => *s,
-            CameraDriver::None => SimCameraSettings::default(),
+            CameraDriver::V4l2(_) | CameraDriver::None => SimCameraSettings::default(),
         };
         let sim = SimRig::with_camera_settings(cfg, camera_settings)
             .context("building the simulated rig from [sim] and [devices]")?;
@@ -177,6 +177,11 @@ impl Devices {
         );
         let camera: Option<Box<dyn DepthCamera>> = match drivers.camera {
             CameraDriver::Sim(_) => Some(Box::new(sim.camera)),
+            CameraDriver::V4l2(c) => Some(Box::new(vinescan_v4l2::V4l2Camera::new(
+                *c,
+                vinescan_v4l2::CameraGeometry::from_config(&d.camera),
+                clock.clone(),
+            ))),
             CameraDriver::None => None,
         };
         let fan: Option<Box<dyn Fan>> = match drivers.fan {

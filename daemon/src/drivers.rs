@@ -34,6 +34,8 @@ pub enum CameraDriver {
     /// The simulated camera, imitating the camera model its keys `model` and `lighting`
     /// name (`vinescan_simulator::camera_model`).
     Sim(vinescan_simulator::SimCameraSettings),
+    /// A V4L2 depth camera, e.g. a RealSense D415 (`vinescan-v4l2`).
+    V4l2(Box<vinescan_v4l2::V4l2Config>),
     /// No camera.
     None,
 }
@@ -136,11 +138,27 @@ impl Drivers {
             )?),
             DriverKind::NONE => no_settings("devices.camera", &d.camera.kind, &d.camera.driver)
                 .map(|()| CameraDriver::None)?,
+            vinescan_v4l2::KIND => {
+                let c: vinescan_v4l2::V4l2Config = settings(
+                    "devices.camera",
+                    "the `v4l2` driver, besides the table's own (configs/v4l2-realsense.toml)",
+                    &d.camera.driver,
+                )?;
+                c.validate(&vinescan_v4l2::CameraGeometry::from_config(&d.camera))?;
+                if d.camera.color {
+                    return Err(ConfigError::new(
+                        "devices.camera.color",
+                        "the `v4l2` driver streams depth (and IR) but no colour: set \
+                         color = false",
+                    ));
+                }
+                CameraDriver::V4l2(Box::new(c))
+            }
             _ => {
                 return Err(unknown_kind(
                     "devices.camera",
                     &d.camera.kind,
-                    &["sim", "none"],
+                    &["sim", "v4l2", "none"],
                 ))
             }
         };
@@ -364,6 +382,51 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.key, "devices.camera.lightning", "{e}");
         assert!(e.reason.contains("model, lighting"), "{e}");
+    }
+
+    #[test]
+    fn a_v4l2_camera_takes_its_own_keys_and_names_a_bad_one() {
+        let v4l2 = |c: &mut Config| {
+            c.devices.camera.kind = "v4l2".into();
+            c.devices.camera.color = false;
+        };
+        let d = cfg(|c| {
+            v4l2(c);
+            let s = &mut c.devices.camera.driver;
+            s.insert("path".into(), serde_json::json!("/dev/video4"));
+            s.insert("depth_unit_mm".into(), serde_json::json!(0.25));
+            s.insert("controls".into(), serde_json::json!({"laser_power": 150}));
+        })
+        .unwrap();
+        let CameraDriver::V4l2(v) = d.camera else {
+            panic!("{d:?}")
+        };
+        assert_eq!(v.path, std::path::PathBuf::from("/dev/video4"));
+        assert_eq!(v.depth_unit_mm, 0.25);
+        assert_eq!(v.controls.get("laser_power"), Some(&150));
+        let e = cfg(|c| {
+            v4l2(c);
+            c.devices
+                .camera
+                .driver
+                .insert("fps".into(), serde_json::json!(500));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.camera.fps", "{e}");
+        let e = cfg(|c| {
+            v4l2(c);
+            c.devices
+                .camera
+                .driver
+                .insert("model".into(), serde_json::json!("d415"));
+        })
+        .unwrap_err();
+        assert_eq!(e.key, "devices.camera.model", "{e}");
+        assert!(e.reason.contains("`v4l2`"), "{e}");
+        let e = cfg(|c| c.devices.camera.kind = "v4l2".into()).unwrap_err();
+        assert_eq!(e.key, "devices.camera.color", "{e}");
+        let e = cfg(|c| c.devices.camera.kind = "uvc".into()).unwrap_err();
+        assert!(e.reason.contains("sim, v4l2, none"), "{e}");
     }
 
     #[test]

@@ -941,3 +941,32 @@ fn camera_refuses_a_rig_without_one_and_a_frame_count_out_of_range() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("--frames"), "{}", stderr(&out));
 }
+
+#[test]
+fn the_v4l2_sample_config_plans_and_a_missing_camera_names_its_node() {
+    let mut c = bin();
+    c.args(["plan", "--config", "configs/v4l2-realsense.toml"]);
+    let out = run(c, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", stderr(&out));
+    // The sample config with a node that exists on no machine.
+    let text = std::fs::read_to_string(repo().join("configs/v4l2-realsense.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let node = dir.path().join("video0");
+    let text = text.replace(
+        "path = \"/dev/video0\"",
+        &format!("path = {:?}", node.display().to_string()),
+    );
+    assert!(text.contains(&node.display().to_string()));
+    let path = dir.path().join("v4l2.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut c = bin();
+    c.args(["camera", "--config"]).arg(&path).arg("info");
+    let out = run(c, Duration::from_secs(60));
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains(&format!("no such device {}", node.display()))
+            && err.contains("is the camera plugged in?"),
+        "{err}"
+    );
+}
