@@ -2,12 +2,12 @@
 //! of its own.
 
 use crate::config::{CameraGeometry, V4l2Config};
-use crate::decode::{self, IrPlane};
+use crate::decode;
 use crate::device::VideoBackend;
 use crate::error::V4l2Error;
 use crate::worker::{self, Opened, Worker};
 use async_trait::async_trait;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo};
 use vinescan_protocol::capture::{
@@ -32,7 +32,6 @@ pub struct V4l2Camera {
     worker: Option<Worker>,
     opened: Option<Opened>,
     calibration: CameraCalibration,
-    last_ir: Mutex<Option<IrPlane>>,
 }
 
 impl std::fmt::Debug for V4l2Camera {
@@ -78,13 +77,7 @@ impl V4l2Camera {
             worker: None,
             opened: None,
             calibration,
-            last_ir: Mutex::new(None),
         }
-    }
-
-    /// The IR image of the last capture, if an IR node is configured.
-    pub fn last_ir(&self) -> Option<IrPlane> {
-        self.last_ir.lock().ok().and_then(|g| g.clone())
     }
 
     /// The IR node's pixel format, once open with one.
@@ -150,9 +143,6 @@ impl V4l2Camera {
                 return Err(e);
             }
         };
-        if let Ok(mut g) = self.last_ir.lock() {
-            *g = c.ir.clone();
-        }
         let k = self.calibration.depth.intrinsics;
         Ok(DepthFrame {
             acquired_at: c.acquired_at,
@@ -162,6 +152,7 @@ impl V4l2Camera {
             depth: c.depth,
             depth_unit_mm: self.cfg.depth_unit_mm,
             color: None,
+            ir: c.ir,
             depth_to_color: self.calibration.depth_to_color,
         })
     }

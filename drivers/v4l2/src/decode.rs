@@ -3,6 +3,7 @@
 
 use crate::error::V4l2Error;
 use crate::format::FourCc;
+use vinescan_protocol::capture::IrImage;
 
 /// The layout of one buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -13,18 +14,6 @@ pub struct Layout {
     pub height: u32,
     /// Bytes from one row's start to the next.
     pub bytes_per_line: u32,
-}
-
-/// An IR image: 16-bit intensities, row-major (8-bit sensors widened by × 257, so
-/// full scale stays full scale, as the protocol's `IrImage` wants).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct IrPlane {
-    /// Width, px.
-    pub width: u32,
-    /// Height, px.
-    pub height: u32,
-    /// `width * height` intensities.
-    pub mono16: Vec<u16>,
 }
 
 /// The rows of `data`, each `row_bytes` long, `layout.bytes_per_line` apart; checks the
@@ -77,8 +66,9 @@ pub fn confidence_from_depth(depth: &[u16]) -> Vec<u8> {
     depth.iter().map(|&d| if d > 0 { 255 } else { 0 }).collect()
 }
 
-/// Decodes an IR buffer of `Y8` (`GREY`, widened × 257) or `Y16` (little-endian).
-pub fn decode_ir(data: &[u8], fourcc: FourCc, layout: &Layout) -> Result<IrPlane, V4l2Error> {
+/// Decodes an IR buffer of `Y8` (`GREY`, widened × 257 so that full scale stays full
+/// scale, as [`IrImage`] wants) or `Y16` (little-endian).
+pub fn decode_ir(data: &[u8], fourcc: FourCc, layout: &Layout) -> Result<IrImage, V4l2Error> {
     let mut mono16 = Vec::with_capacity(layout.width as usize * layout.height as usize);
     match fourcc {
         FourCc::Y16 => {
@@ -96,7 +86,7 @@ pub fn decode_ir(data: &[u8], fourcc: FourCc, layout: &Layout) -> Result<IrPlane
         }
         other => return Err(V4l2Error::UndecodableFormat { fourcc: other }),
     }
-    Ok(IrPlane {
+    Ok(IrImage {
         width: layout.width,
         height: layout.height,
         mono16,

@@ -108,8 +108,8 @@
 //!   arrival, and never earlier than the call. Depth is decoded honouring the stride;
 //!   `depth_unit_mm` is the configured one; confidence is 255 where depth > 0 and 0
 //!   where it is 0 (V4L2 carries none); colour is `None` (no colour node is read). With
-//!   `ir_path`, the IR frame is the first fresh one after the depth frame (paired by
-//!   arrival, not by hardware sync).
+//!   `ir_path`, the frame's `ir` is the first fresh IR frame after the depth frame
+//!   (paired by arrival, not by hardware sync); without, `ir` is `None`.
 //! - Every device call runs on the camera's own thread; the async side waits under a
 //!   deadline (`open_timeout_s` per node; four `frame_timeout_s` per capture, plus
 //!   [`DEADLINE_GRACE`]). After a failure or an overrun deadline the camera is closed;
@@ -131,7 +131,6 @@ mod worker;
 
 pub use camera::{V4l2Camera, DEADLINE_GRACE, KIND};
 pub use config::{CameraGeometry, V4l2Config};
-pub use decode::IrPlane;
 pub use device::{VideoBackend, VideoNode, VideoStream};
 pub use error::V4l2Error;
 pub use format::FourCc;

@@ -5,7 +5,7 @@
 
 use crate::config::{CameraGeometry, V4l2Config};
 use crate::controls;
-use crate::decode::{self, IrPlane, Layout};
+use crate::decode::{self, Layout};
 use crate::device::{NodeInfo, RateOffer, SizeOffer, StreamRequest, VideoBackend, VideoStream};
 use crate::error::V4l2Error;
 use crate::format::{self, FourCc};
@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 use vinescan_drivers::Clock;
-use vinescan_protocol::capture::{CameraMode, DepthFormat};
+use vinescan_protocol::capture::{CameraMode, DepthFormat, IrImage};
 use vinescan_protocol::time::Timestamp;
 
 /// Most buffers a flush discards before it gives up (more than any queue holds).
@@ -47,7 +47,7 @@ pub struct Captured {
     /// Depth counts, row-major.
     pub depth: Vec<u16>,
     /// The IR image taken with it, if an IR node is configured.
-    pub ir: Option<IrPlane>,
+    pub ir: Option<IrImage>,
 }
 
 enum Job {

@@ -99,7 +99,7 @@ async fn a_frame_carries_the_decoded_depth_and_its_confidence() {
         .modes()
         .iter()
         .any(|m| (m.width, m.height, m.fps) == (1280, 720, 6)));
-    assert!(cam.last_ir().is_none());
+    assert!(f.ir.is_none());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -111,16 +111,25 @@ async fn the_ir_node_streams_y8_widened() {
     bounded(cam.open()).await.unwrap();
     assert_eq!(cam.ir_format(), Some(FourCc::Y8));
     let f = bounded(cam.capture()).await.unwrap();
-    let ir = cam.last_ir().expect("an IR image");
+    let ir = f.ir.as_ref().expect("an IR image");
     assert_eq!((ir.width, ir.height, ir.mono16.len()), (64, 48, 64 * 48));
     for (i, v) in ir.mono16.iter().enumerate() {
         assert_eq!(v % 257, 0, "widened × 257 at {i}");
-        assert_eq!(
-            v / 257,
-            f.depth[i] % 256,
-            "the fake's IR is the low byte of its depth at {i}"
-        );
     }
+    // The fake's IR pixel is the low byte of its depth pattern, of the IR stream's own
+    // frame number (the two nodes count their frames apart).
+    let seq_matches = |seq: u64| {
+        (0..48u32).all(|y| {
+            (0..64u32).all(|x| {
+                let want = FakeBackend::sim_depth_at(x, y, seq) % 256 * 257;
+                ir.mono16[(y * 64 + x) as usize] == want
+            })
+        })
+    };
+    assert!((0..7).any(seq_matches), "IR is not the fake's pattern");
+    // A second capture brings a new IR image too.
+    let g = bounded(cam.capture()).await.unwrap();
+    assert!(g.ir.is_some() && g.acquired_at > f.acquired_at);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
