@@ -98,9 +98,10 @@ pub struct V4l2Config {
     /// (0.1 to 60; default 5).
     #[serde(default = "default_open_timeout_s")]
     pub open_timeout_s: f64,
-    /// Deadline of one frame's arrival, s (0.01 to 10; default 1). A capture waits for
-    /// at most two frames (see the crate docs), so keep the common `timeout_s` above
-    /// twice this.
+    /// Deadline of one frame's arrival, s (0.01 to 10; default 1). A capture usually
+    /// takes one or two frame periods (it drops the frame under exposure at the call)
+    /// and looks at most at four frames, so with a common `timeout_s` below four times
+    /// this, the daemon's deadline is the one that ends a stalled capture.
     #[serde(default = "default_frame_timeout_s")]
     pub frame_timeout_s: f64,
 }

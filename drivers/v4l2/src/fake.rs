@@ -102,6 +102,8 @@ struct State {
     controls_set: Vec<(PathBuf, String, i32)>,
     streaming: Vec<PathBuf>,
     stall: bool,
+    corrupt_next: u32,
+    panic_listing_formats: bool,
 }
 
 /// A set of fake nodes by path. Clones share their state.
@@ -148,6 +150,17 @@ impl FakeBackend {
         self.lock().stall = stall;
     }
 
+    /// The next `n` buffers handed out carry the driver's error flag (corrupt).
+    pub fn sim_corrupt_next(&self, n: u32) {
+        self.lock().corrupt_next = n;
+    }
+
+    /// Listing formats panics from now on, as the V4L2 library does on a device answer
+    /// it does not expect.
+    pub fn sim_panic_listing_formats(&self, panic: bool) {
+        self.lock().panic_listing_formats = panic;
+    }
+
     /// The depth count the fake writes at `(x, y)` of frame `seq` (0 where
     /// `(x + 2y) % 11 == 0`: no measurement).
     pub fn sim_depth_at(x: u32, y: u32, seq: u64) -> u16 {
@@ -187,6 +200,9 @@ impl VideoNode for OpenFake {
     }
 
     fn formats(&mut self) -> Result<Vec<FormatOffer>, V4l2Error> {
+        if self.backend.lock().panic_listing_formats {
+            panic!("unknown frame size type 7");
+        }
         Ok(self.node.offers.clone())
     }
 
@@ -300,9 +316,15 @@ impl VideoStream for FakeStream {
         }
         std::thread::sleep(wait);
         self.next = seq + 1;
+        let corrupt = {
+            let mut s = self.backend.lock();
+            let c = s.corrupt_next > 0;
+            s.corrupt_next = s.corrupt_next.saturating_sub(1);
+            c
+        };
         Ok(RawBuffer {
             data: self.frame(seq),
-            corrupt: false,
+            corrupt,
         })
     }
 }

@@ -266,6 +266,41 @@ async fn a_capture_never_returns_a_frame_buffered_before_it() {
     assert!(f.acquired_at >= at);
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn corrupt_buffers_are_skipped_and_a_run_of_them_is_a_device_fault() {
+    let b = FakeBackend::d415("/dev/video0", "/dev/video2");
+    let mut cam = camera(cfg(), &b);
+    bounded(cam.open()).await.unwrap();
+    // The first fresh frame is corrupt: the next one is taken.
+    b.sim_corrupt_next(2);
+    let f = bounded(cam.capture()).await.unwrap();
+    assert_eq!(f.depth.len(), 64 * 48);
+    b.sim_corrupt_next(100);
+    let e = bounded(cam.capture()).await.unwrap_err();
+    assert_eq!(e.kind, ErrorKind::DeviceFault, "{e}");
+    assert!(e.to_string().contains("frames in a row as corrupt"), "{e}");
+    b.sim_corrupt_next(0);
+    bounded(cam.open()).await.unwrap();
+    bounded(cam.capture()).await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_panic_in_the_library_is_an_error_not_a_crash() {
+    let b = FakeBackend::d415("/dev/video0", "/dev/video2");
+    b.sim_panic_listing_formats(true);
+    let mut cam = camera(cfg(), &b);
+    let e = bounded(cam.open()).await.unwrap_err();
+    assert_eq!(e.kind, ErrorKind::Protocol, "{e}");
+    assert!(
+        e.to_string().contains(
+            "/dev/video0: the V4L2 library failed while opening: unknown frame size type 7"
+        ),
+        "{e}"
+    );
+    b.sim_panic_listing_formats(false);
+    bounded(cam.open()).await.unwrap();
+}
+
 #[tokio::test]
 async fn a_missing_node_names_its_path() {
     // No /dev/video* on a machine without a camera; a path that cannot exist elsewhere.
