@@ -95,7 +95,8 @@ pub struct V4l2Config {
     #[serde(default)]
     pub cy: Option<f64>,
     /// Deadline of opening each node, setting its controls and starting its stream, s
-    /// (0.1 to 60; default 5).
+    /// (0.1 to 60; default 5). The daemon also bounds the whole `open` by the common
+    /// `timeout_s`, so the shorter of the two ends a hung open.
     #[serde(default = "default_open_timeout_s")]
     pub open_timeout_s: f64,
     /// Deadline of one frame's arrival, s (0.01 to 10; default 1). A capture usually
