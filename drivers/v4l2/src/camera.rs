@@ -11,8 +11,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo};
 use vinescan_protocol::capture::{
-    CameraCalibration, CameraMode, DepthFormat, DepthFrame, Distortion, Extrinsics,
-    StreamCalibration,
+    CameraCalibration, CameraMode, DepthFrame, Distortion, Extrinsics, StreamCalibration,
 };
 
 /// Added to every deadline the driver waits on its thread, beyond the device's own
@@ -98,11 +97,7 @@ impl V4l2Camera {
             width: self.geometry.width,
             height: self.geometry.height,
             fps: self.cfg.fps,
-            format: if self.cfg.depth_unit_mm == 1.0 {
-                DepthFormat::Z16Millimetres
-            } else {
-                DepthFormat::Z16Scaled
-            },
+            format: self.cfg.depth_format(),
         }
     }
 
@@ -120,11 +115,12 @@ impl V4l2Camera {
                 return Err(e);
             }
         };
-        // Flush, at most FRAMES_MAX frames of `frame_timeout` each, and the grace.
+        // At most FRAMES_MAX frames of `frame_timeout` each, twice: a cancelled capture
+        // may still be finishing on the thread before this one starts.
         let deadline = self
             .cfg
             .frame_timeout()
-            .saturating_mul(4)
+            .saturating_mul(2 * worker::FRAMES_MAX)
             .saturating_add(DEADLINE_GRACE);
         let got = match tokio::time::timeout(deadline, rx).await {
             Ok(Ok(r)) => r,

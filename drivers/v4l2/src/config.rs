@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
-use vinescan_protocol::capture::Intrinsics;
+use vinescan_protocol::capture::{DepthFormat, Intrinsics};
 use vinescan_protocol::config::bounds::{self, FloatRange};
 use vinescan_protocol::config::{CameraConfig, ConfigError};
 
@@ -284,6 +284,15 @@ impl V4l2Config {
                 cy,
             },
             _ => Intrinsics::from_fov(g.width, g.height, g.hfov_deg, g.vfov_deg),
+        }
+    }
+
+    /// How the modes name the depth layout: millimetres when `depth_unit_mm` is 1.
+    pub fn depth_format(&self) -> DepthFormat {
+        if self.depth_unit_mm == 1.0 {
+            DepthFormat::Z16Millimetres
+        } else {
+            DepthFormat::Z16Scaled
         }
     }
 

@@ -111,8 +111,8 @@
 //!   `ir_path`, the frame's `ir` is the first fresh IR frame after the depth frame
 //!   (paired by arrival, not by hardware sync); without, `ir` is `None`.
 //! - Every device call runs on the camera's own thread; the async side waits under a
-//!   deadline (`open_timeout_s` per node; four `frame_timeout_s` per capture, plus
-//!   [`DEADLINE_GRACE`]). After a failure or an overrun deadline the camera is closed;
+//!   deadline (`open_timeout_s` per node; eight `frame_timeout_s` per capture, room
+//!   for a cancelled one still finishing, plus [`DEADLINE_GRACE`]). After a failure or an overrun deadline the camera is closed;
 //!   `open` starts again.
 //! - Intrinsics: `fx`, `fy`, `cx`, `cy` if configured, else an ideal pinhole from
 //!   `hfov_deg`/`vfov_deg`; no distortion.

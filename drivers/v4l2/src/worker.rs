@@ -22,7 +22,7 @@ use vinescan_protocol::time::Timestamp;
 /// Most buffers a flush discards before it gives up (more than any queue holds).
 const FLUSH_MAX: usize = 64;
 /// Most frames one capture looks at before it gives up (stale or corrupt ones).
-const FRAMES_MAX: u32 = 4;
+pub const FRAMES_MAX: u32 = 4;
 /// IR candidates, in order of preference.
 pub const IR_FORMATS: [FourCc; 3] = [FourCc::Y16, FourCc::Y8, FourCc::Y8_ALT];
 
@@ -290,11 +290,7 @@ impl Streams {
             Some(p) => Some(start(backend, p, &req, None, Some(&IR_FORMATS))?.0),
             None => None,
         };
-        let fmt = if cfg.depth_unit_mm == 1.0 {
-            DepthFormat::Z16Millimetres
-        } else {
-            DepthFormat::Z16Scaled
-        };
+        let fmt = cfg.depth_format();
         let modes = modes_of(&offers, &req, fmt);
         let opened = Opened {
             info,
