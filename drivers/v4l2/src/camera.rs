@@ -180,6 +180,37 @@ impl DepthCamera for V4l2Camera {
         }
     }
 
+    /// What V4L2 does not tell and the driver assumed (see [`crate::assumptions`]).
+    fn notes(&self) -> Vec<String> {
+        let mut n = Vec::new();
+        if self.cfg.fx.is_some() {
+            n.push(
+                "intrinsics from the config's fx, fy, cx, cy (V4L2 carries none); no distortion"
+                    .into(),
+            );
+        } else {
+            n.push(format!(
+                "intrinsics of an ideal pinhole from hfov_deg {} and vfov_deg {} (V4L2 carries \
+                 none; give fx, fy, cx, cy for measurements); no distortion",
+                self.geometry.hfov_deg, self.geometry.vfov_deg
+            ));
+        }
+        n.push(format!(
+            "depth unit {} mm from the config (V4L2 carries no depth scale)",
+            self.cfg.depth_unit_mm
+        ));
+        n.push("confidence 255 where there is depth, 0 where there is none (no confidence stream is read)".into());
+        n.push(
+            "a frame is the first to arrive more than one frame period after the capture \
+             began, stamped one period before its arrival (no kernel timestamps)"
+                .into(),
+        );
+        if self.cfg.ir_path.is_some() {
+            n.push("IR paired with depth by arrival, not by hardware sync".into());
+        }
+        n
+    }
+
     fn modes(&self) -> Vec<CameraMode> {
         match &self.opened {
             Some(o) => o.modes.clone(),

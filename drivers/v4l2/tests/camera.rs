@@ -100,6 +100,12 @@ async fn a_frame_carries_the_decoded_depth_and_its_confidence() {
         .iter()
         .any(|m| (m.width, m.height, m.fps) == (1280, 720, 6)));
     assert!(f.ir.is_none());
+    let notes = cam.notes().join("\n");
+    assert!(
+        notes.contains("ideal pinhole from hfov_deg 65 and vfov_deg 40"),
+        "{notes}"
+    );
+    assert!(!notes.contains("IR"), "{notes}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
