@@ -185,6 +185,11 @@ impl Devices {
         );
         let camera: Option<Box<dyn DepthCamera>> = match drivers.camera {
             CameraDriver::Sim(_) => Some(Box::new(sim.camera)),
+            CameraDriver::V4l2(c) => Some(Box::new(vinescan_v4l2::V4l2Camera::new(
+                *c,
+                vinescan_v4l2::CameraGeometry::from_config(&d.camera),
+                clock.clone(),
+            ))),
             #[cfg(feature = "openni2")]
             CameraDriver::Openni2(c) => Some(Box::new(vinescan_openni2::Openni2Camera::new(
                 d.camera.clone(),
