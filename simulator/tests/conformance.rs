@@ -51,3 +51,27 @@ async fn sim_gantry_conforms_in_real_time() {
         .await
         .unwrap();
 }
+
+/// Every camera model, in every lighting, with and without infrared, passes the camera
+/// contract (its own resolution, complete planes, exposure after the call).
+#[tokio::test]
+async fn every_sim_camera_model_conforms() {
+    use vinescan_simulator::{CameraModel, Lighting, SimCameraSettings};
+    let mut cfg = Config::with_rig("sim");
+    cfg.sim.time_scale = 0.0;
+    for model in CameraModel::ALL {
+        for lighting in [Lighting::Indoor, Lighting::Shade, Lighting::Sun] {
+            for ir in [false, true] {
+                let settings = SimCameraSettings {
+                    model,
+                    lighting,
+                    ir,
+                };
+                let mut rig = SimRig::with_camera_settings(&cfg, settings).unwrap();
+                conformance::check_camera(&mut rig.camera, rig.clock.as_ref())
+                    .await
+                    .unwrap_or_else(|e| panic!("{settings:?}: {e}"));
+            }
+        }
+    }
+}

@@ -466,7 +466,7 @@ pub async fn check_daq(
 }
 
 /// Camera contract: a capture has the advertised intrinsics and complete depth,
-/// confidence and (if present) colour planes; no depth where confidence is 0 is allowed,
+/// confidence and (if present) colour and infrared planes; no depth where confidence is 0 is allowed,
 /// depth without confidence is not; every frame was exposed after its call began, also
 /// after a cancelled capture.
 pub async fn check_camera(
@@ -560,6 +560,20 @@ fn check_frame(
             return fail(
                 name,
                 format!("colour must be {m} bytes, got {}", col.rgb.len()),
+            );
+        }
+    }
+    if let Some(ir) = &f.ir {
+        let m = ir.width as usize * ir.height as usize;
+        if m == 0 || ir.mono16.len() != m {
+            return fail(
+                name,
+                format!(
+                    "infrared must be {}x{} = {m} values (and not empty), got {}",
+                    ir.width,
+                    ir.height,
+                    ir.mono16.len()
+                ),
             );
         }
     }
