@@ -15,6 +15,7 @@ pub mod devices;
 pub mod driver;
 mod error;
 pub mod foxglove;
+pub mod processing;
 pub mod recording;
 pub mod scan;
 pub mod sim;
@@ -25,6 +26,7 @@ pub use devices::{CameraConfig, DaqConfig, DevicesConfig, EnvConfig, FanConfig, 
 pub use driver::{DriverKind, DriverSettings};
 pub use error::ConfigError;
 pub use foxglove::FoxgloveConfig;
+pub use processing::{ProcessingConfig, ProcessingMode, Region, VarianceMethod};
 pub use recording::{Compression, RecordingConfig};
 pub use scan::{PlanOverrides, ScanConfig};
 pub use sim::{SimConfig, SimFault, WorldConfig};
@@ -61,6 +63,9 @@ pub struct Config {
     /// The live view in Foxglove (off unless `listen` is set).
     #[serde(default)]
     pub foxglove: FoxgloveConfig,
+    /// Acoustic processing: recordings into volumes (thesis defaults).
+    #[serde(default)]
+    pub processing: ProcessingConfig,
     /// Device emulators the daemon starts in-process before opening the devices, by
     /// name (`[emulators.grbl]`: a GRBL board on a pseudo-terminal). Each table's keys
     /// belong to its emulator, which checks them. Remove the table and the same
@@ -90,6 +95,7 @@ impl Config {
             recording: RecordingConfig::default(),
             zenoh: ZenohConfig::default(),
             foxglove: FoxgloveConfig::default(),
+            processing: ProcessingConfig::default(),
             emulators: Default::default(),
         }
     }
@@ -104,6 +110,7 @@ impl Config {
         self.recording.validate()?;
         self.zenoh.validate()?;
         self.foxglove.validate()?;
+        self.processing.validate()?;
         self.plan_for(&self.scan)?;
         Ok(())
     }
