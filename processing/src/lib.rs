@@ -11,6 +11,8 @@
 //! | cross-correlation with the reference | [`matched_filter`] | ch. 5 §4 |
 //! | echo envelope and range of its peak | [`envelope`], [`envelope_peak_range_mm`] | ch. 5 §4 |
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
+//! | the whole per-point pipeline (RX/TX beamforming, notch, correlation, mean, variance, RMS bins) | [`PointProcessor`] | ch. 5 §4, app. 1 §IV–V |
+//! | the scan's volume, occupancy, variance filter, mL per region | [`ScanVolume`] | app. 1 §V |
 //!
 //! ```
 //! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
@@ -29,8 +31,14 @@
 
 mod beamforming;
 mod correlation;
+pub mod pipeline;
+pub mod volume;
 mod windows;
 
 pub use beamforming::{delay_and_sum, far_field_sum, ring_delay_s};
 pub use correlation::{envelope, envelope_peak_range_mm, matched_filter, resample_reference};
+pub use pipeline::{
+    transmit_reference, Notch, PointProcessor, PointProfile, PointSignals, ProcessError,
+};
+pub use volume::{PhaseVolume, PointVoxels, RegionVolume, ScanVolume};
 pub use windows::{rms_window_centre_range_mm, rms_windows};
