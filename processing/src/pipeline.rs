@@ -655,9 +655,12 @@ impl PointProcessor {
             for m in 0..channels {
                 let tp = &taps.taps[t0 + m * j_len..t0 + (m + 1) * j_len];
                 let row = &self.u[m * g.u_len + base..m * g.u_len + base + w + j_len - 1];
-                for (n, v) in o.iter_mut().enumerate() {
-                    let seg = &row[n..n + j_len];
-                    *v += seg.iter().zip(tp).map(|(a, b)| a * b).sum::<f64>();
+                // Tap-major: each tap is one contiguous multiply-add over the window,
+                // which vectorises.
+                for (j, &t) in tp.iter().enumerate() {
+                    for (v, &a) in o.iter_mut().zip(&row[j..j + w]) {
+                        *v += t * a;
+                    }
                 }
             }
         }
