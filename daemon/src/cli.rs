@@ -45,6 +45,9 @@ pub enum CliCommand {
     /// The depth camera alone: `info` (modes, calibration) or `capture` (frames as a scan
     /// takes them, optionally to MCAP). Opens only the camera.
     Camera(CameraArgs),
+    /// Process a recorded scan offline into acoustic volumes (thesis ch. 5 §4): per
+    /// phase and region, the mean and the variance-filtered volume in mL.
+    Process(ProcessArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {
@@ -78,6 +81,26 @@ pub struct SimGrblArgs {
     /// keys, e.g. `kind = "alarm", code = 1, after_lines = 20` (repeatable).
     #[arg(long)]
     pub fault: Vec<String>,
+}
+
+/// `vinescan process`.
+#[derive(Debug, Args, Clone)]
+pub struct ProcessArgs {
+    /// The scan's `.mcap` file.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: PathBuf,
+    /// A config whose `[processing]` table is used (default: the thesis's values).
+    #[arg(long, short)]
+    pub config: Option<PathBuf>,
+    /// Override `processing.mode`: `far`, `near` or `near-tx`.
+    #[arg(long, value_parser = ["far", "near", "near-tx"])]
+    pub mode: Option<String>,
+    /// Worker threads (1 to 64; default 2).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `vinescan daq`.

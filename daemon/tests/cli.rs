@@ -970,3 +970,137 @@ fn the_v4l2_sample_config_plans_and_a_missing_camera_names_its_node() {
         "{err}"
     );
 }
+
+fn mcap_in(dir: &Path) -> PathBuf {
+    let files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
+}
+
+/// `vinescan process` on a small simulated scan: a non-zero volume, JSON of the
+/// documented shape, text output, a bad file refused with exit 2.
+#[test]
+fn process_turns_a_small_simulated_scan_into_volumes() {
+    let (_dir, path, out) = config(&sim_toml());
+    let o = scan_with(
+        &path,
+        &out,
+        &[
+            "--width-mm",
+            "100",
+            "--height-mm",
+            "50",
+            "--recordings",
+            "4",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let file = mcap_in(&out);
+    let mut c = bin();
+    c.arg("process").arg(&file).arg("--json");
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["ok"], true, "{v}");
+    assert_eq!(v["mode"], "near-tx");
+    assert_eq!(v["grid"]["nx"], 6, "{v}");
+    assert_eq!(v["grid"]["ny"], 2, "{v}");
+    assert_eq!(v["grid"]["depth_bins"], 89);
+    assert_eq!(v["grid"]["voxel_ml"], 10.0);
+    assert_eq!(v["points_processed"], 12);
+    assert_eq!(v["parameters"]["window_samples"], 26);
+    assert!(v["elapsed_s"].as_f64().unwrap() > 0.0);
+    let all = &v["volumes_ml"]["static"]["all"];
+    let mean = all["mean"].as_f64().unwrap();
+    let filtered = all["variance_filtered"].as_f64().unwrap();
+    assert!(mean > 0.0, "{v}");
+    assert!((0.0..=mean).contains(&filtered), "{v}");
+    assert!(v["problems"].as_array().unwrap().is_empty());
+
+    let mut c = bin();
+    c.arg("process").arg(&file).args(["--mode", "far"]);
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("far mode") && text.contains("static"),
+        "{text}"
+    );
+
+    let bad = out.join("not.mcap");
+    std::fs::write(&bad, b"nothing").unwrap();
+    let mut c = bin();
+    c.arg("process").arg(&bad);
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let mut c = bin();
+    c.arg("process").arg(&file).args(["--threads", "0"]);
+    assert_eq!(run(c, Duration::from_secs(60)).status.code(), Some(2));
+}
+
+/// A scan cut short by Ctrl-C: the points it never reached are reported one by one,
+/// the rest processed, exit 2.
+#[test]
+fn process_reports_missing_points_one_by_one() {
+    let (_dir, path, out) = config(&sim_toml());
+    let mut c = bin();
+    c.args(["scan", "--no-zenoh", "--config"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--width-mm",
+            "200",
+            "--height-mm",
+            "400",
+            "--recordings",
+            "20",
+        ]);
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let started = Instant::now();
+    loop {
+        let size: u64 = std::fs::read_dir(&out)
+            .map(|rd| {
+                rd.flatten()
+                    .map(|e| e.metadata().map(|m| m.len()).unwrap_or(0))
+                    .sum()
+            })
+            .unwrap_or(0);
+        if size > 3_000_000 {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    let mut c = bin();
+    c.arg("process").arg(mcap_in(&out)).arg("--json");
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["ok"], false);
+    let problems = v["problems"].as_array().unwrap();
+    let processed = v["points_processed"].as_u64().unwrap();
+    assert!(!problems.is_empty(), "{v}");
+    assert_eq!(processed + problems.len() as u64, 11 * 9, "{v}");
+    assert!(problems
+        .iter()
+        .all(|p| p["phase"] == "static" && p["reason"].as_str().is_some_and(|r| !r.is_empty())));
+    assert!(v["volumes_ml"]["static"]["all"]["mean"].is_number(), "{v}");
+}
