@@ -36,8 +36,8 @@
 //!   where the transducer rings' delays spread the template most, and the occupancy
 //!   threshold (a fraction of the scan's maximum) would be biased in depth. With it,
 //!   correlating with `h_z` never gives a smaller peak than with `h` (Cauchy–Schwarz).
-//! - The speed of sound is the mean over the point's recordings of
-//!   [`speed_of_sound_m_s`] of the recorded temperature.
+//! - The speed of sound is [`speed_of_sound_m_s`] of the point's temperature (the CLI
+//!   passes the mean over the point's recordings), rounded to 0.01 m/s.
 //! - Variance, [`VarianceMethod::Correlated`]: per voxel
 //!   `q = mean_n var_r c_{r,z}[n] / mean_n mean_r c_{r,z}[n]²` in [0, 1], the fraction of
 //!   the echo power that changes between recordings. [`VarianceMethod::Thesis`]: σ²[n]
@@ -548,7 +548,10 @@ impl PointProcessor {
                 point.volts_per_count
             )));
         }
-        let c = speed_of_sound_m_s(point.temperature_c);
+        // Rounded to 0.01 m/s so that points whose temperatures differ by noise share
+        // one geometry (the taps are rebuilt when c changes): at 1400 mm that moves a
+        // window by at most 0.05 samples.
+        let c = (speed_of_sound_m_s(point.temperature_c) * 100.0).round() / 100.0;
         if !(c.is_finite() && c > 100.0) {
             return Err(ProcessError::Invalid(format!(
                 "temperature {} °C",

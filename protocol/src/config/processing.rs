@@ -54,8 +54,8 @@ pub enum VarianceMethod {
     /// processed like the mean (correlated, RMS-windowed). Correlating σ² smears a moving
     /// leaf's variance in depth.
     Thesis,
-    /// The variance over recordings of each recording's correlated, RMS-windowed value
-    /// per voxel, relative to the squared mean volume's voxel: no smearing in depth.
+    /// The variance over recordings of the correlated signals inside each voxel's
+    /// window, as a fraction of the voxel's echo power: no smearing in depth.
     #[default]
     Correlated,
 }
@@ -124,12 +124,15 @@ pub const MAX_BINS: usize = 10_000;
 /// Most regions.
 pub const MAX_REGIONS: usize = 64;
 
-/// The default variance threshold: a voxel is "moving" when the variance over
-/// recordings of its RMS value exceeds this fraction of its squared mean RMS value, i.e.
-/// its coefficient of variation exceeds √0.1 ≈ 0.32. An assumption (the thesis gives no
-/// value): echoes of a still target vary by noise only (a few per cent), a leaf moved by
-/// the fan by the order of the echo itself. For [`VarianceMethod::Thesis`] the same
-/// number is a fraction of the variance volume's maximum.
+/// The default variance threshold. For [`VarianceMethod::Correlated`] a voxel is
+/// "moving" when the fraction of its echo power that varies between recordings,
+/// `q = mean_n var_r c_r[n] / mean_n mean_r c_r[n]²` over the voxel's window of the
+/// correlated signals `c_r`, exceeds it: 0.1 is a coefficient of variation of about
+/// √(0.1/0.9) ≈ 0.33. An assumption (the thesis gives no value): a still target's echo
+/// varies by noise only, a leaf moved by the fan by the order of the echo itself; weak
+/// voxels near the occupancy threshold also reach it through noise alone. For
+/// [`VarianceMethod::Thesis`] the same number is a fraction of the variance volume's
+/// maximum over the scan.
 pub const DEFAULT_VARIANCE_THRESHOLD: f64 = 0.1;
 
 /// `[processing]`.
