@@ -115,6 +115,7 @@ impl DeviceRecording {
         Sinks {
             recorder: &self.recorder,
             live: Vec::new(),
+            processing: None,
         }
         .emit(capture)
         .await

@@ -844,7 +844,7 @@ impl Engine<'_, '_> {
             // and tasks it wakes would otherwise wait for the engine to yield.
             tokio::task::yield_now().await;
         }
-        Ok(())
+        self.s.emit(Capture::PointDone { ctx: &ctx }).await
     }
 
     async fn finish(mut self, result: Result<(), Stop>) -> ScanReport {

@@ -37,6 +37,7 @@ pub mod foxglove_ws;
 pub mod gantry_ops;
 pub mod live;
 pub mod motion;
+pub mod processing_sink;
 pub mod progress;
 pub mod recorder;
 pub mod rig;

@@ -66,6 +66,8 @@ pub async fn record(
                         }
                         v
                     },
+                    // Live per-point processing (the acoustic volumes) plugs in here.
+                    processing: None,
                 },
                 controls,
                 status,

@@ -78,6 +78,12 @@ pub enum Capture<'a> {
         /// The status.
         status: &'a v1::ScanStatus,
     },
+    /// Every recording of a point is in (no message: it tells the processing sink to
+    /// process the point).
+    PointDone {
+        /// Which point.
+        ctx: &'a CaptureContext,
+    },
 }
 
 /// One encoded message: its stream, log time (the acquisition time) and payload.
@@ -181,6 +187,7 @@ impl Capture<'_> {
                 &convert::log(*at, *level, *text, "vinescan.engine"),
             )],
             Capture::Status { at, status } => vec![enc(&topics::SCAN_STATUS, *at, *status)],
+            Capture::PointDone { .. } => Vec::new(),
         }
     }
 }
@@ -242,12 +249,29 @@ pub struct Sinks<'a> {
     pub recorder: &'a Recorder,
     /// The live paths.
     pub live: Vec<&'a dyn LiveSink>,
+    /// The processing sink, if the scan processes points live: it gets the domain
+    /// captures, not messages; waits only when its queue is full.
+    pub processing: Option<&'a dyn crate::processing_sink::PointFeed>,
 }
 
 impl Sinks<'_> {
-    /// Encodes `capture` once, records every message, and offers each to the live paths.
-    /// Fails only when the recording fails.
+    /// Encodes `capture` once, records every message, offers each to the live paths,
+    /// and hands recordings and point ends to the processing sink. Fails only when the
+    /// recording fails.
     pub async fn emit(&self, capture: Capture<'_>) -> Result<(), RecorderError> {
+        if let Some(p) = self.processing {
+            match &capture {
+                Capture::Recording {
+                    frame,
+                    ctx,
+                    index,
+                    air,
+                    ..
+                } => p.recording(ctx, *index, frame, *air),
+                Capture::PointDone { ctx } => p.point_done(ctx).await,
+                _ => {}
+            }
+        }
         for m in capture.encode() {
             self.recorder
                 .write(m.stream, m.at, m.payload.clone())
