@@ -11,6 +11,7 @@
 //! | cross-correlation with the reference | [`matched_filter`] | ch. 5 §4 |
 //! | echo envelope and range of its peak | [`envelope`], [`envelope_peak_range_mm`] | ch. 5 §4 |
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
+//! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //!
 //! ```
 //! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
@@ -29,6 +30,7 @@
 
 mod beamforming;
 mod correlation;
+pub mod depth_peaks;
 mod windows;
 
 pub use beamforming::{delay_and_sum, far_field_sum, ring_delay_s};

@@ -1,0 +1,65 @@
+//! Bench: depth-map peaks (0-dimensional persistence) on a 640 × 480 frame.
+//!
+//! `cargo run --release -p vinescan-processing --example bench_peaks`
+//!
+//! The frame: a background at 600 mm and 150 berries (spheres of 6–10 mm radius at
+//! about 350 mm, seen through an ideal 640 × 480 camera with a 58.5° field of view),
+//! each with a pointed tip like a ToF camera's; one thread; the finder's buffers are
+//! reused as on a live stream. Prints the median and worst time of 50 runs and the
+//! peaks found above 3 mm of persistence.
+
+use std::time::{Duration, Instant};
+use vinescan_processing::depth_peaks::PeakFinder;
+
+fn frame() -> Vec<u16> {
+    let (w, h) = (640usize, 480usize);
+    let f = 320.0 / (58.5f64.to_radians() / 2.0).tan();
+    let mut depth = vec![600u16; w * h];
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..150 {
+        let (x, y) = ((next() - 0.5) * 300.0, (next() - 0.5) * 220.0);
+        let z = 340.0 + 30.0 * next();
+        let r = 6.0 + 4.0 * next();
+        let (cu, cv, pr) = (320.0 + f * x / z, 240.0 + f * y / z, f * r / z);
+        let (u0, u1) = ((cu - pr).max(0.0) as usize, ((cu + pr) as usize).min(w - 1));
+        let (v0, v1) = ((cv - pr).max(0.0) as usize, ((cv + pr) as usize).min(h - 1));
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                let d2 = ((u as f64 - cu).powi(2) + (v as f64 - cv).powi(2)) / (pr * pr);
+                if d2 < 1.0 {
+                    // The sphere's surface plus a ToF-like pointed tip at the centre.
+                    let surface = z - r * (1.0 - d2).sqrt();
+                    let tip = 3.0 * (1.0 - d2.sqrt());
+                    let i = v * w + u;
+                    depth[i] = depth[i].min((surface - tip).round() as u16);
+                }
+            }
+        }
+    }
+    depth
+}
+
+fn main() {
+    let depth = frame();
+    let mut finder = PeakFinder::new();
+    let mut times = Vec::new();
+    let mut found = 0;
+    for _ in 0..50 {
+        let t = Instant::now();
+        found = finder.find_peaks(&depth, None, 640, 480, 3).len();
+        times.push(t.elapsed());
+    }
+    times.sort_unstable();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    println!(
+        "depth peaks, 640x480, 150 berries: median {:.2} ms, max {:.2} ms, {found} peaks with persistence >= 3 mm",
+        ms(times[times.len() / 2]),
+        ms(times[times.len() - 1])
+    );
+}
