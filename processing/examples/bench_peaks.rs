@@ -1,4 +1,5 @@
-//! Bench: depth-map peaks (0-dimensional persistence) on a 640 × 480 frame.
+//! Bench: depth-map peaks (0-dimensional persistence) on a 640 × 480 frame, and
+//! sphere growing for 150 berries.
 //!
 //! `cargo run --release -p vinescan-processing --example bench_peaks`
 //!
@@ -6,9 +7,11 @@
 //! about 350 mm, seen through an ideal 640 × 480 camera with a 58.5° field of view),
 //! each with a pointed tip like a ToF camera's; one thread; the finder's buffers are
 //! reused as on a live stream. Prints the median and worst time of 50 runs and the
-//! peaks found above 3 mm of persistence.
+//! peaks found above 3 mm of persistence; then grows spheres for 150 surface points of
+//! a bunch (a 70 mm ball of berries about 16 mm apart at 350 mm), median of 20 runs.
 
 use std::time::{Duration, Instant};
+use vinescan_processing::berry_sizing::{grow_spheres, Growing};
 use vinescan_processing::depth_peaks::PeakFinder;
 
 fn frame() -> Vec<u16> {
@@ -61,5 +64,37 @@ fn main() {
         "depth peaks, 640x480, 150 berries: median {:.2} ms, max {:.2} ms, {found} peaks with persistence >= 3 mm",
         ms(times[times.len() / 2]),
         ms(times[times.len() - 1])
+    );
+    // 150 surface points on a jittered lattice 16 mm apart, the bunch's front half.
+    let mut surface = Vec::new();
+    'fill: for a in -4i32..=4 {
+        for b in -4i32..=4 {
+            for c in 0..3i32 {
+                if surface.len() == 150 {
+                    break 'fill;
+                }
+                let j = f64::from((a * 7 + b * 13 + c * 5).rem_euclid(5)) - 2.0;
+                surface.push([
+                    16.0 * f64::from(a) + j,
+                    16.0 * f64::from(b) - j,
+                    350.0 + 16.0 * f64::from(c),
+                ]);
+            }
+        }
+    }
+    let mut grow = Vec::new();
+    let mut mean_r = 0.0;
+    for _ in 0..20 {
+        let t = Instant::now();
+        let s = grow_spheres(&surface, &Growing::default());
+        grow.push(t.elapsed());
+        mean_r = s.iter().map(|b| b.r).sum::<f64>() / s.len() as f64;
+    }
+    grow.sort_unstable();
+    println!(
+        "sphere growing, {} berries: median {:.2} ms, max {:.2} ms, mean radius {mean_r:.2} mm",
+        surface.len(),
+        ms(grow[grow.len() / 2]),
+        ms(grow[grow.len() - 1])
     );
 }

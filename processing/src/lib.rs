@@ -12,6 +12,7 @@
 //! | echo envelope and range of its peak | [`envelope`], [`envelope_peak_range_mm`] | ch. 5 §4 |
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
+//! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
 //!
 //! ```
 //! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
@@ -29,6 +30,7 @@
 //! ```
 
 mod beamforming;
+pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
 mod windows;
