@@ -236,10 +236,8 @@ mod tests {
                 let (u, v) = ((i % w) as f64, (i / w) as f64);
                 let mut best = u.min(v).min(w as f64 - 1.0 - u).min(h as f64 - 1.0 - v) + 1.0;
                 for (j, _) in inside.iter().enumerate().filter(|(_, &x)| !x) {
-                    {
-                        let (a, b) = ((j % w) as f64, (j / w) as f64);
-                        best = best.min(((a - u).powi(2) + (b - v).powi(2)).sqrt());
-                    }
+                    let (a, b) = ((j % w) as f64, (j / w) as f64);
+                    best = best.min(((a - u).powi(2) + (b - v).powi(2)).sqrt());
                 }
                 best
             } else {
