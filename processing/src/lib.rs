@@ -13,6 +13,7 @@
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
+//! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
 //!
 //! ```
 //! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
@@ -30,6 +31,7 @@
 //! ```
 
 mod beamforming;
+pub mod berries;
 pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
