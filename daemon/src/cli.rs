@@ -1,4 +1,5 @@
-//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera | sim`.
+//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera |
+//! berries | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -45,6 +46,8 @@ pub enum CliCommand {
     /// The depth camera alone: `info` (modes, calibration) or `capture` (frames as a scan
     /// takes them, optionally to MCAP). Opens only the camera.
     Camera(CameraArgs),
+    /// Count and size the berries in every depth frame of an MCAP recording.
+    Berries(crate::berries_ops::BerriesArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {

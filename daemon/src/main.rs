@@ -39,6 +39,7 @@ fn main() -> ExitCode {
             CliCommand::Gantry(a) => commands::gantry(a).await,
             CliCommand::Daq(a) => vinescan::daq_ops::run(a).await,
             CliCommand::Camera(a) => vinescan::camera_ops::run(a).await,
+            CliCommand::Berries(a) => vinescan::berries_ops::run(a),
             CliCommand::Sim { emulator } => commands::sim(emulator).await,
         }
     });

@@ -970,3 +970,68 @@ fn the_v4l2_sample_config_plans_and_a_missing_camera_names_its_node() {
         "{err}"
     );
 }
+
+/// `vinescan berries` on a scan whose simulated vine hangs 400 mm from the camera: one
+/// entry per depth frame, berries found and sized within the sphere-growing bounds; a
+/// file that is not an MCAP and a flag out of range exit 2 with one line.
+#[test]
+fn berries_lists_every_depth_frame_of_a_recording() {
+    let text = sim_toml().replace("vine_distance_mm = 1100.0", "vine_distance_mm = 400.0");
+    assert!(text.contains("vine_distance_mm = 400.0"));
+    let (_dir, path, out) = config(&text);
+    let o = scan_with(
+        &path,
+        &out,
+        &[
+            "--json",
+            "--width-mm",
+            "40",
+            "--height-mm",
+            "50",
+            "--recordings",
+            "1",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let mcap = repo().join(v["mcap"].as_str().unwrap());
+    let mut c = bin();
+    c.arg("berries").arg(&mcap).arg("--json");
+    let b = run(c, Duration::from_secs(60));
+    assert!(b.status.success(), "{}", stderr(&b));
+    let r: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();
+    let frames = r["frames"].as_array().unwrap();
+    assert_eq!(frames.len() as u64, v["depth_frames"].as_u64().unwrap());
+    assert_eq!(r["failed_frames"], 0);
+    let berries: Vec<&serde_json::Value> = frames
+        .iter()
+        .flat_map(|f| f["berries"].as_array().unwrap())
+        .collect();
+    assert!(!berries.is_empty(), "{r}");
+    for b in berries {
+        let (z, rr) = (b["z_mm"].as_f64().unwrap(), b["r_mm"].as_f64().unwrap());
+        assert!((300.0..600.0).contains(&z), "{b}");
+        assert!(rr > 0.0 && rr <= 10.2 + 1e-9, "{b}");
+    }
+
+    let mut c = bin();
+    c.arg("berries").arg(repo().join("configs/sim.toml"));
+    let bad = run(c, Duration::from_secs(30));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        stderr(&bad).contains("not an MCAP file"),
+        "{}",
+        stderr(&bad)
+    );
+    let mut c = bin();
+    c.arg("berries")
+        .arg(&mcap)
+        .args(["--min-persistence-mm", "1e300"]);
+    let bad = run(c, Duration::from_secs(30));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        stderr(&bad).contains("--min-persistence-mm"),
+        "{}",
+        stderr(&bad)
+    );
+}

@@ -1,0 +1,281 @@
+//! `vinescan berries FILE.mcap`: the berries in every depth frame of a recording
+//! ([`vinescan_processing::berries`]), from vinescan's own scans and from any MCAP that
+//! records `foxglove.RawImage` depth (`16UC1`) with its `foxglove.CameraCalibration`
+//! (and, if it has one, a `mono8` confidence image) under the same log time.
+//!
+//! A frame's calibration is the one at its log time, else the latest before it (other
+//! recorders publish calibration less often than images). A frame without confidence
+//! counts every pixel with depth as fully confident, and says so. A frame that does not
+//! decode is listed with its error: none is skipped silently, and the exit code is 1 if
+//! any failed.
+
+use crate::cli::CliError;
+use clap::Args;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+use vinescan_processing::berries::{BerryDetector, BerrySettings};
+use vinescan_protocol::capture::{DepthFrame, Distortion, Extrinsics, Intrinsics};
+use vinescan_protocol::decode;
+use vinescan_protocol::proto::foxglove;
+use vinescan_protocol::time::Timestamp;
+
+/// `vinescan berries`.
+#[derive(Debug, Args, Clone)]
+pub struct BerriesArgs {
+    /// The MCAP file.
+    pub file: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Topic of the `16UC1` depth images.
+    #[arg(long, default_value = "/depth/image")]
+    pub depth_topic: String,
+    /// Topic of the `mono8` confidence images.
+    #[arg(long, default_value = "/depth/confidence")]
+    pub confidence_topic: String,
+    /// Topic of the depth camera's calibration.
+    #[arg(long, default_value = "/depth/calibration")]
+    pub calibration_topic: String,
+    /// Depth unit of the images, mm per count (1 to 1e-3; vinescan's and most cameras'
+    /// 16UC1 depth is in millimetres).
+    #[arg(long, default_value_t = 1.0)]
+    pub depth_unit_mm: f64,
+    /// Least persistence of a berry peak, mm (0 to 100; an assumption, the thesis gives
+    /// none).
+    #[arg(long, default_value_t = 3.0)]
+    pub min_persistence_mm: f64,
+    /// Drop depths beyond this, mm (1 to 20000; the thesis's lab setting is 300).
+    #[arg(long)]
+    pub max_range_mm: Option<f64>,
+}
+
+/// The messages of one log time.
+#[derive(Default)]
+struct Parts {
+    depth: Option<foxglove::RawImage>,
+    confidence: Option<foxglove::RawImage>,
+    calibration: Option<foxglove::CameraCalibration>,
+}
+
+fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, CliError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(CliError::Input(format!(
+            "{flag}: {v} is outside {lo} to {hi}"
+        )))
+    }
+}
+
+/// Runs `vinescan berries`. Exit 0 when every frame was processed, 1 when some did not
+/// decode, 2 for bad input (flags out of range, a file that is not an MCAP).
+pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
+    let settings = BerrySettings {
+        min_persistence_mm: bounded("--min-persistence-mm", args.min_persistence_mm, 0.0, 100.0)?,
+        max_range_mm: match args.max_range_mm {
+            Some(r) => Some(bounded("--max-range-mm", r, 1.0, 20_000.0)?),
+            None => None,
+        },
+        ..BerrySettings::default()
+    };
+    let unit = bounded("--depth-unit-mm", args.depth_unit_mm, 1e-3, 1.0)?;
+    let shown = args.file.display().to_string();
+    let bytes = std::fs::read(&args.file)
+        .map_err(|e| CliError::Input(format!("{shown}: cannot read: {e}")))?;
+    if !bytes.starts_with(b"\x89MCAP") {
+        return Err(CliError::Input(format!(
+            "{shown}: not an MCAP file (it does not start with MCAP's magic bytes)"
+        )));
+    }
+    let started = Instant::now();
+    let mut by_time: BTreeMap<u64, Parts> = BTreeMap::new();
+    let stream = mcap::MessageStream::new(&bytes)
+        .map_err(|e| CliError::Input(format!("{shown}: not an MCAP file: {e}")))?;
+    for m in stream {
+        let m = m.map_err(|e| CliError::Input(format!("{shown}: unreadable MCAP: {e}")))?;
+        let topic = m.channel.topic.as_str();
+        let slot = if topic == args.depth_topic {
+            0
+        } else if topic == args.confidence_topic {
+            1
+        } else if topic == args.calibration_topic {
+            2
+        } else {
+            continue;
+        };
+        let parts = by_time.entry(m.log_time).or_default();
+        let bad = |e: decode::DecodeError| CliError::Input(format!("{shown}: {topic}: {e}"));
+        match slot {
+            0 => parts.depth = Some(decode::protobuf("foxglove.RawImage", &m.data).map_err(bad)?),
+            1 => {
+                parts.confidence =
+                    Some(decode::protobuf("foxglove.RawImage", &m.data).map_err(bad)?)
+            }
+            _ => {
+                parts.calibration =
+                    Some(decode::protobuf("foxglove.CameraCalibration", &m.data).map_err(bad)?)
+            }
+        }
+    }
+    let mut detector = BerryDetector::new();
+    let mut frames = Vec::new();
+    let mut failed = 0usize;
+    let mut latest_cal: Option<foxglove::CameraCalibration> = None;
+    for (t, parts) in by_time {
+        if let Some(c) = parts.calibration {
+            latest_cal = Some(c);
+        }
+        let Some(depth) = parts.depth else {
+            continue;
+        };
+        let entry = match frame(
+            &depth,
+            parts.confidence.as_ref(),
+            latest_cal.as_ref(),
+            unit,
+            t,
+        ) {
+            Ok((f, has_confidence)) => {
+                let berries = detector.detect(&f, &settings);
+                serde_json::json!({
+                    "log_time_ns": t,
+                    "count": berries.len(),
+                    "confidence": has_confidence,
+                    "berries": berries.iter().map(|b| serde_json::json!({
+                        "u": b.u, "v": b.v,
+                        "x_mm": b.centre_mm[0], "y_mm": b.centre_mm[1], "z_mm": b.centre_mm[2],
+                        "r_mm": b.r_mm, "persistence": b.persistence_mm,
+                    })).collect::<Vec<_>>(),
+                })
+            }
+            Err(e) => {
+                failed += 1;
+                serde_json::json!({"log_time_ns": t, "error": e})
+            }
+        };
+        frames.push(entry);
+    }
+    let report = serde_json::json!({
+        "file": shown,
+        "frames": frames,
+        "failed_frames": failed,
+        "time_s": started.elapsed().as_secs_f64(),
+    });
+    if args.json {
+        println!("{report}");
+    } else {
+        print_text(&report);
+    }
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// One depth frame from its messages, and whether it had a confidence image.
+fn frame(
+    depth: &foxglove::RawImage,
+    confidence: Option<&foxglove::RawImage>,
+    calibration: Option<&foxglove::CameraCalibration>,
+    unit: f64,
+    t: u64,
+) -> Result<(DepthFrame, bool), String> {
+    let cal = calibration.ok_or("no camera calibration at or before this frame")?;
+    let k: Intrinsics = decode::intrinsics(cal).map_err(|e| e.to_string())?;
+    if (depth.width, depth.height) != (k.width, k.height) {
+        return Err(format!(
+            "the depth image is {}x{}, its calibration {}x{}",
+            depth.width, depth.height, k.width, k.height
+        ));
+    }
+    let d = rows(depth, "16UC1", 2)?;
+    let depth_px: Vec<u16> = d
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect();
+    let (conf, has) = match confidence {
+        Some(c) => {
+            if (c.width, c.height) != (k.width, k.height) {
+                return Err(format!(
+                    "the confidence image is {}x{}, the depth {}x{}",
+                    c.width, c.height, k.width, k.height
+                ));
+            }
+            (rows(c, "mono8", 1)?, true)
+        }
+        None => (
+            depth_px
+                .iter()
+                .map(|&v| if v > 0 { 255 } else { 0 })
+                .collect(),
+            false,
+        ),
+    };
+    Ok((
+        DepthFrame {
+            acquired_at: Timestamp(t),
+            intrinsics: k,
+            distortion: Distortion::None,
+            depth: depth_px,
+            depth_unit_mm: unit,
+            confidence: conf,
+            color: None,
+            ir: None,
+            depth_to_color: Extrinsics::IDENTITY,
+        },
+        has,
+    ))
+}
+
+/// The pixel bytes of `img` without row padding, after checking its encoding and size.
+fn rows(img: &foxglove::RawImage, encoding: &str, bpp: usize) -> Result<Vec<u8>, String> {
+    if img.encoding != encoding {
+        return Err(format!(
+            "encoding `{}`, expected `{encoding}`",
+            img.encoding.escape_debug()
+        ));
+    }
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    let row = w * bpp;
+    if step < row || img.data.len() < step.saturating_mul(h.saturating_sub(1)) + row {
+        return Err(format!(
+            "{} bytes for {w}x{h} {encoding} with a row step of {step}",
+            img.data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(row * h);
+    for r in 0..h {
+        out.extend_from_slice(&img.data[r * step..r * step + row]);
+    }
+    Ok(out)
+}
+
+fn print_text(report: &serde_json::Value) {
+    let frames = report["frames"]
+        .as_array()
+        .map_or(&[][..], |v| v.as_slice());
+    for f in frames {
+        match f["error"].as_str() {
+            Some(e) => println!("frame {}  error: {e}", f["log_time_ns"]),
+            None => println!(
+                "frame {}  {} berries{}",
+                f["log_time_ns"],
+                f["count"],
+                if f["confidence"] == false {
+                    " (no confidence image)"
+                } else {
+                    ""
+                }
+            ),
+        }
+    }
+    println!(
+        "{} frames, {} failed, {:.2} s",
+        frames.len(),
+        report["failed_frames"],
+        report["time_s"].as_f64().unwrap_or(0.0)
+    );
+}
