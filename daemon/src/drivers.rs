@@ -432,6 +432,7 @@ mod tests {
                 model: CameraModel::KinectV2,
                 lighting: Lighting::Sun,
                 ir: false,
+                painted: false,
             })
         );
         let e = cfg(|c| {

@@ -47,6 +47,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
             model,
             lighting: Lighting::Indoor,
             ir: false,
+            painted: false,
         };
         let mut rig = SimRig::with_camera_settings(&cfg, settings)?;
         rig.gantry.move_to(centre, 3000.0).await?;

@@ -42,13 +42,17 @@
 //! - No berry bias for Kinect V1 and D415 (the thesis gives it for ToF and LiDAR); no
 //!   extra noise in sunlight for any model, only loss; no multipath, no IR shadowing.
 //!
+//! - The pointed berry peak (ToF and LiDAR, [`berry_depth_bias_mm`]): a berry pixel
+//!   reads `8 mm + tip·(350/z)·sin θ` deeper than its surface, θ the incidence angle
+//!   (0 at the centre, 90° at the rim), tip 3 mm for ToF and 1.5 mm for LiDAR at 350 mm
+//!   (assumed; the thesis gives the peak 7–8.5 mm behind the true surface at 350 mm,
+//!   stronger closer, sharper with ToF). `painted = true` removes bias and peak.
 //! - The infrared image (`ir = true`, [`infrared`]): the return of the camera's own
 //!   illuminator by the same amplitude law, `ρ·cos θ·(1500/z)² / 0.5` of full scale
 //!   (65535), clipped; 0 where nothing is hit; no noise, no sunlight, no speckle, and
 //!   the same for every model (a Kinect V1's IR shows its dot pattern; not modelled).
 //!
-//! Not modelled: the pointed depth peak at each berry centre (thesis ch. 3: the bias is
-//! a constant 8 mm here); clustered holes; confidence maps of Kinect V1 and D415 (they
+//! Not modelled: clustered holes; confidence maps of Kinect V1 and D415 (they
 //! keep the ideal camera's `cos θ`); lens distortion and the colour camera's own
 //! resolution and extrinsics (colour stays registered to depth). The depth image keeps
 //! its 1 mm unit, so Kinect V1's 0.7 mm disparity step at 0.5 m shows as 1 mm steps
@@ -115,6 +119,11 @@ pub struct SimCameraSettings {
     /// (default false; [`infrared`]).
     #[serde(default)]
     pub ir: bool,
+    /// `painted`: the berries are painted, as in the thesis's control experiment: no
+    /// subsurface scattering, so ToF and LiDAR read their true surface, with neither
+    /// the depth bias nor the pointed peak (default false).
+    #[serde(default)]
+    pub painted: bool,
 }
 
 /// A depth sensor's image size and fields of view.
@@ -237,6 +246,18 @@ impl CameraModel {
         }
     }
 
+    /// How much deeper a berry's rim reads than its centre under the model, mm, at
+    /// 350 mm (assumed: ToF 3 mm, LiDAR 1.5 mm, none for the others; the thesis says
+    /// only that each berry shows a pointed peak, sharper with ToF than with LiDAR, and
+    /// stronger closer). [`berry_depth_bias_mm`] applies it.
+    pub fn berry_tip_mm(self) -> f64 {
+        match self.technology() {
+            Technology::Tof => 3.0,
+            Technology::Lidar => 1.5,
+            _ => 0.0,
+        }
+    }
+
     /// The smallest depth difference the model can report at `z_mm`, mm: Kinect V1's
     /// disparity step ([`kinect_v1::step_mm`]), otherwise the 1 mm unit of the image.
     pub fn depth_step_mm(self, z_mm: f64) -> f64 {
@@ -309,6 +330,24 @@ const REFERENCE_RANGE_MM: f64 = 1500.0;
 pub fn tof_confidence(reflectance: f64, cos: f64, z_mm: f64) -> u8 {
     let a = (reflectance / REFERENCE_REFLECTANCE) * cos * (REFERENCE_RANGE_MM / z_mm).powi(2);
     (255.0 * a.min(1.0)).round().clamp(8.0, 255.0) as u8
+}
+
+/// The depth a berry pixel reads beyond its true surface, mm: the model's bias
+/// ([`CameraModel::berry_bias_mm`]) plus its pointed peak, `tip·(350/z)·sin θ` with θ
+/// the angle between the surface normal and the viewing ray (0 at the berry's centre,
+/// 1 at its rim; the factor 350/z, capped at 3, makes it stronger closer: assumed);
+/// nothing for painted berries.
+pub fn berry_depth_bias_mm(model: CameraModel, painted: bool, cos: f64, z_mm: f64) -> f64 {
+    if painted {
+        return 0.0;
+    }
+    let sin = (1.0 - cos.clamp(0.0, 1.0).powi(2)).sqrt();
+    let closer = if z_mm > 0.0 {
+        (350.0 / z_mm).min(3.0)
+    } else {
+        0.0
+    };
+    model.berry_bias_mm() + model.berry_tip_mm() * closer * sin
 }
 
 /// The camera's active infrared image of a ray-cast (module docs): the relative return
@@ -460,7 +499,7 @@ pub(crate) fn apply(
         }
         let t = truth[i];
         let bias = if m == Material::Berry {
-            model.berry_bias_mm()
+            berry_depth_bias_mm(model, settings.painted, f64::from(b.cos[i]), t)
         } else {
             0.0
         };

@@ -52,7 +52,8 @@ async fn sim_gantry_conforms_in_real_time() {
         .unwrap();
 }
 
-/// Every camera model, in every lighting, with and without infrared, passes the camera
+/// Every camera model, in every lighting, with and without infrared (and painted
+/// berries), passes the camera
 /// contract (its own resolution, complete planes, exposure after the call).
 #[tokio::test]
 async fn every_sim_camera_model_conforms() {
@@ -66,6 +67,7 @@ async fn every_sim_camera_model_conforms() {
                     model,
                     lighting,
                     ir,
+                    painted: ir,
                 };
                 let mut rig = SimRig::with_camera_settings(&cfg, settings).unwrap();
                 conformance::check_camera(&mut rig.camera, rig.clock.as_ref())

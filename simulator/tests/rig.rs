@@ -606,6 +606,7 @@ fn model(model: CameraModel, lighting: Lighting) -> SimCameraSettings {
         model,
         lighting,
         ir: false,
+        painted: false,
     }
 }
 

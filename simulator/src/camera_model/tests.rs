@@ -28,6 +28,7 @@ fn run(model: CameraModel, lighting: Lighting, b: &Buffers) -> (Vec<u16>, Vec<u8
             model,
             lighting,
             ir: false,
+            painted: false,
         },
         b,
         &k(b.w, b.h),
@@ -209,6 +210,7 @@ fn d415_median_fills_a_one_pixel_valley() {
             model: CameraModel::D415,
             lighting: Lighting::Indoor,
             ir: false,
+            painted: false,
         },
         &b,
         // The noise law needs a real focal length: that of a 640 px wide sensor.
@@ -262,4 +264,68 @@ fn infrared_is_the_illuminators_return_falling_with_range_and_reflectance() {
     assert_eq!(infrared(&twice)[0], (65535.0_f64 / 4.0).round() as u16);
     let empty = plane(w, h, |_, _| 1000.0, Material::None);
     assert!(infrared(&empty).iter().all(|&v| v == 0));
+}
+
+#[test]
+fn tof_berries_show_a_pointed_peak_lidar_a_blunter_one_painted_none() {
+    // The bias of a berry pixel at 350 mm from its centre (cos 1) to near its rim.
+    for (model, tip) in [(CameraModel::KinectV2, 3.0), (CameraModel::L515, 1.5)] {
+        let centre = berry_depth_bias_mm(model, false, 1.0, 350.0);
+        assert!((centre - 8.0).abs() < 1e-12, "{model:?}");
+        let rim = berry_depth_bias_mm(model, false, 0.0, 350.0);
+        assert!((rim - (8.0 + tip)).abs() < 1e-12, "{model:?}: {rim}");
+        // Stronger closer, weaker farther.
+        assert!(
+            berry_depth_bias_mm(model, false, 0.5, 250.0)
+                > berry_depth_bias_mm(model, false, 0.5, 350.0)
+        );
+        assert!(
+            berry_depth_bias_mm(model, false, 0.5, 700.0)
+                < berry_depth_bias_mm(model, false, 0.5, 350.0)
+        );
+        // Painted berries read their surface.
+        assert_eq!(berry_depth_bias_mm(model, true, 0.3, 350.0), 0.0);
+    }
+    assert_eq!(CameraModel::D415.berry_tip_mm(), 0.0);
+    // Through the model: a berry plane seen at a grazing angle reads deeper than one
+    // facing the camera, by the tip; painted, both read true.
+    let mut grazing = plane(100, 50, |_, _| 350.0, Material::Berry);
+    grazing.cos.iter_mut().for_each(|c| *c = 0.6);
+    let facing = plane(100, 50, |_, _| 350.0, Material::Berry);
+    let mean = |d: &[u16]| {
+        let v: Vec<f64> = d
+            .iter()
+            .filter(|&&x| x > 0)
+            .map(|&x| f64::from(x))
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let run_painted = |painted: bool, b: &Buffers| {
+        let mut rng = SmallRng::seed_from_u64(3);
+        apply(
+            SimCameraSettings {
+                model: CameraModel::KinectV2,
+                lighting: Lighting::Indoor,
+                ir: false,
+                painted,
+            },
+            b,
+            &k(b.w, b.h),
+            &mut rng,
+        )
+        .0
+    };
+    let (g, f) = (
+        mean(&run_painted(false, &grazing)),
+        mean(&run_painted(false, &facing)),
+    );
+    assert!((g - f - 3.0 * 0.8).abs() < 0.3, "grazing {g}, facing {f}");
+    let (g, f) = (
+        mean(&run_painted(true, &grazing)),
+        mean(&run_painted(true, &facing)),
+    );
+    assert!(
+        (g - 350.0).abs() < 0.3 && (f - 350.0).abs() < 0.3,
+        "{g} {f}"
+    );
 }
