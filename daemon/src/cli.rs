@@ -1,4 +1,5 @@
-//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera | sim`.
+//! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera |
+//! berries | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -48,6 +49,8 @@ pub enum CliCommand {
     /// Process a recorded scan offline into acoustic volumes (thesis ch. 5 §4): per
     /// phase and region, the mean and the variance-filtered volume in mL.
     Process(ProcessArgs),
+    /// Count and size the berries in every depth frame of an MCAP recording.
+    Berries(crate::berries_ops::BerriesArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {

@@ -20,6 +20,7 @@
 //! | [`control`] | `control/{start,pause,resume,abort,status}` |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
 
+pub mod berries_ops;
 pub mod camera_ops;
 pub mod cli;
 pub mod commands;
@@ -38,6 +39,7 @@ pub mod gantry_ops;
 pub mod live;
 pub mod motion;
 pub mod process_ops;
+pub mod processing_sink;
 pub mod progress;
 pub mod recorder;
 pub mod rig;
