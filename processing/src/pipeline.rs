@@ -124,7 +124,8 @@ pub fn transmit_reference(waveform: &Waveform, fs: f64, notch: bool) -> Vec<f64>
     } else {
         let len = waveform.samples_per_channel;
         let src = waveform.samples.get(..len).unwrap_or(&[]);
-        if src.is_empty() || !(waveform.sample_rate_hz > 0.0) {
+        if src.is_empty() || !(waveform.sample_rate_hz.is_finite() && waveform.sample_rate_hz > 0.0)
+        {
             return Vec::new();
         }
         let n = (waveform.duration_s() * fs).ceil() as usize;
@@ -887,7 +888,7 @@ mod tests {
         // lateral (beamwidth, sidelobes), not on axis.
         let rec = reflector(600.0, 8000.0);
         let peak = |mode| {
-            let p = process(&cfg(mode), &[rec.clone()]);
+            let p = process(&cfg(mode), std::slice::from_ref(&rec));
             p.mean_rms.iter().fold(0.0_f64, |m, &v| m.max(v))
         };
         let (far, near, near_tx) = (
@@ -941,7 +942,7 @@ mod tests {
     fn near_field_delays_match_the_formula_against_a_brute_force_beamformer() {
         let c = cfg(ProcessingMode::Near);
         let rec = reflector(700.0, 8000.0);
-        let p = process(&c, &[rec.clone()]);
+        let p = process(&c, std::slice::from_ref(&rec));
         for i in [10usize, 19, 20, 21, 50] {
             let z = c.bin_centre_mm(i);
             let want = brute_force_rms(&rec, z, &c);
