@@ -5,6 +5,11 @@
 //! with MODE `far | near | near-tx` (default `near-tx`), METHOD `correlated | thesis`
 //! (default `correlated`), THREADS the worker threads (default 2: the points are
 //! independent, each worker has its own processor).
+//!
+//! Measured 2026-12-15 on the shared 2-core machine (load 2–3 from other builds):
+//! near-tx + correlated variance 0.56–0.77 s on 2 threads, 0.76–1.09 s on 1
+//! (3.4–5 ms per point single-threaded); near-tx + thesis variance 0.58 s (2 threads);
+//! near 0.41 s; far 0.08 s (2 threads), 0.12 s (1; 0.55 ms per point).
 
 use std::time::Instant;
 use vinescan_processing::{transmit_reference, PointProcessor, PointSignals};
