@@ -5,7 +5,12 @@
 //!    if set, depth ≤ `max_range_mm` (thesis, lab: 300 mm).
 //! 2. Peaks of the kept depth map with persistence ≥ `min_persistence_mm` (the thesis
 //!    gives no value; default 3 mm, an assumption).
-//! 3. Drop peaks closer than `edge_px` to the kept region's edge (thesis: 7 px).
+//! 3. Drop peaks closer than `edge_px` to the kept region's edge (thesis: 7 px). The
+//!    edge is that of the kept region after a morphological closing of radius
+//!    `close_px` (default 1: a 3 × 3 dilation, then erosion), so that isolated missing
+//!    pixels inside a berry, which ToF cameras drop here and there, do not count as
+//!    edges (an assumption: without it a few percent of scattered dropout puts an
+//!    "edge" within 7 px of every peak).
 //! 4. Back-project each peak, grow one sphere per peak together.
 
 use crate::berry_sizing::{back_project, edge_distance, grow_spheres, Growing};
@@ -23,6 +28,9 @@ pub struct BerrySettings {
     pub min_persistence_mm: f64,
     /// Least distance of a peak from the kept region's edge, px (thesis: 7).
     pub edge_px: f32,
+    /// Radius of the closing that fills small holes before the edge is found, px
+    /// (0: none).
+    pub close_px: u32,
     /// Sphere growing.
     pub growing: Growing,
 }
@@ -34,6 +42,7 @@ impl Default for BerrySettings {
             max_range_mm: None,
             min_persistence_mm: 3.0,
             edge_px: 7.0,
+            close_px: 1,
             growing: Growing::default(),
         }
     }
@@ -60,6 +69,8 @@ pub struct Berry {
 pub struct BerryDetector {
     peaks: PeakFinder,
     kept: Vec<bool>,
+    closed: Vec<bool>,
+    scratch: Vec<bool>,
 }
 
 impl BerryDetector {
@@ -91,7 +102,15 @@ impl BerryDetector {
             k.height,
             min_persistence,
         );
-        let edge = edge_distance(&self.kept, k.width, k.height);
+        close(
+            &self.kept,
+            &mut self.closed,
+            &mut self.scratch,
+            k.width as usize,
+            k.height as usize,
+            s.close_px as usize,
+        );
+        let edge = edge_distance(&self.closed, k.width, k.height);
         let peaks: Vec<_> = peaks
             .into_iter()
             .filter(|p| edge[p.v as usize * k.width as usize + p.u as usize] >= s.edge_px)
@@ -119,6 +138,46 @@ impl BerryDetector {
             })
             .collect()
     }
+}
+
+/// Morphological closing of `mask` by a square of radius `r` (dilation, then erosion)
+/// into `out`; pixels beyond the image count as outside for both.
+fn close(mask: &[bool], out: &mut Vec<bool>, tmp: &mut Vec<bool>, w: usize, h: usize, r: usize) {
+    out.clear();
+    out.extend_from_slice(mask);
+    if r == 0 {
+        return;
+    }
+    // Separable square structuring element: rows, then columns.
+    let pass = |src: &[bool], dst: &mut Vec<bool>, any: bool, along_rows: bool| {
+        dst.clear();
+        dst.resize(src.len(), false);
+        for v in 0..h {
+            for u in 0..w {
+                let (lo, hi, fixed) = if along_rows { (u, w, v) } else { (v, h, u) };
+                let a = lo.saturating_sub(r);
+                let b = (lo + r).min(hi - 1);
+                let at = |t: usize| {
+                    if along_rows {
+                        src[fixed * w + t]
+                    } else {
+                        src[t * w + fixed]
+                    }
+                };
+                let inside_image = lo >= r && lo + r < hi;
+                dst[v * w + u] = if any {
+                    (a..=b).any(at)
+                } else {
+                    inside_image && (a..=b).all(at)
+                };
+            }
+        }
+    };
+    pass(mask, tmp, true, true);
+    pass(tmp, out, true, false);
+    let dilated = out.clone();
+    pass(&dilated, tmp, false, true);
+    pass(tmp, out, false, false);
 }
 
 #[cfg(test)]
@@ -193,6 +252,33 @@ mod tests {
             assert!(nearest < 3.0, "{c:?}: {nearest} mm off");
         }
         assert!(found.iter().all(|b| b.persistence_mm >= 3.0));
+    }
+
+    #[test]
+    fn scattered_missing_pixels_do_not_hide_a_berry_but_a_real_edge_does() {
+        let mut f = frame(&[([0.0, 0.0, 350.0], 9.0)], 3.0);
+        // Drop every 13th pixel: isolated holes all over the berry.
+        for i in (0..f.depth.len()).step_by(13) {
+            f.depth[i] = 0;
+            f.confidence[i] = 0;
+        }
+        let s = BerrySettings::default();
+        assert_eq!(BerryDetector::new().detect(&f, &s).len(), 1);
+        let unclosed = BerrySettings { close_px: 0, ..s };
+        assert!(BerryDetector::new().detect(&f, &unclosed).is_empty());
+        // The closing keeps a real edge: a berry cut by a wide band of missing depth
+        // right through its peak is dropped.
+        let mut g = frame(&[([0.0, 0.0, 350.0], 9.0)], 3.0);
+        for v in 115..126 {
+            for u in 0..320 {
+                g.depth[v * 320 + u] = 0;
+                g.confidence[v * 320 + u] = 0;
+            }
+        }
+        assert!(BerryDetector::new()
+            .detect(&g, &s)
+            .iter()
+            .all(|b| !(110..=130).contains(&b.v)));
     }
 
     #[test]
