@@ -109,7 +109,12 @@ impl<O: Send + 'static> ProcessingSink<O> {
                     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                         processor.process(&job)
                     }))
-                    .unwrap_or_else(|p| Err(format!("the processor panicked: {}", panic_text(&p))));
+                    .unwrap_or_else(|p| {
+                        Err(format!(
+                            "the processor panicked: {}",
+                            vinescan_drivers::panic_message(p.as_ref())
+                        ))
+                    });
                     out.push(PointOutcome {
                         phase_index: job.ctx.phase_index,
                         point_index: job.ctx.point.index,
@@ -139,16 +144,6 @@ impl<O: Send + 'static> ProcessingSink<O> {
             Ok(Ok(out)) => out,
             _ => Vec::new(),
         }
-    }
-}
-
-fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
-    if let Some(s) = p.downcast_ref::<&str>() {
-        (*s).to_owned()
-    } else if let Some(s) = p.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "no message".to_owned()
     }
 }
 

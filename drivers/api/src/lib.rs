@@ -51,11 +51,35 @@ pub use fan::Fan;
 pub use gantry::{AlarmCode, Gantry, GantryState, GantryStatus};
 pub use vinescan_protocol::capture::DeviceInfo;
 
+/// The message a caught panic carried (`catch_unwind`'s payload), for the drivers and
+/// the daemon threads that turn a library's panic into an error: the `&str` or `String`
+/// it was raised with, else "no message".
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_owned()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "no message".to_owned()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn assert_send_sync<T: Send + Sync + ?Sized>() {}
+
+    #[test]
+    fn panic_messages_are_read_back() {
+        let text = |f: fn()| {
+            let p = std::panic::catch_unwind(f).unwrap_err();
+            panic_message(p.as_ref())
+        };
+        assert_eq!(text(|| panic!("plain")), "plain");
+        assert_eq!(text(|| panic!("formatted {}", 7)), "formatted 7");
+        assert_eq!(text(|| std::panic::panic_any(5u8)), "no message");
+    }
 
     #[test]
     fn handles_cross_tasks() {

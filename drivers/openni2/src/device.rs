@@ -115,7 +115,7 @@ pub(crate) fn spawn(
                 Ok(()) => "it closed the device".to_owned(),
                 Err(p) => format!(
                     "the OpenNI2 wrapper failed on data it did not expect ({})",
-                    panic_text(p.as_ref())
+                    vinescan_drivers::panic_message(p.as_ref())
                 ),
             };
             if let Ok(mut s) = why.lock() {
@@ -134,16 +134,6 @@ pub(crate) fn spawn(
         },
         opened_rx,
     ))
-}
-
-fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = p.downcast_ref::<&str>() {
-        (*s).to_owned()
-    } else if let Some(s) = p.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "no message".to_owned()
-    }
 }
 
 /// OpenNI2 is started once per process and never shut down: its drivers are shared

@@ -140,11 +140,7 @@ fn guarded<T>(
         Err(p) => Err(V4l2Error::Library {
             path: path.display().to_string(),
             action: action.into(),
-            reason: p
-                .downcast_ref::<&str>()
-                .map(|s| (*s).to_owned())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "it panicked".into()),
+            reason: vinescan_drivers::panic_message(p.as_ref()),
         }),
     }
 }
