@@ -4,7 +4,8 @@
 //! over an integer divisor (225 kHz = /160, 500 kHz = /72), the ADC at up to 225 kHz on
 //! 1–12 channels, the DAC at up to 500 kHz on 1–2 channels, ±10 V ranges; `configure`
 //! refuses anything else. [`Daq::acquire`] returns a synthetic recording of the loaded
-//! waveform from the shared world (see [`crate::echo`] for the model), stamped with the
+//! waveform from the shared world (`sim.world.echo_model`: [`crate::echo`] for the
+//! simple model, `crate::array_echo` for the array), stamped with the
 //! simulated clock at sample 0, and advances the clock by the record duration.
 //!
 //! Lifecycle as on the board: `open` gives an unconfigured board; an injected
@@ -16,14 +17,15 @@
 //! - No USB, no FIFOs: overflow and underflow never happen unless injected.
 //! - The recording is computed, not streamed: a cancelled `acquire` loses nothing but
 //!   the simulated time, which has already advanced.
-//! - Only the mean of the DAC channels is transmitted (all transducer rings at one point
-//!   at the array centre), and the ADC never clips except on extreme settings.
+//! - Only the mean of the DAC channels is transmitted (the simple model puts all
+//!   transducer rings at one point at the array centre), and the ADC clips only on
+//!   extreme settings.
 //! - Assumption: one ±10 V range on both converters (DT9836.md names a "2 V range"
 //!   control bit whose effect is not public).
 //! - Failed calls (injected or invalid) take no simulated time.
 
 use crate::clock::SimClock;
-use crate::echo::EchoModel;
+use crate::echo::Echo;
 use crate::faults::FaultInjector;
 use crate::world::{self, SharedWorld};
 use crate::SimError;
@@ -34,6 +36,7 @@ use vinescan_drivers::{
     AcquisitionSetup, Clock, Daq, DaqCapabilities, DeviceError, DeviceInfo, DriverError, ErrorKind,
 };
 use vinescan_protocol::capture::AcousticFrame;
+use vinescan_protocol::config::EchoModelKind;
 use vinescan_protocol::waveform::Waveform;
 
 /// The board's numbers are the DT9836 driver's ([`vinescan_dt9836::daq`]): the
@@ -59,9 +62,10 @@ pub struct SimDaq {
     clock: Arc<SimClock>,
     seed: u64,
     noise_counts: f64,
+    echo_model: EchoModelKind,
     connected: bool,
     setup: Option<AcquisitionSetup>,
-    model: Option<EchoModel>,
+    model: Option<Echo>,
     waveform: Option<Waveform>,
     faults: FaultInjector,
 }
@@ -73,12 +77,16 @@ impl SimDaq {
         seed: u64,
         faults: FaultInjector,
     ) -> Self {
-        let noise_counts = world::lock(&world).config().adc_noise_counts;
+        let (noise_counts, echo_model) = {
+            let w = world::lock(&world);
+            (w.config().adc_noise_counts, w.config().echo_model)
+        };
         Self {
             world,
             clock,
             seed,
             noise_counts,
+            echo_model,
             connected: true,
             setup: None,
             model: None,
@@ -179,7 +187,8 @@ impl Daq for SimDaq {
         self.capabilities()
             .check(setup)
             .map_err(|(_, reason)| wrap(SimError::InvalidArgument(reason)))?;
-        self.model = Some(EchoModel::new(
+        self.model = Some(Echo::new(
+            self.echo_model,
             setup.adc_sample_rate_hz,
             setup.samples_per_channel,
             setup.adc_channels,

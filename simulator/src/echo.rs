@@ -70,9 +70,9 @@ const TEMPERATURE_TOLERANCE_C: f64 = 0.005;
 
 /// One point reflector, rig frame.
 #[derive(Debug, Clone, Copy)]
-struct Reflector {
-    pos: Vec3,
-    reflectivity: f64,
+pub(crate) struct Reflector {
+    pub(crate) pos: Vec3,
+    pub(crate) reflectivity: f64,
 }
 
 /// The transmitted waveform, oversampled, in polyphase layout: `phases[p][j]` is the
@@ -132,7 +132,7 @@ impl WaveTable {
 
 /// Mean over the waveform's channels, linearly interpolated, at `t` s, in full-scale
 /// units (the fallback when the waveform carries no [`vinescan_protocol::waveform::Chirp`]).
-fn interpolate_mean(w: &Waveform, t: f64) -> f64 {
+pub(crate) fn interpolate_mean(w: &Waveform, t: f64) -> f64 {
     let n = w.samples_per_channel;
     let ch = w.channel_count.max(1);
     let x = t * w.sample_rate_hz;
@@ -152,6 +152,47 @@ fn interpolate_mean(w: &Waveform, t: f64) -> f64 {
             / f64::from(i16::MAX)
     };
     at(i) * (1.0 - frac) + at(i + 1) * frac
+}
+
+/// The echo model `sim.world.echo_model` picks, for [`crate::SimDaq`] and the DT9836
+/// emulator alike.
+#[derive(Debug)]
+pub(crate) enum Echo {
+    Simple(EchoModel),
+    Array(Box<crate::array_echo::ArrayEchoModel>),
+}
+
+impl Echo {
+    pub(crate) fn new(
+        kind: vinescan_protocol::config::EchoModelKind,
+        fs: f64,
+        samples: usize,
+        channels: usize,
+        noise_counts: f64,
+        seed: u64,
+    ) -> Echo {
+        use vinescan_protocol::config::EchoModelKind;
+        match kind {
+            EchoModelKind::Simple => {
+                Echo::Simple(EchoModel::new(fs, samples, channels, noise_counts, seed))
+            }
+            EchoModelKind::Array => Echo::Array(Box::new(crate::array_echo::ArrayEchoModel::new(
+                fs,
+                samples,
+                channels,
+                noise_counts,
+                seed,
+            ))),
+        }
+    }
+
+    /// One recording of every channel, counts, channel-major.
+    pub(crate) fn synthesize(&mut self, snap: &Snapshot, waveform: &Waveform) -> Vec<i16> {
+        match self {
+            Echo::Simple(m) => m.synthesize(snap, waveform),
+            Echo::Array(m) => m.synthesize(snap, waveform),
+        }
+    }
 }
 
 /// Berries plus coupling for one gantry position and temperature.
@@ -214,24 +255,7 @@ impl EchoModel {
         });
         if stale {
             let mut samples = vec![0.0f32; self.channels * self.samples];
-            let berries: Vec<Reflector> = snap
-                .scene
-                .berries
-                .iter()
-                .map(|b| {
-                    let centre = snap.to_rig(b.centre_mm);
-                    let d = geometry::norm(centre);
-                    let pos = if d > b.radius_mm {
-                        geometry::scale(centre, 1.0 - b.radius_mm / d)
-                    } else {
-                        centre
-                    };
-                    Reflector {
-                        pos,
-                        reflectivity: b.radius_mm / BERRY_REFERENCE_RADIUS_MM,
-                    }
-                })
-                .collect();
+            let berries = berry_reflectors(snap);
             self.add_reflectors(table, &mut samples, &berries, c, snap.temperature_c);
             self.add_coupling(table, &mut samples, c);
             self.cache = Some(StaticEcho {
@@ -250,11 +274,7 @@ impl EchoModel {
         out.iter()
             .map(|&v| {
                 let n = cheap_gaussian(&mut self.rng);
-                let x = v + sigma * n;
-                // Round half away from zero with a truncating cast (f32::round is a libm
-                // call on baseline x86-64); `as` saturates, then clamp to the ADC range.
-                let r = (x + 0.5f32.copysign(x)) as i32;
-                r.clamp(-32768, 32767) as i16
+                quantise(v + sigma * n)
             })
             .collect()
     }
@@ -317,15 +337,45 @@ impl EchoModel {
 /// An approximately standard normal sample from one `u64`: the sum of four 16-bit
 /// uniforms (Irwin–Hall, n = 4), centred and scaled to unit variance. Its tails stop at
 /// ±3.46 σ, which is immaterial for ADC noise and several times cheaper than a ziggurat.
-fn cheap_gaussian(rng: &mut SmallRng) -> f32 {
+pub(crate) fn cheap_gaussian(rng: &mut SmallRng) -> f32 {
     let r = rng.next_u64();
     let s = (r & 0xffff) + ((r >> 16) & 0xffff) + ((r >> 32) & 0xffff) + (r >> 48);
     // Each term has variance (65536² − 1)/12; four of them ≈ 65536²/3.
     (s as f32 - 131_070.0) * (1.732_050_8 / 65_536.0)
 }
 
+/// The berries of `snap` as point reflectors at their specular points (rig frame).
+pub(crate) fn berry_reflectors(snap: &Snapshot) -> Vec<Reflector> {
+    snap.scene
+        .berries
+        .iter()
+        .map(|b| {
+            let centre = snap.to_rig(b.centre_mm);
+            let d = geometry::norm(centre);
+            let pos = if d > b.radius_mm {
+                geometry::scale(centre, 1.0 - b.radius_mm / d)
+            } else {
+                centre
+            };
+            Reflector {
+                pos,
+                reflectivity: b.radius_mm / BERRY_REFERENCE_RADIUS_MM,
+            }
+        })
+        .collect()
+}
+
+/// Rounds to the nearest count (half away from zero) and clips to the 16-bit ADC's
+/// codes, −32768 to 32767.
+pub(crate) fn quantise(x: f32) -> i16 {
+    // Round half away from zero with a truncating cast (f32::round is a libm call on
+    // baseline x86-64); `as` saturates, then clamp to the ADC range.
+    let r = (x + 0.5f32.copysign(x)) as i32;
+    r.clamp(-32768, 32767) as i16
+}
+
 /// The leaves of `snap` as point reflectors.
-fn leaf_reflectors(snap: &Snapshot) -> Vec<Reflector> {
+pub(crate) fn leaf_reflectors(snap: &Snapshot) -> Vec<Reflector> {
     let mut out = Vec::with_capacity(snap.scene.leaves.len() * 7);
     for (leaf, centre) in snap.scene.leaves.iter().zip(&snap.leaf_centres_mm) {
         let reflectivity = LEAF_FACET_REFLECTIVITY

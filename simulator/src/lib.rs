@@ -45,6 +45,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod array;
+mod array_echo;
 mod camera;
 pub mod camera_model;
 mod clock;
@@ -55,6 +57,7 @@ mod env;
 mod error;
 mod fan;
 mod faults;
+mod fft;
 mod gantry;
 mod geometry;
 pub mod grbl;

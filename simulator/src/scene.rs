@@ -94,6 +94,21 @@ impl Sway {
 }
 
 impl Leaf {
+    /// A leaf that never sways (for tests of the echo models).
+    #[cfg(test)]
+    pub(crate) fn still(centre_mm: Vec3, normal: Vec3, radius_mm: f64) -> Leaf {
+        Leaf {
+            centre_mm,
+            normal: geometry::normalize(normal),
+            radius_mm,
+            sway: Sway {
+                freq_hz: [[1.0; 3]; 3],
+                phase: [[0.0; 3]; 3],
+                weight: [[0.0; 3]; 3],
+            },
+        }
+    }
+
     /// Displacement of the leaf from its rest position at `t_s` seconds of simulated
     /// time, for a sway amplitude (RMS per axis) of `amplitude_mm`.
     pub fn sway_offset_mm(&self, t_s: f64, amplitude_mm: f64) -> Vec3 {

@@ -27,7 +27,7 @@ pub use error::ConfigError;
 pub use foxglove::FoxgloveConfig;
 pub use recording::{Compression, RecordingConfig};
 pub use scan::{PlanOverrides, ScanConfig};
-pub use sim::{SimConfig, SimFault, WorldConfig};
+pub use sim::{EchoModelKind, SimConfig, SimFault, WorldConfig};
 pub use zenoh::{ZenohConfig, ZenohMode};
 
 use crate::plan::ScanPlan;

@@ -110,6 +110,22 @@ pub struct WorldConfig {
     /// Leaf sway amplitude with the fan on, mm (0 to 500).
     #[serde(default = "default_sway")]
     pub fan_sway_mm: f64,
+    /// The simulated DAQ's echo model: `array` (every transducer → scatterer →
+    /// microphone path of the thesis's array, the default) or `simple` (a point
+    /// transmitter and a Gaussian beam, faster and coarser).
+    #[serde(default)]
+    pub echo_model: EchoModelKind,
+}
+
+/// `sim.world.echo_model`: which echo model the simulated DAQ runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EchoModelKind {
+    /// A point transmitter at the array centre, one Gaussian beam, no band-pass.
+    Simple,
+    /// The array: 160 transducers and 204 microphones on their rings, every path.
+    #[default]
+    Array,
 }
 
 /// Most berries in the simulated bunch.
@@ -161,6 +177,7 @@ impl Default for WorldConfig {
             temperature_c: default_temperature(),
             adc_noise_counts: default_noise(),
             fan_sway_mm: default_sway(),
+            echo_model: EchoModelKind::default(),
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::clock::SimClock;
 use crate::daq::RANGE_V;
-use crate::echo::EchoModel;
+use crate::echo::Echo;
 use crate::world::{self, SharedWorld};
 use std::sync::Arc;
 use std::time::Duration;
@@ -81,7 +81,7 @@ pub(crate) fn interleave(counts: &[i16], samples: usize, mask: u16) -> Vec<u8> {
     out
 }
 
-/// The echo synthesis of [`crate::SimDaq`], kept across records: one [`EchoModel`]
+/// The echo synthesis of [`crate::SimDaq`], kept across records: one echo model
 /// per (rate, samples, channels), made again when one of them changes (SimDaq makes it
 /// at `configure`), seeded with the emulator's seed.
 #[derive(Debug)]
@@ -90,17 +90,22 @@ pub(crate) struct Synth {
     clock: Arc<SimClock>,
     seed: u64,
     noise_counts: f64,
-    model: Option<((u64, usize, usize), EchoModel)>,
+    kind: vinescan_protocol::config::EchoModelKind,
+    model: Option<((u64, usize, usize), Echo)>,
 }
 
 impl Synth {
     pub(crate) fn new(world: SharedWorld, clock: Arc<SimClock>, seed: u64) -> Self {
-        let noise_counts = world::lock(&world).config().adc_noise_counts;
+        let (noise_counts, kind) = {
+            let w = world::lock(&world);
+            (w.config().adc_noise_counts, w.config().echo_model)
+        };
         Self {
             world,
             clock,
             seed,
             noise_counts,
+            kind,
             model: None,
         }
     }
@@ -123,7 +128,14 @@ impl Synth {
         let model = match &mut self.model {
             Some((k, m)) if *k == key => m,
             slot => {
-                let m = EchoModel::new(rate_hz, samples, channels, self.noise_counts, self.seed);
+                let m = Echo::new(
+                    self.kind,
+                    rate_hz,
+                    samples,
+                    channels,
+                    self.noise_counts,
+                    self.seed,
+                );
                 &mut slot.insert((key, m)).1
             }
         };
