@@ -1,5 +1,6 @@
 //! Mean wall-clock cost of the simulator's hot calls, at time scale 0:
-//! `cargo run --release -p vinescan-simulator --example bench_sim [acquisitions] [captures]`.
+//! `cargo run --release -p vinescan-simulator --example bench_sim [acquisitions] [captures]
+//! [array|simple]` (the echo model, default the config's: array).
 //!
 //! Not a test: timings depend on the machine. The default scan makes 216 × 20 = 4320
 //! acquisitions per phase, so `acquire` must stay well under 3 ms.
@@ -17,6 +18,13 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n_cap: u32 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(200);
     let mut cfg = Config::with_rig("bench");
     cfg.sim.time_scale = 0.0;
+    match args.next().as_deref() {
+        Some("simple") => cfg.sim.world.echo_model = EchoModelKind::Simple,
+        Some("array") => cfg.sim.world.echo_model = EchoModelKind::Array,
+        Some(other) => return Err(format!("unknown echo model `{other}`").into()),
+        None => {}
+    }
+    println!("echo model: {:?}", cfg.sim.world.echo_model);
     let mut rig = SimRig::from_config(&cfg)?;
     rig.daq
         .configure(&AcquisitionSetup::from_config(&cfg.acquisition))

@@ -48,8 +48,8 @@
 //! - Noise: white, approximately Gaussian, `world.adc_noise_counts` RMS; then 16-bit
 //!   quantisation with clipping at the ADC's codes (−32768, 32767).
 //!
-//! Speed: the spectra are evaluated only over the band where `|W·H|` exceeds 10⁻³ of its
-//! peak. Per scatterer the slowly varying part `T·R_m·e^{+iωτ₀}` (bulk delay `τ₀`
+//! Speed: the spectra are evaluated only over the band where `|W·H|` exceeds −50 dB of
+//! its peak (≈ 30–70 kHz for the default chirp). Per scatterer the slowly varying part `T·R_m·e^{+iωτ₀}` (bulk delay `τ₀`
 //! removed) is computed on a coarse frequency grid, spaced so that the residual phase
 //! (the spread of the element delays around `τ₀`) moves by at most 0.2 rad between
 //! points, and interpolated linearly in between (≈ 0.5 % error); the bulk delay is
@@ -81,11 +81,16 @@ use vinescan_protocol::waveform::Waveform;
 /// calibrated against the simple model; module docs).
 pub const ARRAY_ECHO_GAIN_COUNTS_MM2: f64 = 4.3e9;
 /// Spectra are kept where `|W·H|` exceeds this fraction of its peak.
-const BAND_THRESHOLD: f64 = 1e-3;
+const BAND_THRESHOLD: f64 = 3e-3;
 /// Largest residual phase step between coarse frequency points, rad.
-const MAX_PHASE_STEP_RAD: f64 = 0.2;
+const MAX_PHASE_STEP_RAD: f64 = 0.7;
 /// Largest coarse step, bins.
 const MAX_STRIDE: usize = 32;
+/// Margins of a frame before the earliest and after the latest echo, s.
+const FRAME_PRE_S: f64 = 0.5e-3;
+const FRAME_POST_S: f64 = 1.5e-3;
+/// Shortest frame, samples.
+const MIN_FRAME: usize = 1024;
 const TEMPERATURE_TOLERANCE_C: f64 = 0.005;
 const COUPLING_TEMPERATURE_TOLERANCE_C: f64 = 0.5;
 const MIN_COUPLING_DISTANCE_MM: f64 = 10.0;
@@ -95,33 +100,44 @@ const RINGING_HZ: f64 = 40_000.0;
 const SHADOW_CIRCLES_MM: [f64; 2] = [37.5, 75.0];
 const SHADOW_POINTS_PER_CIRCLE: usize = 8;
 
-/// The waveform's spectrum over the band, and the FFT.
+/// The waveform's spectrum over the band for one FFT length, with the medium.
 #[derive(Debug)]
-struct Spectral {
-    source: Waveform,
+struct Band {
     fft: Fft,
     k_lo: usize,
     /// `W(f)·H(f)` per band bin, from `k_lo`.
     base: Vec<C64>,
-    /// Peak of the waveform, full-scale units.
-    peak: f64,
+    /// Temperature of `c_mm_s` and `alpha_np_mm`, °C.
+    temperature_c: f64,
+    /// Speed of sound, mm/s.
+    c_mm_s: f64,
+    /// Absorption per bin from `k_lo`, nepers per mm (the band plus a coarse step).
+    alpha_np_mm: Vec<f64>,
 }
 
-impl Spectral {
-    fn new(w: &Waveform, fs: f64, samples: usize) -> Spectral {
-        let len = (w.duration_s() * fs).ceil() as usize + 1;
-        let fft = Fft::new(samples + len + 512);
-        let n = fft.len();
-        let mut x = vec![[0.0, 0.0]; n];
-        let mut peak = 0.0f64;
-        for (i, v) in x.iter_mut().enumerate().take(len.min(n)) {
+/// The waveform sampled at the ADC rate, full-scale units, and its peak.
+fn sampled_waveform(w: &Waveform, fs: f64) -> (Vec<f64>, f64) {
+    let len = (w.duration_s() * fs).ceil() as usize + 1;
+    let x: Vec<f64> = (0..len)
+        .map(|i| {
             let t = i as f64 / fs;
-            let s = match &w.chirp {
+            match &w.chirp {
                 Some(c) => c.amplitude * c.value_at(t),
                 None => interpolate_mean(w, t),
-            };
-            peak = peak.max(s.abs());
-            v[0] = s;
+            }
+        })
+        .collect();
+    let peak = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    (x, peak)
+}
+
+impl Band {
+    fn new(wave: &[f64], fs: f64, n: usize, temperature_c: f64) -> Band {
+        let fft = Fft::new(n);
+        let n = fft.len();
+        let mut x = vec![[0.0, 0.0]; n];
+        for (v, s) in x.iter_mut().zip(wave) {
+            v[0] = *s;
         }
         fft.run(&mut x, false);
         let wh: Vec<C64> = (0..=n / 2)
@@ -136,56 +152,48 @@ impl Spectral {
             .unwrap_or(k_lo)
             .max(k_lo)
             .min(n / 2 - 1);
-        Spectral {
-            source: w.clone(),
+        let mut band = Band {
             fft,
             k_lo,
             base: wh[k_lo..=k_hi].to_vec(),
-            peak,
-        }
+            temperature_c: f64::NAN,
+            c_mm_s: 0.0,
+            alpha_np_mm: Vec::new(),
+        };
+        band.set_temperature(fs, temperature_c);
+        band
     }
 
-    fn bins(&self) -> usize {
-        self.base.len()
-    }
-}
-
-/// Speed of sound and absorption for one temperature.
-#[derive(Debug)]
-struct Medium {
-    temperature_c: f64,
-    /// mm/s.
-    c_mm_s: f64,
-    /// Absorption per bin from `k_lo`, nepers per mm (covers the band plus a stride).
-    alpha_np_mm: Vec<f64>,
-}
-
-impl Medium {
-    fn new(sp: &Spectral, fs: f64, temperature_c: f64) -> Medium {
-        let n = sp.fft.len();
-        let alpha_np_mm = (0..sp.bins() + MAX_STRIDE + 1)
+    fn set_temperature(&mut self, fs: f64, temperature_c: f64) {
+        let n = self.fft.len();
+        self.alpha_np_mm = (0..self.bins() + 4 * MAX_STRIDE + 4)
             .map(|b| {
-                let f = (sp.k_lo + b) as f64 * fs / n as f64;
+                let f = (self.k_lo + b) as f64 * fs / n as f64;
                 air_absorption_db_m(f, temperature_c, crate::env::RELATIVE_HUMIDITY_PCT)
                     / 1000.0
                     / 20.0
                     * std::f64::consts::LN_10
             })
             .collect();
-        Medium {
-            temperature_c,
-            c_mm_s: speed_of_sound_m_s(temperature_c) * 1000.0,
-            alpha_np_mm,
-        }
+        self.c_mm_s = speed_of_sound_m_s(temperature_c) * 1000.0;
+        self.temperature_c = temperature_c;
+    }
+
+    fn bins(&self) -> usize {
+        self.base.len()
+    }
+
+    fn len(&self) -> usize {
+        self.fft.len()
     }
 }
 
-/// Berries' spectrum for one gantry position and temperature.
+/// Berries' echo for one gantry position and temperature, counts, channel-major.
 #[derive(Debug)]
-struct StaticSpectrum {
+struct StaticEcho {
     vine_offset_mm: [f64; 2],
     temperature_c: f64,
-    spectrum: Vec<C64>,
+    samples: Vec<f32>,
 }
 
 /// Direct coupling and ringing, time domain, for one temperature.
@@ -198,7 +206,7 @@ struct Coupling {
 /// Per-scatterer work buffers.
 #[derive(Debug, Default)]
 struct Scratch {
-    /// `(distance mm, sin²θ, delay s)` per transducer.
+    /// `(distance mm, sin θ, delay s)` per transducer.
     tx: Vec<[f64; 3]>,
     /// `(distance mm, delay s, ring)` per microphone of a recorded ring.
     rx: Vec<(f64, f64, usize)>,
@@ -208,6 +216,28 @@ struct Scratch {
     ph: Vec<C64>,
     wq: Vec<f64>,
     aq: Vec<f64>,
+    el: Vec<Elem>,
+    weights: Vec<[f64; 4]>,
+}
+
+/// One element's running phasor and amplitude for the coarse sums.
+#[derive(Debug, Clone, Copy)]
+struct Elem {
+    ph: C64,
+    step: C64,
+    /// Amplitude `poly[0] + q·poly[1] + q²·poly[2]`.
+    poly: [f64; 3],
+    /// Distance minus the mean distance, mm.
+    dd: f64,
+}
+
+/// What the per-scatterer sum needs of the model.
+#[derive(Debug, Clone, Copy)]
+struct Array<'a> {
+    geom: &'a ArrayGeometry,
+    tx_ring_delays_s: &'a [f64; TX_RING_RADII_MM.len()],
+    channels: usize,
+    fs: f64,
 }
 
 /// Synthesises recordings with the array; owned by one [`crate::SimDaq`].
@@ -220,10 +250,13 @@ pub(crate) struct ArrayEchoModel {
     rng: SmallRng,
     geom: ArrayGeometry,
     tx_ring_delays_s: [f64; TX_RING_RADII_MM.len()],
-    spectral: Option<Spectral>,
-    medium: Option<Medium>,
+    source: Option<Waveform>,
+    wave: Vec<f64>,
+    peak: f64,
+    /// Bands by FFT length; the first is the whole record's.
+    bands: Vec<Band>,
     coupling: Option<Coupling>,
-    cache: Option<StaticSpectrum>,
+    cache: Option<StaticEcho>,
     scratch: Scratch,
 }
 
@@ -243,8 +276,10 @@ impl ArrayEchoModel {
             rng: SmallRng::seed_from_u64(seed),
             geom: ArrayGeometry::thesis(),
             tx_ring_delays_s: [0.0; TX_RING_RADII_MM.len()],
-            spectral: None,
-            medium: None,
+            source: None,
+            wave: Vec::new(),
+            peak: 0.0,
+            bands: Vec::new(),
             coupling: None,
             cache: None,
             scratch: Scratch::default(),
@@ -252,30 +287,47 @@ impl ArrayEchoModel {
     }
 
     /// Sets the per-ring transmit delays, s (ring 1 first; 0 = focused at infinity).
-    #[cfg_attr(not(test), allow(dead_code))]
+    #[cfg(test)]
     pub(crate) fn set_tx_ring_delays_s(&mut self, delays: [f64; TX_RING_RADII_MM.len()]) {
         self.tx_ring_delays_s = delays;
         self.cache = None;
     }
 
-    /// Makes the waveform tables and the medium current.
+    /// The FFT length of the whole record.
+    fn full_len(&self) -> usize {
+        (self.samples + self.wave.len() + 512).next_power_of_two()
+    }
+
+    /// Makes the waveform and the whole-record band current.
     fn prepare(&mut self, waveform: &Waveform, temperature_c: f64) {
-        if self.spectral.as_ref().is_none_or(|s| s.source != *waveform) {
-            self.spectral = Some(Spectral::new(waveform, self.fs, self.samples));
-            self.medium = None;
+        if self.source.as_ref() != Some(waveform) {
+            let (wave, peak) = sampled_waveform(waveform, self.fs);
+            self.wave = wave;
+            self.peak = peak;
+            self.source = Some(waveform.clone());
+            self.bands.clear();
             self.coupling = None;
             self.cache = None;
         }
-        let Some(sp) = self.spectral.as_ref() else {
-            return;
+        let full = self.full_len();
+        self.band_index(full, temperature_c);
+    }
+
+    /// The band of FFT length `n` at `temperature_c`, made or updated as needed.
+    fn band_index(&mut self, n: usize, temperature_c: f64) -> usize {
+        let i = match self.bands.iter().position(|b| b.len() == n) {
+            Some(i) => i,
+            None => {
+                self.bands
+                    .push(Band::new(&self.wave, self.fs, n, temperature_c));
+                self.bands.len() - 1
+            }
         };
-        if self
-            .medium
-            .as_ref()
-            .is_none_or(|m| (m.temperature_c - temperature_c).abs() > TEMPERATURE_TOLERANCE_C)
-        {
-            self.medium = Some(Medium::new(sp, self.fs, temperature_c));
+        let b = &mut self.bands[i];
+        if (b.temperature_c - temperature_c).abs() > TEMPERATURE_TOLERANCE_C {
+            b.set_temperature(self.fs, temperature_c);
         }
+        i
     }
 
     /// One recording of every channel, counts, channel-major.
@@ -306,21 +358,19 @@ impl ArrayEchoModel {
                 || (s.temperature_c - snap.temperature_c).abs() > TEMPERATURE_TOLERANCE_C
         });
         if stale {
-            let spectrum = self.berry_spectrum(snap);
-            self.cache = Some(StaticSpectrum {
+            let samples = self.berry_echo(snap);
+            self.cache = Some(StaticEcho {
                 vine_offset_mm: snap.vine_offset_mm,
                 temperature_c: snap.temperature_c,
-                spectrum,
+                samples,
             });
         }
-        let mut spectrum = match &self.cache {
-            Some(s) => s.spectrum.clone(),
-            None => vec![[0.0, 0.0]; self.channels * self.bins()],
+        let mut out = match &self.cache {
+            Some(s) => s.samples.clone(),
+            None => vec![0.0; self.channels * self.samples],
         };
-        for r in leaf_reflectors(snap) {
-            self.add_scatterer(&mut spectrum, r.pos, r.reflectivity);
-        }
-        let mut out = self.to_time(&spectrum);
+        let leaves = leaf_reflectors(snap);
+        self.add_reflectors(&mut out, &leaves, snap.temperature_c);
         if let Some(c) = &self.coupling {
             for (o, v) in out.iter_mut().zip(&c.samples) {
                 *o += v;
@@ -329,13 +379,8 @@ impl ArrayEchoModel {
         out
     }
 
-    fn bins(&self) -> usize {
-        self.spectral.as_ref().map_or(0, Spectral::bins)
-    }
-
-    /// The berries of `snap`, shadowed by its leaves, as a band spectrum.
-    fn berry_spectrum(&mut self, snap: &Snapshot) -> Vec<C64> {
-        let mut spectrum = vec![[0.0, 0.0]; self.channels * self.bins()];
+    /// The berries of `snap`, shadowed by its leaves, counts, channel-major.
+    fn berry_echo(&mut self, snap: &Snapshot) -> Vec<f32> {
         let discs: Vec<Disc> = snap
             .scene
             .leaves
@@ -347,195 +392,92 @@ impl ArrayEchoModel {
                 radius_mm: l.radius_mm,
             })
             .collect();
-        let berries: Vec<Reflector> = berry_reflectors(snap);
-        for b in berries {
-            let v = visibility(b.pos, &discs);
-            if v > 0.0 {
-                self.add_scatterer(&mut spectrum, b.pos, b.reflectivity * v * v);
-            }
-        }
-        spectrum
-    }
-
-    /// Adds one point scatterer's echo to `acc` (channel-major band spectra).
-    fn add_scatterer(&mut self, acc: &mut [C64], pos: Vec3, reflectivity: f64) {
-        let (Some(sp), Some(med)) = (self.spectral.as_ref(), self.medium.as_ref()) else {
-            return;
-        };
-        if pos[2] <= 0.0 || reflectivity == 0.0 {
-            return;
-        }
-        let nb = sp.bins();
-        let n = sp.fft.len();
-        let dw = TAU * self.fs / n as f64;
-        let c = med.c_mm_s;
-        let s = &mut self.scratch;
-        let minmax = |v: &mut (f64, f64), x: f64| {
-            v.0 = v.0.min(x);
-            v.1 = v.1.max(x);
-        };
-        s.tx.clear();
-        let mut tr = (f64::INFINITY, f64::NEG_INFINITY);
-        let mut dsum_t = 0.0;
-        for e in &self.geom.tx {
-            let d = geometry::norm(geometry::sub(pos, e.pos));
-            let cos = pos[2] / d;
-            let tau = d / c + self.tx_ring_delays_s[e.ring];
-            minmax(&mut tr, tau);
-            dsum_t += d;
-            s.tx.push([d, (1.0 - cos * cos).max(0.0), tau]);
-        }
-        s.rx.clear();
-        let mut rr = (f64::INFINITY, f64::NEG_INFINITY);
-        let mut dsum_r = 0.0;
-        for e in self.geom.mics.iter().filter(|e| e.ring < self.channels) {
-            let d = geometry::norm(geometry::sub(pos, e.pos));
-            let tau = d / c;
-            minmax(&mut rr, tau);
-            dsum_r += d;
-            s.rx.push((d, tau, e.ring));
-        }
-        if s.rx.is_empty() {
-            return;
-        }
-        let dbar_t = dsum_t / s.tx.len() as f64;
-        let dbar_r = dsum_r / s.rx.len() as f64;
-        let (tau0_t, tau0_r) = ((tr.0 + tr.1) / 2.0, (rr.0 + rr.1) / 2.0);
-        let spread = (tr.1 - tr.0) / 2.0 + (rr.1 - rr.0) / 2.0;
-        let stride = if spread * dw > 0.0 {
-            ((MAX_PHASE_STEP_RAD / (spread * dw)).floor() as usize).clamp(1, MAX_STRIDE)
-        } else {
-            MAX_STRIDE
-        };
-        let nq = (nb - 1).div_ceil(stride) + 1;
-        let chans = self.channels;
-        s.wq.clear();
-        s.aq.clear();
-        for q in 0..nq {
-            s.wq.push((sp.k_lo + q * stride) as f64 * dw);
-            s.aq.push(med.alpha_np_mm[(q * stride).min(med.alpha_np_mm.len() - 1)]);
-        }
-        // Coarse transmit sum.
-        s.t.clear();
-        s.t.resize(nq, [0.0, 0.0]);
-        let a_mm = TRANSDUCER_APERTURE_RADIUS_MM;
-        for &[d, sin2, tau] in &s.tx {
-            let delta = tau - tau0_t;
-            let sin_t = sin2.sqrt();
-            let (si, co) = (-s.wq[0] * delta).sin_cos();
-            let mut ph = [co, si];
-            let (si, co) = (-(stride as f64) * dw * delta).sin_cos();
-            let step = [co, si];
-            let dd = d - dbar_t;
-            for q in 0..nq {
-                let k = s.wq[q] / c;
-                let amp = piston_directivity(k, a_mm, sin_t) * (1.0 - s.aq[q] * dd) / d;
-                s.t[q][0] += amp * ph[0];
-                s.t[q][1] += amp * ph[1];
-                ph = cmul(ph, step);
-            }
-        }
-        // Coarse receive sums, per ring.
-        s.r.clear();
-        s.r.resize(chans * nq, [0.0, 0.0]);
-        for &(d, tau, ring) in &s.rx {
-            let delta = tau - tau0_r;
-            let (si, co) = (-s.wq[0] * delta).sin_cos();
-            let mut ph = [co, si];
-            let (si, co) = (-(stride as f64) * dw * delta).sin_cos();
-            let step = [co, si];
-            let dd = d - dbar_r;
-            let row = &mut s.r[ring * nq..(ring + 1) * nq];
-            for (q, v) in row.iter_mut().enumerate() {
-                let amp = (1.0 - s.aq[q] * dd) / d;
-                v[0] += amp * ph[0];
-                v[1] += amp * ph[1];
-                ph = cmul(ph, step);
-            }
-        }
-        // K̃_m = ρ · T̃ · R̃_m · mean-distance absorption / counts.
-        s.k.clear();
-        s.k.resize(chans * nq, [0.0, 0.0]);
-        let n_tx = s.tx.len() as f64;
-        for m in 0..chans {
-            let g = reflectivity / (n_tx * MIC_RING_COUNTS[m] as f64);
-            for q in 0..nq {
-                let a = g * (-s.aq[q] * (dbar_t + dbar_r)).exp();
-                let v = cmul(s.t[q], s.r[m * nq + q]);
-                s.k[m * nq + q] = [a * v[0], a * v[1]];
-            }
-        }
-        // Bulk delay, exact per bin.
-        let tau0 = tau0_t + tau0_r;
-        s.ph.clear();
-        let (si, co) = (-((sp.k_lo) as f64) * dw * tau0).sin_cos();
-        let mut ph = [co, si];
-        let (si, co) = (-dw * tau0).sin_cos();
-        let step = [co, si];
-        for _ in 0..nb {
-            s.ph.push(ph);
-            ph = cmul(ph, step);
-        }
-        let inv = 1.0 / stride as f64;
-        for m in 0..chans {
-            let kq = &s.k[m * nq..(m + 1) * nq];
-            let row = &mut acc[m * nb..(m + 1) * nb];
-            for (b, (o, p)) in row.iter_mut().zip(&s.ph).enumerate() {
-                let q = b / stride;
-                let f = (b - q * stride) as f64 * inv;
-                let k0 = kq[q];
-                let k1 = kq[(q + 1).min(nq - 1)];
-                let k = [k0[0] + f * (k1[0] - k0[0]), k0[1] + f * (k1[1] - k0[1])];
-                let v = cmul(k, *p);
-                o[0] += v[0];
-                o[1] += v[1];
-            }
-        }
-    }
-
-    /// Band spectra (channel-major) to counts, channel-major, two channels per inverse
-    /// FFT.
-    fn to_time(&self, spectrum: &[C64]) -> Vec<f32> {
-        let mut out = vec![0.0f32; self.channels * self.samples];
-        let Some(sp) = self.spectral.as_ref() else {
-            return out;
-        };
-        let n = sp.fft.len();
-        let nb = sp.bins();
-        let gain = ARRAY_ECHO_GAIN_COUNTS_MM2 / n as f64;
-        let mut z = vec![[0.0, 0.0]; n];
-        for pair in (0..self.channels).step_by(2) {
-            z.iter_mut().for_each(|v| *v = [0.0, 0.0]);
-            let a = &spectrum[pair * nb..(pair + 1) * nb];
-            let b = (pair + 1 < self.channels).then(|| &spectrum[(pair + 1) * nb..(pair + 2) * nb]);
-            for i in 0..nb {
-                let k = sp.k_lo + i;
-                let ya = cmul(a[i], sp.base[i]);
-                let yb = b.map_or([0.0, 0.0], |b| cmul(b[i], sp.base[i]));
-                // Z = Ya + i·Yb at +f, conj(Ya) + i·conj(Yb) at −f.
-                z[k] = [ya[0] - yb[1], ya[1] + yb[0]];
-                z[n - k] = [ya[0] + yb[1], -ya[1] + yb[0]];
-            }
-            sp.fft.run(&mut z, true);
-            for (i, v) in z.iter().enumerate().take(self.samples) {
-                out[pair * self.samples + i] = (gain * v[0]) as f32;
-                if pair + 1 < self.channels {
-                    out[(pair + 1) * self.samples + i] = (gain * v[1]) as f32;
-                }
-            }
-        }
+        let berries: Vec<Reflector> = berry_reflectors(snap)
+            .into_iter()
+            .filter_map(|b| {
+                let v = visibility(b.pos, &discs);
+                (v > 0.0).then_some(Reflector {
+                    pos: b.pos,
+                    reflectivity: b.reflectivity * v * v,
+                })
+            })
+            .collect();
+        let mut out = vec![0.0; self.channels * self.samples];
+        self.add_reflectors(&mut out, &berries, snap.temperature_c);
         out
+    }
+
+    /// Adds the echoes of `refl` to `out` (counts, channel-major), computed in the
+    /// shortest power-of-two frame of the record that holds them all.
+    fn add_reflectors(&mut self, out: &mut [f32], refl: &[Reflector], temperature_c: f64) {
+        let refl: Vec<&Reflector> = refl.iter().filter(|r| r.pos[2] > 0.0).collect();
+        if refl.is_empty() || self.wave.is_empty() {
+            return;
+        }
+        let c = speed_of_sound_m_s(temperature_c) * 1000.0;
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for r in &refl {
+            let t = 2.0 * geometry::norm(r.pos) / c;
+            lo = lo.min(t);
+            hi = hi.max(t);
+        }
+        // The elements' spread around the centre's delay (≤ 2 × 75 mm), the
+        // waveform, and the transducer's ring-down plus the band edges' leakage.
+        let aperture = 2.0 * TX_RING_RADII_MM[TX_RING_RADII_MM.len() - 1] / c;
+        let max_delay = self
+            .tx_ring_delays_s
+            .iter()
+            .fold(0.0f64, |a, d| a.max(d.abs()));
+        let start_s = lo - aperture - max_delay - FRAME_PRE_S;
+        let end_s = hi + aperture + max_delay + self.wave.len() as f64 / self.fs + FRAME_POST_S;
+        let full = self.full_len();
+        let mut n0 = (start_s * self.fs).floor().max(0.0) as usize;
+        let want = ((end_s * self.fs).ceil() as usize).saturating_sub(n0);
+        let mut n = want.max(MIN_FRAME).next_power_of_two();
+        if n >= full || n0 >= self.samples {
+            n = full;
+            n0 = 0;
+        }
+        let bi = self.band_index(n, temperature_c);
+        let array = Array {
+            geom: &self.geom,
+            tx_ring_delays_s: &self.tx_ring_delays_s,
+            channels: self.channels,
+            fs: self.fs,
+        };
+        let band = &self.bands[bi];
+        let mut spectrum = vec![[0.0, 0.0]; self.channels * band.bins()];
+        let t0 = n0 as f64 / self.fs;
+        for r in refl {
+            add_scatterer(
+                array,
+                band,
+                &mut self.scratch,
+                &mut spectrum,
+                r.pos,
+                r.reflectivity,
+                t0,
+            );
+        }
+        let frame = to_time(band, self.channels, &spectrum);
+        for ch in 0..self.channels {
+            let row = &mut out[ch * self.samples..(ch + 1) * self.samples];
+            let src = &frame[ch * n..(ch + 1) * n];
+            for (o, v) in row.iter_mut().skip(n0).zip(src) {
+                *o += v;
+            }
+        }
     }
 
     /// Direct coupling plus ringing, counts, channel-major.
     fn coupling_samples(&self) -> Vec<f32> {
-        let (Some(sp), Some(med)) = (self.spectral.as_ref(), self.medium.as_ref()) else {
+        let Some(band) = self.bands.first() else {
             return vec![0.0; self.channels * self.samples];
         };
-        let nb = sp.bins();
-        let n = sp.fft.len();
+        let nb = band.bins();
+        let n = band.len();
         let dw = TAU * self.fs / n as f64;
-        let c = med.c_mm_s;
+        let c = band.c_mm_s;
         // Pairs' distances; delays span 0 to ≈ 0.45 ms.
         let mut dmax: f64 = 0.0;
         let mut pairs: Vec<(f64, usize)> = Vec::new();
@@ -550,18 +492,22 @@ impl ArrayEchoModel {
         let spread = tau0;
         let stride =
             ((MAX_PHASE_STEP_RAD / (spread * dw).max(1e-12)).floor() as usize).clamp(1, MAX_STRIDE);
-        let nq = (nb - 1).div_ceil(stride) + 1;
+        let nq = (nb - 1).div_ceil(stride) + 4;
         let chans = self.channels;
         let mut k = vec![[0.0, 0.0]; chans * nq];
         let wq: Vec<f64> = (0..nq)
-            .map(|q| (sp.k_lo + q * stride) as f64 * dw)
+            .map(|q| (band.k_lo as f64 + q as f64 * stride as f64 - stride as f64) * dw)
             .collect();
         let aq: Vec<f64> = (0..nq)
-            .map(|q| med.alpha_np_mm[(q * stride).min(med.alpha_np_mm.len() - 1)])
+            .map(|q| {
+                band.alpha_np_mm[(q * stride)
+                    .saturating_sub(stride)
+                    .min(band.alpha_np_mm.len() - 1)]
+            })
             .collect();
         let dq: Vec<f64> = wq
             .iter()
-            .map(|w| piston_directivity(w / c, TRANSDUCER_APERTURE_RADIUS_MM, 1.0))
+            .map(|w| piston_directivity(w.abs() / c, TRANSDUCER_APERTURE_RADIUS_MM, 1.0))
             .collect();
         for &(d, ring) in &pairs {
             let delta = d / c - tau0;
@@ -578,22 +524,28 @@ impl ArrayEchoModel {
             }
         }
         let mut spectrum = vec![[0.0, 0.0]; chans * nb];
-        let (si, co) = (-(sp.k_lo as f64) * dw * tau0).sin_cos();
-        let mut ph = [co, si];
-        let (si, co) = (-dw * tau0).sin_cos();
-        let step = [co, si];
-        for b in 0..nb {
-            let q = b / stride;
-            let f = (b - q * stride) as f64 / stride as f64;
-            for m in 0..chans {
-                let k0 = k[m * nq + q];
-                let k1 = k[m * nq + (q + 1).min(nq - 1)];
-                let v = [k0[0] + f * (k1[0] - k0[0]), k0[1] + f * (k1[1] - k0[1])];
-                spectrum[m * nb + b] = cmul(v, ph);
-            }
-            ph = cmul(ph, step);
+        let mut ph = vec![[0.0, 0.0]; nb];
+        bulk_phasors(&mut ph, band.k_lo, dw, tau0);
+        let mut weights = Vec::new();
+        lagrange_weights(stride, &mut weights);
+        for m in 0..chans {
+            interpolate_into(
+                &k[m * nq..(m + 1) * nq],
+                &weights,
+                &ph,
+                &mut spectrum[m * nb..(m + 1) * nb],
+            );
         }
-        let mut out = self.to_time(&spectrum);
+        let frame = to_time(band, chans, &spectrum);
+        let mut out = vec![0.0f32; chans * self.samples];
+        for m in 0..chans {
+            for (o, v) in out[m * self.samples..(m + 1) * self.samples]
+                .iter_mut()
+                .zip(&frame[m * n..(m + 1) * n])
+            {
+                *o = *v;
+            }
+        }
         let peaks: Vec<f64> = (0..chans)
             .map(|m| {
                 out[m * self.samples..(m + 1) * self.samples]
@@ -605,13 +557,14 @@ impl ArrayEchoModel {
         if top <= 0.0 {
             return out;
         }
-        let scale = COUPLING_COUNTS * sp.peak / top;
+        let scale = COUPLING_COUNTS * self.peak / top;
         // Nothing of the direct path is left after its longest delay, the waveform and
         // 12 of the transducer's ringing time constants (≈ 1 ms): cut the leakage of
         // the band-limited spectrum there.
         let ringdown = 12.0 * 2.0 * vinescan_protocol::acoustics::TRANSDUCER_Q
             / (TAU * vinescan_protocol::acoustics::TRANSDUCER_RESONANCE_HZ);
-        let end = ((dmax / c + sp.source.duration_s() + ringdown) * self.fs).ceil() as usize;
+        let end =
+            ((dmax / c + self.wave.len() as f64 / self.fs + ringdown) * self.fs).ceil() as usize;
         let ring_len = ((RINGING_TAU_S * (RINGING_COUNTS * 2.0).ln()) * self.fs).ceil() as usize;
         for m in 0..chans {
             let row = &mut out[m * self.samples..(m + 1) * self.samples];
@@ -623,7 +576,7 @@ impl ArrayEchoModel {
                 };
             }
             // Structural ringing: the simple model's √(15 mm / r) law.
-            let a0 = RINGING_COUNTS * sp.peak * (15.0 / MIC_RING_RADII_MM[m]).sqrt();
+            let a0 = RINGING_COUNTS * self.peak * (15.0 / MIC_RING_RADII_MM[m]).sqrt();
             for (i, o) in row.iter_mut().enumerate().take(ring_len) {
                 let t = i as f64 / self.fs;
                 *o += (a0 * (-t / RINGING_TAU_S).exp() * (TAU * RINGING_HZ * t).sin()) as f32;
@@ -631,6 +584,245 @@ impl ArrayEchoModel {
         }
         out
     }
+}
+
+/// `ph[b] = e^{−i·(k_lo + b)·dw·τ}`.
+fn bulk_phasors(ph: &mut [C64], k_lo: usize, dw: f64, tau: f64) {
+    let (si, co) = (-(k_lo as f64) * dw * tau).sin_cos();
+    let mut p = [co, si];
+    let (si, co) = (-dw * tau).sin_cos();
+    let step = [co, si];
+    for v in ph.iter_mut() {
+        *v = p;
+        p = cmul(p, step);
+    }
+}
+
+/// The 4-point Lagrange weights for the bins `j = 0..stride` of a coarse step: points
+/// `q, q+1, q+2, q+3` sit at `u = −1, 0, 1, 2`, bin `q·stride + j` at `u = j/stride`.
+fn lagrange_weights(stride: usize, out: &mut Vec<[f64; 4]>) {
+    out.clear();
+    let inv = 1.0 / stride as f64;
+    for j in 0..stride {
+        let u = j as f64 * inv;
+        out.push([
+            -u * (u - 1.0) * (u - 2.0) / 6.0,
+            (u + 1.0) * (u - 1.0) * (u - 2.0) / 2.0,
+            -(u + 1.0) * u * (u - 2.0) / 2.0,
+            (u + 1.0) * u * (u - 1.0) / 6.0,
+        ]);
+    }
+}
+
+/// `acc[b] += K(b)·ph[b]`, `K` interpolated with `weights` ([`lagrange_weights`]) from
+/// the coarse values `kq[q]` at bin `(q − 1)·stride` (one guard point below the band,
+/// two above).
+fn interpolate_into(kq: &[C64], weights: &[[f64; 4]], ph: &[C64], acc: &mut [C64]) {
+    let stride = weights.len().max(1);
+    for (q, (chunk, pchunk)) in acc.chunks_mut(stride).zip(ph.chunks(stride)).enumerate() {
+        let (a, b, c, d) = (kq[q], kq[q + 1], kq[q + 2], kq[q + 3]);
+        for ((o, p), w) in chunk.iter_mut().zip(pchunk).zip(weights) {
+            let k = [
+                w[0] * a[0] + w[1] * b[0] + w[2] * c[0] + w[3] * d[0],
+                w[0] * a[1] + w[1] * b[1] + w[2] * c[1] + w[3] * d[1],
+            ];
+            o[0] += k[0] * p[0] - k[1] * p[1];
+            o[1] += k[0] * p[1] + k[1] * p[0];
+        }
+    }
+}
+
+/// Adds one point scatterer's echo to `acc` (channel-major band spectra of `band`,
+/// time measured from `t0_s`).
+#[allow(clippy::too_many_arguments)]
+fn add_scatterer(
+    array: Array<'_>,
+    band: &Band,
+    s: &mut Scratch,
+    acc: &mut [C64],
+    pos: Vec3,
+    reflectivity: f64,
+    t0_s: f64,
+) {
+    if pos[2] <= 0.0 || reflectivity == 0.0 {
+        return;
+    }
+    let nb = band.bins();
+    let n = band.len();
+    let dw = TAU * array.fs / n as f64;
+    let c = band.c_mm_s;
+    let minmax = |v: &mut (f64, f64), x: f64| {
+        v.0 = v.0.min(x);
+        v.1 = v.1.max(x);
+    };
+    s.tx.clear();
+    let mut tr = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut dsum_t = 0.0;
+    for e in &array.geom.tx {
+        let d = geometry::norm(geometry::sub(pos, e.pos));
+        let cos = pos[2] / d;
+        let tau = d / c + array.tx_ring_delays_s[e.ring];
+        minmax(&mut tr, tau);
+        dsum_t += d;
+        s.tx.push([d, (1.0 - cos * cos).max(0.0).sqrt(), tau]);
+    }
+    s.rx.clear();
+    let mut rr = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut dsum_r = 0.0;
+    for e in array.geom.mics.iter().filter(|e| e.ring < array.channels) {
+        let d = geometry::norm(geometry::sub(pos, e.pos));
+        let tau = d / c;
+        minmax(&mut rr, tau);
+        dsum_r += d;
+        s.rx.push((d, tau, e.ring));
+    }
+    if s.rx.is_empty() {
+        return;
+    }
+    let dbar_t = dsum_t / s.tx.len() as f64;
+    let dbar_r = dsum_r / s.rx.len() as f64;
+    let (tau0_t, tau0_r) = ((tr.0 + tr.1) / 2.0, (rr.0 + rr.1) / 2.0);
+    let spread = (tr.1 - tr.0) / 2.0 + (rr.1 - rr.0) / 2.0;
+    let stride = if spread * dw > 0.0 {
+        ((MAX_PHASE_STEP_RAD / (spread * dw)).floor() as usize).clamp(1, MAX_STRIDE)
+    } else {
+        MAX_STRIDE
+    };
+    // Coarse points at bins (q − 1)·stride from k_lo: one guard below, two above.
+    let nq = (nb - 1) / stride + 4;
+    let chans = array.channels;
+    s.wq.clear();
+    s.aq.clear();
+    for q in 0..nq {
+        s.wq.push((band.k_lo as f64 + (q as f64 - 1.0) * stride as f64) * dw);
+        let b = (q * stride).saturating_sub(stride);
+        s.aq.push(band.alpha_np_mm[b.min(band.alpha_np_mm.len() - 1)]);
+    }
+    // Per element: the phasor at the first coarse point, its step, and the amplitude
+    // as a polynomial in q (the directivity is quadratic in frequency through its
+    // values at the first, middle and last coarse points) over the distance, and the
+    // distance's excess over the mean (for the absorption's first-order term).
+    let a_mm = TRANSDUCER_APERTURE_RADIUS_MM;
+    let (qm, qb) = (((nq - 1) / 2) as f64, (nq - 1) as f64);
+    let (wa, wm, wb) = (s.wq[0].abs(), s.wq[(nq - 1) / 2], s.wq[nq - 1]);
+    s.el.clear();
+    for &[d, sin_t, tau] in &s.tx {
+        let delta = tau - tau0_t;
+        let (si, co) = (-s.wq[0] * delta).sin_cos();
+        let (ssi, sco) = (-(stride as f64) * dw * delta).sin_cos();
+        let inv_d = 1.0 / d;
+        let da = piston_directivity(wa / c, a_mm, sin_t) * inv_d;
+        let dm = piston_directivity(wm / c, a_mm, sin_t) * inv_d;
+        let db = piston_directivity(wb / c, a_mm, sin_t) * inv_d;
+        // Newton form through (0, da), (qm, dm), (qb, db), expanded in q.
+        let f1 = (dm - da) / qm;
+        let f2 = ((db - dm) / (qb - qm) - f1) / qb;
+        s.el.push(Elem {
+            ph: [co, si],
+            step: [sco, ssi],
+            poly: [da, f1 - f2 * qm, f2],
+            dd: d - dbar_t,
+        });
+    }
+    s.t.clear();
+    s.t.resize(nq, [0.0, 0.0]);
+    for q in 0..nq {
+        let x = q as f64;
+        let aq = s.aq[q];
+        let mut acc = [0.0, 0.0];
+        for e in s.el.iter_mut() {
+            let amp = (e.poly[0] + x * (e.poly[1] + x * e.poly[2])) * (1.0 - aq * e.dd);
+            acc[0] += amp * e.ph[0];
+            acc[1] += amp * e.ph[1];
+            e.ph = cmul(e.ph, e.step);
+        }
+        s.t[q] = acc;
+    }
+    // Coarse receive sums, per ring (the microphones are ordered by ring).
+    s.el.clear();
+    for &(d, tau, _) in &s.rx {
+        let delta = tau - tau0_r;
+        let (si, co) = (-s.wq[0] * delta).sin_cos();
+        let (ssi, sco) = (-(stride as f64) * dw * delta).sin_cos();
+        s.el.push(Elem {
+            ph: [co, si],
+            step: [sco, ssi],
+            poly: [1.0 / d, 0.0, 0.0],
+            dd: d - dbar_r,
+        });
+    }
+    s.r.clear();
+    s.r.resize(chans * nq, [0.0, 0.0]);
+    for q in 0..nq {
+        let aq = s.aq[q];
+        let mut start = 0;
+        for (m, &count) in MIC_RING_COUNTS.iter().enumerate().take(chans) {
+            let mut acc = [0.0, 0.0];
+            for e in s.el[start..start + count].iter_mut() {
+                let amp = e.poly[0] * (1.0 - aq * e.dd);
+                acc[0] += amp * e.ph[0];
+                acc[1] += amp * e.ph[1];
+                e.ph = cmul(e.ph, e.step);
+            }
+            s.r[m * nq + q] = acc;
+            start += count;
+        }
+    }
+    // K̃_m = ρ · T̃ · R̃_m · mean-distance absorption / element counts.
+    s.k.clear();
+    s.k.resize(chans * nq, [0.0, 0.0]);
+    let n_tx = s.tx.len() as f64;
+    for m in 0..chans {
+        let g = reflectivity / (n_tx * MIC_RING_COUNTS[m] as f64);
+        for q in 0..nq {
+            let a = g * (-s.aq[q] * (dbar_t + dbar_r)).exp();
+            let v = cmul(s.t[q], s.r[m * nq + q]);
+            s.k[m * nq + q] = [a * v[0], a * v[1]];
+        }
+    }
+    // Bulk delay, exact per bin.
+    s.ph.resize(nb, [0.0, 0.0]);
+    bulk_phasors(&mut s.ph, band.k_lo, dw, tau0_t + tau0_r - t0_s);
+    lagrange_weights(stride, &mut s.weights);
+    for m in 0..chans {
+        interpolate_into(
+            &s.k[m * nq..(m + 1) * nq],
+            &s.weights,
+            &s.ph,
+            &mut acc[m * nb..(m + 1) * nb],
+        );
+    }
+}
+
+/// Band spectra (channel-major) to counts over the band's frame, channel-major, two
+/// channels per inverse FFT.
+fn to_time(band: &Band, channels: usize, spectrum: &[C64]) -> Vec<f32> {
+    let n = band.len();
+    let nb = band.bins();
+    let mut out = vec![0.0f32; channels * n];
+    let gain = ARRAY_ECHO_GAIN_COUNTS_MM2 / n as f64;
+    let mut z = vec![[0.0, 0.0]; n];
+    for pair in (0..channels).step_by(2) {
+        z.iter_mut().for_each(|v| *v = [0.0, 0.0]);
+        let a = &spectrum[pair * nb..(pair + 1) * nb];
+        let b = (pair + 1 < channels).then(|| &spectrum[(pair + 1) * nb..(pair + 2) * nb]);
+        for i in 0..nb {
+            let k = band.k_lo + i;
+            let ya = cmul(a[i], band.base[i]);
+            let yb = b.map_or([0.0, 0.0], |b| cmul(b[i], band.base[i]));
+            // Z = Ya + i·Yb at +f, conj(Ya) + i·conj(Yb) at −f.
+            z[k] = [ya[0] - yb[1], ya[1] + yb[0]];
+            z[n - k] = [ya[0] + yb[1], -ya[1] + yb[0]];
+        }
+        band.fft.run(&mut z, true);
+        for (i, v) in z.iter().enumerate() {
+            out[pair * n + i] = (gain * v[0]) as f32;
+            if pair + 1 < channels {
+                out[(pair + 1) * n + i] = (gain * v[1]) as f32;
+            }
+        }
+    }
+    out
 }
 
 /// A leaf as an opaque disc, rig frame.

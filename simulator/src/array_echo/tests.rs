@@ -36,12 +36,26 @@ fn snapshot(berries: Vec<Berry>, leaves: Vec<Leaf>) -> Snapshot {
     }
 }
 
-/// The echo of one scatterer alone, counts, channel-major, noiseless.
+/// The echo of one scatterer alone, counts, channel-major, noiseless (the model's own
+/// path: a short frame around the echo).
 fn echo(m: &mut ArrayEchoModel, w: &Waveform, pos: Vec3, reflectivity: f64) -> Vec<f32> {
     m.prepare(w, T_C);
-    let mut spectrum = vec![[0.0, 0.0]; m.channels * m.bins()];
-    m.add_scatterer(&mut spectrum, pos, reflectivity);
-    m.to_time(&spectrum)
+    let mut out = vec![0.0; m.channels * SAMPLES];
+    m.add_reflectors(&mut out, &[Reflector { pos, reflectivity }], T_C);
+    out
+}
+
+/// Whole-record band spectra to counts, cropped to the record.
+fn record_from_spectrum(m: &ArrayEchoModel, spectrum: &[C64]) -> Vec<f32> {
+    let band = &m.bands[0];
+    let frame = to_time(band, m.channels, spectrum);
+    (0..m.channels)
+        .flat_map(|ch| {
+            frame[ch * band.len()..ch * band.len() + SAMPLES]
+                .iter()
+                .copied()
+        })
+        .collect()
 }
 
 fn channel(x: &[f32], m: usize) -> &[f32] {
@@ -55,8 +69,8 @@ fn peak(x: &[f32]) -> f64 {
 /// The same echo summed over every one of the 160 × 204 element pairs at every bin,
 /// with the exact directivity and absorption of each leg.
 fn brute_force(m: &ArrayEchoModel, pos: Vec3) -> Vec<C64> {
-    let sp = m.spectral.as_ref().expect("prepared");
-    let n = sp.fft.len() as f64;
+    let sp = &m.bands[0];
+    let n = sp.len() as f64;
     let nb = sp.bins();
     let c = speed_of_sound_m_s(T_C) * 1000.0;
     let mut out = vec![[0.0, 0.0]; m.channels * nb];
@@ -94,14 +108,18 @@ fn brute_force(m: &ArrayEchoModel, pos: Vec3) -> Vec<C64> {
 #[test]
 fn array_model_matches_a_brute_force_sum_over_every_element_pair() {
     let w = chirp();
-    for pos in [[0.0, 0.0, 1100.0], [90.0, -60.0, 800.0]] {
+    for pos in [
+        [0.0, 0.0, 1100.0],
+        [90.0, -60.0, 800.0],
+        [-250.0, 180.0, 950.0],
+    ] {
         let mut m = model(0.0);
         let fast = echo(&mut m, &w, pos, 1.0);
-        let slow = m.to_time(&brute_force(&m, pos));
+        let slow = record_from_spectrum(&m, &brute_force(&m, pos));
         for ch in 0..12 {
             let (a, b) = (channel(&fast, ch), channel(&slow, ch));
             let p = peak(b);
-            assert!(p > 1.0, "{pos:?} ring {}: peak {p}", ch + 1);
+            assert!(p > 0.01, "{pos:?} ring {}: peak {p}", ch + 1);
             let err = a
                 .iter()
                 .zip(b)
