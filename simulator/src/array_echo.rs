@@ -48,15 +48,21 @@
 //! - Noise: white, approximately Gaussian, `world.adc_noise_counts` RMS; then 16-bit
 //!   quantisation with clipping at the ADC's codes (−32768, 32767).
 //!
-//! Speed: the spectra are evaluated only over the band where `|W·H|` exceeds −50 dB of
-//! its peak (≈ 30–70 kHz for the default chirp). Per scatterer the slowly varying part `T·R_m·e^{+iωτ₀}` (bulk delay `τ₀`
-//! removed) is computed on a coarse frequency grid, spaced so that the residual phase
-//! (the spread of the element delays around `τ₀`) moves by at most 0.2 rad between
-//! points, and interpolated linearly in between (≈ 0.5 % error); the bulk delay is
-//! applied exactly per bin. The berries' spectra and the coupling are cached per
-//! gantry position and temperature (within 0.005 °C) as in the simple model; a
-//! recording costs the leaves, one inverse FFT per two channels, the noise and the
-//! quantisation.
+//! Speed (≈ 5 ms per 12 × 4500-sample recording of the default scene, release build;
+//! `bench_sim`): a group of scatterers (the berries of a gantry point, the leaves of a
+//! recording) is synthesised in the shortest power-of-two frame of the record that holds
+//! all its echoes with margins (2048 samples for the default scene), and its spectra are
+//! evaluated only over the band where `|W·H|` exceeds −50 dB of its peak (≈ 30–70 kHz
+//! for the default chirp; the rest is below a count). Per scatterer the slowly varying
+//! part `T·R_m·e^{+iωτ₀}` (bulk delay `τ₀` removed) is summed over the elements on a
+//! coarse frequency grid, spaced so that the residual phase (the spread of the element
+//! delays around `τ₀`) moves by at most 0.7 rad between points, and interpolated with
+//! 4-point Lagrange weights in between (≤ 1 % of the echo's peak against the exact
+//! pair sum, tested); the directivity is interpolated quadratically in frequency, the
+//! absorption's per-element excess to first order; the bulk delay is applied exactly
+//! per bin. The berries' echo and the coupling are cached per gantry position and
+//! temperature (within 0.005 °C) as in the simple model; a recording costs the leaves,
+//! one inverse FFT per two channels, the noise and the quantisation.
 
 use crate::array::{
     piston_directivity, ArrayGeometry, MIC_RING_COUNTS, TRANSDUCER_APERTURE_RADIUS_MM,

@@ -1,5 +1,7 @@
-//! The acoustic echo model behind [`crate::SimDaq`] ("simple is enough": the physical
-//! model is a later issue).
+//! The simple acoustic echo model behind [`crate::SimDaq`]
+//! (`sim.world.echo_model = "simple"`; the default, physical model of the thesis's array
+//! is `crate::array_echo`). It is about 20 times faster and keeps the scatterers, gains
+//! and coupling levels the array model shares.
 //!
 //! Every reflector of the scene adds to ADC channel `c` (microphone ring `c + 1`, radius
 //! `r` from [`MIC_RING_RADII_MM`]) a copy of the transmitted waveform delayed by

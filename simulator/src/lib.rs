@@ -8,7 +8,7 @@
 //!
 //! | device | trait | stands in for |
 //! |---|---|---|
-//! | [`SimDaq`] | [`vinescan_drivers::Daq`] | DT9836, echo model in [`echo`] |
+//! | [`SimDaq`] | [`vinescan_drivers::Daq`] | DT9836; echoes from the array ([`array`], `array_echo`) or the simple [`echo`] model |
 //! | [`SimGantry`] | [`vinescan_drivers::Gantry`] | GRBL 1.1 gantry, trapezoidal moves played by a task |
 //! | [`SimCamera`] | [`vinescan_drivers::DepthCamera`] | depth camera, ray-cast in [`render`] |
 //! | [`SimEnv`] | [`vinescan_drivers::EnvSensor`] | thermometer/hygrometer |

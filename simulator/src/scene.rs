@@ -216,6 +216,67 @@ impl Scene {
             .min_by(f64::total_cmp)
     }
 
+    /// Total volume of the berries, mL.
+    pub fn berry_volume_ml(&self) -> f64 {
+        self.berries
+            .iter()
+            .map(|b| 4.0 / 3.0 * std::f64::consts::PI * b.radius_mm.powi(3))
+            .sum::<f64>()
+            / 1000.0
+    }
+
+    /// Volume of the convex hull of the berries (spheres), mL, approximated from its
+    /// support function: the points of a 2 mm grid inside every half-space
+    /// `x·u ≤ max_b(c_b·u + r_b)` for 2000 directions `u` (a Fibonacci sphere);
+    /// within about 1 % of the exact hull.
+    pub fn bunch_hull_volume_ml(&self) -> f64 {
+        if self.berries.is_empty() {
+            return 0.0;
+        }
+        let n_dir = 2000;
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let planes: Vec<(Vec3, f64)> = (0..n_dir)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n_dir as f64;
+                let r = (1.0 - z * z).sqrt();
+                let a = golden * i as f64;
+                let u = [r * a.cos(), r * a.sin(), z];
+                let h = self
+                    .berries
+                    .iter()
+                    .map(|b| geometry::dot(b.centre_mm, u) + b.radius_mm)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                (u, h)
+            })
+            .collect();
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for b in &self.berries {
+            for k in 0..3 {
+                lo[k] = lo[k].min(b.centre_mm[k] - b.radius_mm);
+                hi[k] = hi[k].max(b.centre_mm[k] + b.radius_mm);
+            }
+        }
+        let step = 2.0;
+        let count = |k: usize| ((hi[k] - lo[k]) / step).ceil() as usize;
+        let mut inside = 0usize;
+        for i in 0..count(0) {
+            for j in 0..count(1) {
+                for l in 0..count(2) {
+                    let p = [
+                        lo[0] + (i as f64 + 0.5) * step,
+                        lo[1] + (j as f64 + 0.5) * step,
+                        lo[2] + (l as f64 + 0.5) * step,
+                    ];
+                    if planes.iter().all(|(u, h)| geometry::dot(p, *u) <= *h) {
+                        inside += 1;
+                    }
+                }
+            }
+        }
+        inside as f64 * step.powi(3) / 1000.0
+    }
+
     /// Mean z of the berry centres, mm, or `None` without berries.
     pub fn bunch_mean_distance_mm(&self) -> Option<f64> {
         if self.berries.is_empty() {
@@ -245,6 +306,26 @@ mod tests {
         }
         let near = a.bunch_nearest_surface_mm().expect("berries");
         assert!(near > 1000.0 && near < 1100.0, "{near}");
+    }
+
+    #[test]
+    fn the_default_bunch_volume_and_hull() {
+        let s = Scene::generate(&WorldConfig::default(), 1);
+        let (v, hull) = (s.berry_volume_ml(), s.bunch_hull_volume_ml());
+        eprintln!(
+            "default scene: {} berries, {v:.0} mL of berries, convex hull {hull:.0} mL",
+            s.berries.len()
+        );
+        // A single berry's hull is the berry.
+        let one = Scene {
+            berries: vec![s.berries[0]],
+            leaves: vec![],
+            bunch_radius_mm: 0.0,
+            bunch_height_mm: 0.0,
+        };
+        let (v1, h1) = (one.berry_volume_ml(), one.bunch_hull_volume_ml());
+        assert!((h1 / v1 - 1.0).abs() < 0.05, "{h1} vs {v1}");
+        assert!(hull > v && hull < 3.0 * v, "{hull} vs {v}");
     }
 
     #[test]
