@@ -11,6 +11,9 @@
 //! | cross-correlation with the reference | [`matched_filter`] | ch. 5 §4 |
 //! | echo envelope and range of its peak | [`envelope`], [`envelope_peak_range_mm`] | ch. 5 §4 |
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
+//! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
+//! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
+//! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
 //!
 //! ```
 //! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
@@ -28,7 +31,10 @@
 //! ```
 
 mod beamforming;
+pub mod berries;
+pub mod berry_sizing;
 mod correlation;
+pub mod depth_peaks;
 mod windows;
 
 pub use beamforming::{delay_and_sum, far_field_sum, ring_delay_s};
