@@ -778,10 +778,15 @@ fn add_scatterer(
     s.k.clear();
     s.k.resize(chans * nq, [0.0, 0.0]);
     let n_tx = s.tx.len() as f64;
-    for m in 0..chans {
-        let g = reflectivity / (n_tx * MIC_RING_COUNTS[m] as f64);
+    // The coarse frequencies are no longer needed: reuse their buffer for the
+    // mean-distance absorption.
+    for q in 0..nq {
+        s.wq[q] = (-s.aq[q] * (dbar_t + dbar_r)).exp();
+    }
+    for (m, &count) in MIC_RING_COUNTS.iter().enumerate().take(chans) {
+        let g = reflectivity / (n_tx * count as f64);
         for q in 0..nq {
-            let a = g * (-s.aq[q] * (dbar_t + dbar_r)).exp();
+            let a = g * s.wq[q];
             let v = cmul(s.t[q], s.r[m * nq + q]);
             s.k[m * nq + q] = [a * v[0], a * v[1]];
         }

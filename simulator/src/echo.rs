@@ -160,7 +160,7 @@ pub(crate) fn interpolate_mean(w: &Waveform, t: f64) -> f64 {
 /// emulator alike.
 #[derive(Debug)]
 pub(crate) enum Echo {
-    Simple(EchoModel),
+    Simple(Box<EchoModel>),
     Array(Box<crate::array_echo::ArrayEchoModel>),
 }
 
@@ -175,9 +175,13 @@ impl Echo {
     ) -> Echo {
         use vinescan_protocol::config::EchoModelKind;
         match kind {
-            EchoModelKind::Simple => {
-                Echo::Simple(EchoModel::new(fs, samples, channels, noise_counts, seed))
-            }
+            EchoModelKind::Simple => Echo::Simple(Box::new(EchoModel::new(
+                fs,
+                samples,
+                channels,
+                noise_counts,
+                seed,
+            ))),
             EchoModelKind::Array => Echo::Array(Box::new(crate::array_echo::ArrayEchoModel::new(
                 fs,
                 samples,
