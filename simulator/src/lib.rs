@@ -8,7 +8,7 @@
 //!
 //! | device | trait | stands in for |
 //! |---|---|---|
-//! | [`SimDaq`] | [`vinescan_drivers::Daq`] | DT9836, echo model in [`echo`] |
+//! | [`SimDaq`] | [`vinescan_drivers::Daq`] | DT9836; echoes from the array ([`array`], `array_echo`) or the simple [`echo`] model |
 //! | [`SimGantry`] | [`vinescan_drivers::Gantry`] | GRBL 1.1 gantry, trapezoidal moves played by a task |
 //! | [`SimCamera`] | [`vinescan_drivers::DepthCamera`] | depth camera, ray-cast in [`render`] |
 //! | [`SimEnv`] | [`vinescan_drivers::EnvSensor`] | thermometer/hygrometer |
@@ -45,6 +45,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod array;
+mod array_echo;
 mod camera;
 pub mod camera_model;
 mod clock;
@@ -55,6 +57,7 @@ mod env;
 mod error;
 mod fan;
 mod faults;
+mod fft;
 mod gantry;
 mod geometry;
 pub mod grbl;
