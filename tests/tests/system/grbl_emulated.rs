@@ -80,8 +80,14 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
     // timelines also differ (GRBL's moves and polling against the simulated gantry's),
     // and the world's air temperature drifts with time: the speed of sound, so the echo
     // delays, differ by a little at each recording.
+    //
+    // With the array echo model (every element pair, leaf shadowing) the inner rings of
+    // a few points decorrelate a little more than with the simple model: over the 45
+    // recordings × 12 channels compared here the lowest was 0.967 (point 77, ring 2)
+    // and the mean 0.9995, so every channel must exceed 0.95 and the mean 0.995.
     let sim = ScanFile::open(&simulated.mcap).unwrap();
     let mut compared = 0;
+    let mut correlations = Vec::new();
     for (e, s) in scan.recordings().zip(sim.recordings()).step_by(97) {
         assert_eq!(
             (
@@ -111,8 +117,9 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
             let na: f64 = a.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
             let nb: f64 = b.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
             let r = dot / (na * nb);
+            correlations.push(r);
             assert!(
-                r > 0.97,
+                r > 0.95,
                 "point {} channel {c}: correlation {r}",
                 e.context.point.index
             );
@@ -120,6 +127,8 @@ async fn an_emulated_default_scan_is_recorded_like_a_simulated_one() {
         compared += 1;
     }
     assert!(compared >= 40, "compared {compared} recordings");
+    let mean = correlations.iter().sum::<f64>() / correlations.len() as f64;
+    assert!(mean > 0.995, "mean correlation {mean}");
 }
 
 fn plan() -> PlanOverrides {
