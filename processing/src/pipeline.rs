@@ -49,7 +49,7 @@ use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 use std::sync::Arc;
 use vinescan_protocol::acoustics::{
-    speed_of_sound_m_s, TransducerFilter, MIC_RING_RADII_MM, TRANSDUCER_RESONANCE_HZ,
+    speed_of_sound_m_s, Biquad, TransducerFilter, MIC_RING_RADII_MM, TRANSDUCER_RESONANCE_HZ,
     TX_RING_RADII_MM,
 };
 use vinescan_protocol::config::{ProcessingConfig, ProcessingMode, VarianceMethod};
@@ -67,13 +67,7 @@ const REFERENCE_TAIL_S: f64 = 0.6e-3;
 
 /// The RBJ notch biquad at 40 kHz (the transducers' resonance), Q = [`NOTCH_Q`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Notch {
-    b0: f64,
-    b1: f64,
-    b2: f64,
-    a1: f64,
-    a2: f64,
-}
+pub struct Notch(Biquad);
 
 impl Notch {
     /// The notch at sample rate `fs_hz` (the frequency clamped below Nyquist).
@@ -82,28 +76,13 @@ impl Notch {
         let f0 = TRANSDUCER_RESONANCE_HZ.min(0.49 * fs);
         let w0 = 2.0 * std::f64::consts::PI * f0 / fs;
         let alpha = w0.sin() / (2.0 * NOTCH_Q);
-        let a0 = 1.0 + alpha;
-        Self {
-            b0: 1.0 / a0,
-            b1: -2.0 * w0.cos() / a0,
-            b2: 1.0 / a0,
-            a1: -2.0 * w0.cos() / a0,
-            a2: (1.0 - alpha) / a0,
-        }
+        let c = -2.0 * w0.cos();
+        Self(Biquad::new([1.0, c, 1.0], [1.0 + alpha, c, 1.0 - alpha]))
     }
 
     /// Filters `x` in place, from rest.
     pub fn apply(&self, x: &mut [f64]) {
-        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
-        for v in x.iter_mut() {
-            let x0 = *v;
-            let y0 = self.b0 * x0 + self.b1 * x1 + self.b2 * x2 - self.a1 * y1 - self.a2 * y2;
-            x2 = x1;
-            x1 = x0;
-            y2 = y1;
-            y1 = y0;
-            *v = y0;
-        }
+        self.0.apply(x);
     }
 }
 

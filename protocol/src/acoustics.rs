@@ -116,11 +116,41 @@ pub fn transducer_response(f_hz: f64) -> [f64; 2] {
 /// (tested; the bilinear transform's warping at 60 kHz for 225 kHz sampling). For the
 /// exact response apply [`transducer_response`] in the frequency domain.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TransducerFilter {
-    b0: f64,
-    b2: f64,
+pub struct TransducerFilter(Biquad);
+
+/// A second-order IIR filter (direct form I), coefficients normalised by `a0`: the
+/// one filter loop of the transducer model and the processing's notch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Biquad {
+    b: [f64; 3],
     a1: f64,
     a2: f64,
+}
+
+impl Biquad {
+    /// The filter `(b0 + b1 z⁻¹ + b2 z⁻²) / (a0 + a1 z⁻¹ + a2 z⁻²)`.
+    pub fn new(b: [f64; 3], a: [f64; 3]) -> Self {
+        Self {
+            b: b.map(|v| v / a[0]),
+            a1: a[1] / a[0],
+            a2: a[2] / a[0],
+        }
+    }
+
+    /// Filters `x` in place, from rest.
+    pub fn apply(&self, x: &mut [f64]) {
+        let [b0, b1, b2] = self.b;
+        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
+        for v in x.iter_mut() {
+            let x0 = *v;
+            let y0 = b0 * x0 + b1 * x1 + b2 * x2 - self.a1 * y1 - self.a2 * y2;
+            x2 = x1;
+            x1 = x0;
+            y2 = y1;
+            y1 = y0;
+            *v = y0;
+        }
+    }
 }
 
 impl TransducerFilter {
@@ -132,27 +162,15 @@ impl TransducerFilter {
         // The cookbook's bandwidth form: the digital filter keeps the analogue
         // resonator's bandwidth despite the bilinear transform's warping.
         let alpha = w0.sin() * ((1.0 / (2.0 * TRANSDUCER_Q)).asinh() * w0 / w0.sin()).sinh();
-        let a0 = 1.0 + alpha;
-        Self {
-            b0: alpha / a0,
-            b2: -alpha / a0,
-            a1: -2.0 * w0.cos() / a0,
-            a2: (1.0 - alpha) / a0,
-        }
+        Self(Biquad::new(
+            [alpha, 0.0, -alpha],
+            [1.0 + alpha, -2.0 * w0.cos(), 1.0 - alpha],
+        ))
     }
 
     /// Filters `x` in place, from rest (direct form I).
     pub fn apply(&self, x: &mut [f64]) {
-        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
-        for v in x.iter_mut() {
-            let x0 = *v;
-            let y0 = self.b0 * x0 + self.b2 * x2 - self.a1 * y1 - self.a2 * y2;
-            x2 = x1;
-            x1 = x0;
-            y2 = y1;
-            y1 = y0;
-            *v = y0;
-        }
+        self.0.apply(x);
     }
 }
 
