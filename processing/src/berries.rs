@@ -173,10 +173,10 @@ fn close(mask: &[bool], out: &mut Vec<bool>, tmp: &mut Vec<bool>, w: usize, h: u
             }
         }
     };
+    // Dilation (mask → tmp → out), then erosion (out → tmp → out).
     pass(mask, tmp, true, true);
     pass(tmp, out, true, false);
-    let dilated = out.clone();
-    pass(&dilated, tmp, false, true);
+    pass(out, tmp, false, true);
     pass(tmp, out, false, false);
 }
 

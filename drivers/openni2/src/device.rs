@@ -676,8 +676,8 @@ fn capture_once(
                 .read_frame::<openni2::OniRGB888Pixel>()
                 .map_err(call("reading a colour frame"))?;
             frame_size("colour", frame.dimensions(), m)?;
-            let px: Vec<[u8; 3]> = frame.pixels().iter().map(|p| [p.r, p.g, p.b]).collect();
-            Some(pixels::rgb(&px, m.width, m.height)?)
+            let px = frame.pixels().iter().map(|p| [p.r, p.g, p.b]);
+            Some(pixels::rgb(px, m.width, m.height)?)
         }
         None => None,
     };

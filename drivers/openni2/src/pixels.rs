@@ -36,10 +36,14 @@ pub fn depth(px: &[u16], width: u32, height: u32) -> Result<(Vec<u16>, Vec<u8>),
     Ok((px.to_vec(), confidence))
 }
 
-/// RGB triplets to bytes.
-pub fn rgb(px: &[[u8; 3]], width: u32, height: u32) -> Result<Vec<u8>, Openni2Error> {
+/// RGB triplets to bytes, straight from the device's pixels.
+pub fn rgb(
+    px: impl ExactSizeIterator<Item = [u8; 3]>,
+    width: u32,
+    height: u32,
+) -> Result<Vec<u8>, Openni2Error> {
     check_len("colour", px.len(), width, height)?;
-    Ok(px.iter().flatten().copied().collect())
+    Ok(px.flatten().collect())
 }
 
 /// 16-bit infrared as it is.
@@ -72,7 +76,7 @@ mod tests {
             e.to_string(),
             "a depth frame does not match its mode: 3 pixels, expected 2x2 = 4"
         );
-        assert!(rgb(&[[1, 2, 3]], 1, 2).is_err());
+        assert!(rgb([[1, 2, 3]].into_iter(), 1, 2).is_err());
         assert!(ir16(&[], 1, 1).is_err());
         assert!(ir8(&[0; 5], 2, 2).is_err());
     }
@@ -80,7 +84,7 @@ mod tests {
     #[test]
     fn colour_and_infrared_convert() {
         assert_eq!(
-            rgb(&[[1, 2, 3], [4, 5, 6]], 2, 1).unwrap(),
+            rgb([[1, 2, 3], [4, 5, 6]].into_iter(), 2, 1).unwrap(),
             [1, 2, 3, 4, 5, 6]
         );
         assert_eq!(
