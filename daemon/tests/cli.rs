@@ -60,6 +60,41 @@ fn config(text: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
     (dir, path, out)
 }
 
+/// Starts `scan` and sends it SIGINT once more than 3 MB are in `out` (within 60 s);
+/// returns what it printed and its exit status.
+fn interrupt_once_recording(mut scan: Command, out: &Path) -> Output {
+    let child = scan
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let started = Instant::now();
+    loop {
+        let size: u64 = std::fs::read_dir(out)
+            .map(|rd| {
+                rd.flatten()
+                    .map(|e| e.metadata().map(|m| m.len()).unwrap_or(0))
+                    .sum()
+            })
+            .unwrap_or(0);
+        if size > 3_000_000 {
+            break;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the scan never got going"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap()
+        .success());
+    child.wait_with_output().unwrap()
+}
+
 fn scan_with(path: &Path, out: &Path, extra: &[&str]) -> Output {
     let mut c = bin();
     c.args(["scan", "--no-zenoh", "--config"])
@@ -241,37 +276,7 @@ fn sigint_closes_the_file_validly_and_says_where_it_stopped() {
         .arg(&path)
         .arg("--out")
         .arg(&out);
-    let child = c
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let started = Instant::now();
-    // Interrupt once the recording is under way.
-    loop {
-        let size: u64 = std::fs::read_dir(&out)
-            .map(|rd| {
-                rd.flatten()
-                    .map(|e| e.metadata().map(|m| m.len()).unwrap_or(0))
-                    .sum()
-            })
-            .unwrap_or(0);
-        if size > 3_000_000 {
-            break;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "the scan never got going"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    assert!(Command::new("kill")
-        .args(["-INT", &pid.to_string()])
-        .status()
-        .unwrap()
-        .success());
-    let o = child.wait_with_output().unwrap();
+    let o = interrupt_once_recording(c, &out);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(130), "{err}");
     assert!(
@@ -1126,33 +1131,7 @@ fn process_reports_missing_points_one_by_one() {
             "--recordings",
             "20",
         ]);
-    let child = c
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let started = Instant::now();
-    loop {
-        let size: u64 = std::fs::read_dir(&out)
-            .map(|rd| {
-                rd.flatten()
-                    .map(|e| e.metadata().map(|m| m.len()).unwrap_or(0))
-                    .sum()
-            })
-            .unwrap_or(0);
-        if size > 3_000_000 {
-            break;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    assert!(Command::new("kill")
-        .args(["-INT", &pid.to_string()])
-        .status()
-        .unwrap()
-        .success());
-    let o = child.wait_with_output().unwrap();
+    let o = interrupt_once_recording(c, &out);
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
     let mut c = bin();
     c.arg("process").arg(mcap_in(&out)).arg("--json");
