@@ -70,7 +70,7 @@ use crate::array::{
 };
 use crate::echo::{
     berry_reflectors, cheap_gaussian, interpolate_mean, leaf_reflectors, quantise, Reflector,
-    COUPLING_COUNTS, RINGING_COUNTS,
+    StaticEcho, COUPLING_COUNTS, RINGING_COUNTS, TEMPERATURE_TOLERANCE_C,
 };
 use crate::fft::{cmul, Fft, C64};
 use crate::geometry::{self, Vec3};
@@ -97,7 +97,6 @@ const FRAME_PRE_S: f64 = 0.5e-3;
 const FRAME_POST_S: f64 = 1.5e-3;
 /// Shortest frame, samples.
 const MIN_FRAME: usize = 1024;
-const TEMPERATURE_TOLERANCE_C: f64 = 0.005;
 const COUPLING_TEMPERATURE_TOLERANCE_C: f64 = 0.5;
 const MIN_COUPLING_DISTANCE_MM: f64 = 10.0;
 const RINGING_TAU_S: f64 = 0.5e-3;
@@ -192,14 +191,6 @@ impl Band {
     fn len(&self) -> usize {
         self.fft.len()
     }
-}
-
-/// Berries' echo for one gantry position and temperature, counts, channel-major.
-#[derive(Debug)]
-struct StaticEcho {
-    vine_offset_mm: [f64; 2],
-    temperature_c: f64,
-    samples: Vec<f32>,
 }
 
 /// Direct coupling and ringing, time domain, for one temperature.
@@ -359,17 +350,10 @@ impl ArrayEchoModel {
                 samples,
             });
         }
-        let stale = self.cache.as_ref().is_none_or(|s| {
-            s.vine_offset_mm != snap.vine_offset_mm
-                || (s.temperature_c - snap.temperature_c).abs() > TEMPERATURE_TOLERANCE_C
-        });
-        if stale {
+        // The berries' echo, cached per gantry position and temperature.
+        if StaticEcho::stale(self.cache.as_ref(), snap) {
             let samples = self.berry_echo(snap);
-            self.cache = Some(StaticEcho {
-                vine_offset_mm: snap.vine_offset_mm,
-                temperature_c: snap.temperature_c,
-                samples,
-            });
+            self.cache = Some(StaticEcho::new(snap, samples));
         }
         let mut out = match &self.cache {
             Some(s) => s.samples.clone(),

@@ -68,7 +68,8 @@ const BEAM_CULL: f64 = 1e-3;
 const BERRY_REFERENCE_RADIUS_MM: f64 = 8.0;
 const LEAF_FACET_REFLECTIVITY: f64 = 0.8;
 const LEAF_REFERENCE_RADIUS_MM: f64 = 60.0;
-const TEMPERATURE_TOLERANCE_C: f64 = 0.005;
+/// How far the air temperature may move before a cached echo is made again, °C.
+pub(crate) const TEMPERATURE_TOLERANCE_C: f64 = 0.005;
 
 /// One point reflector, rig frame.
 #[derive(Debug, Clone, Copy)]
@@ -201,12 +202,35 @@ impl Echo {
     }
 }
 
-/// Berries plus coupling for one gantry position and temperature.
+/// The part of a recording that does not change between the recordings of a point (the
+/// berries, and for this model the coupling), cached for one gantry position and
+/// temperature; both echo models keep one.
 #[derive(Debug)]
-struct StaticEcho {
+pub(crate) struct StaticEcho {
     vine_offset_mm: [f64; 2],
     temperature_c: f64,
-    samples: Vec<f32>,
+    /// Counts, channel-major.
+    pub(crate) samples: Vec<f32>,
+}
+
+impl StaticEcho {
+    /// The cache for `snap`'s gantry position and temperature.
+    pub(crate) fn new(snap: &Snapshot, samples: Vec<f32>) -> Self {
+        Self {
+            vine_offset_mm: snap.vine_offset_mm,
+            temperature_c: snap.temperature_c,
+            samples,
+        }
+    }
+
+    /// Whether `cache` holds nothing for `snap` (another position, or a temperature
+    /// beyond [`TEMPERATURE_TOLERANCE_C`]).
+    pub(crate) fn stale(cache: Option<&Self>, snap: &Snapshot) -> bool {
+        cache.is_none_or(|s| {
+            s.vine_offset_mm != snap.vine_offset_mm
+                || (s.temperature_c - snap.temperature_c).abs() > TEMPERATURE_TOLERANCE_C
+        })
+    }
 }
 
 /// Synthesises recordings; owned by one [`crate::SimDaq`].
@@ -255,20 +279,12 @@ impl EchoModel {
             return vec![0; self.channels * self.samples];
         };
         let c = speed_of_sound_m_s(snap.temperature_c);
-        let stale = self.cache.as_ref().is_none_or(|s| {
-            s.vine_offset_mm != snap.vine_offset_mm
-                || (s.temperature_c - snap.temperature_c).abs() > TEMPERATURE_TOLERANCE_C
-        });
-        if stale {
+        if StaticEcho::stale(self.cache.as_ref(), snap) {
             let mut samples = vec![0.0f32; self.channels * self.samples];
             let berries = berry_reflectors(snap);
             self.add_reflectors(table, &mut samples, &berries, c, snap.temperature_c);
             self.add_coupling(table, &mut samples, c);
-            self.cache = Some(StaticEcho {
-                vine_offset_mm: snap.vine_offset_mm,
-                temperature_c: snap.temperature_c,
-                samples,
-            });
+            self.cache = Some(StaticEcho::new(snap, samples));
         }
         let mut out = match &self.cache {
             Some(s) => s.samples.clone(),
