@@ -19,6 +19,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "foxglove/CameraCalibration.proto",
         "foxglove/LogLevel.proto",
         "foxglove/Log.proto",
+        "foxglove/Pose.proto",
+        "foxglove/Color.proto",
+        "foxglove/Point3.proto",
+        "foxglove/KeyValuePair.proto",
+        "foxglove/PackedElementField.proto",
+        "foxglove/PointCloud.proto",
+        "foxglove/ArrowPrimitive.proto",
+        "foxglove/CubePrimitive.proto",
+        "foxglove/SpherePrimitive.proto",
+        "foxglove/CylinderPrimitive.proto",
+        "foxglove/LinePrimitive.proto",
+        "foxglove/TriangleListPrimitive.proto",
+        "foxglove/TextPrimitive.proto",
+        "foxglove/ModelPrimitive.proto",
+        "foxglove/SceneEntityDeletion.proto",
+        "foxglove/SceneEntity.proto",
+        "foxglove/SceneUpdate.proto",
     ];
     println!("cargo:rerun-if-changed=proto");
     let fds = protox::Compiler::new(["proto"])?

@@ -655,6 +655,14 @@ pub fn summary_json(o: &ScanOutcome) -> ScanSummaryJson {
         depth_frames: o.report.depth_frames,
         duration_s: o.report.wall.as_secs_f64(),
         live_dropped: o.report.live_dropped,
+        points_flagged: o.report.points_flagged,
+        recordings_recaptured: o.report.recordings_recaptured,
+        volumes_ml: o.volumes.as_ref().map(|v| v.volumes_ml()),
+        processing: o.volumes.as_ref().map(|v| v.summary()),
+        berries: o
+            .berries
+            .as_ref()
+            .and_then(|b| serde_json::to_value(b).ok()),
     }
 }
 

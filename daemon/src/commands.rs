@@ -56,6 +56,12 @@ pub async fn scan(args: ScanArgs) -> Result<ExitCode, CliError> {
                     depth_frames: st.depth_frames_done,
                     duration_s: 0.0,
                     live_dropped: st.live_dropped,
+                    points_flagged: u64::from(st.points_flagged),
+                    recordings_recaptured: u64::from(st.recordings_recaptured),
+                    // Quitting at once: the live processing's volumes are not final.
+                    volumes_ml: None,
+                    processing: None,
+                    berries: None,
                 };
                 if json {
                     if let Ok(text) = serde_json::to_string(&summary) {

@@ -116,6 +116,7 @@ impl DeviceRecording {
             recorder: &self.recorder,
             live: Vec::new(),
             processing: None,
+            depth: None,
         }
         .emit(capture)
         .await

@@ -14,6 +14,7 @@
 
 use crate::devices::{within, Devices, Role};
 use crate::fault_policy::{self, Response};
+use crate::quality_gate::{self, QualityGates, QualityTracker};
 use crate::recorder::RecorderError;
 use crate::sinks::{Capture, Sinks};
 use std::future::Future;
@@ -85,6 +86,8 @@ pub struct ScanJob {
     pub fault_policy: FaultPolicy,
     /// Depth camera position in the rig frame, mm (for the static transforms).
     pub camera_mount_mm: [f64; 3],
+    /// The recordings' quality gates, if they run.
+    pub quality: Option<QualityGates>,
 }
 
 /// How a scan ended.
@@ -100,6 +103,10 @@ pub struct ScanReport {
     pub depth_frames: u64,
     /// Live messages dropped during the scan.
     pub live_dropped: u64,
+    /// Points with a recorded acquisition that failed a quality gate.
+    pub points_flagged: u64,
+    /// Acquisitions discarded for failing a gate and taken again.
+    pub recordings_recaptured: u64,
     /// Wall time of the scan.
     pub wall: Duration,
     /// Where and why it stopped, for people.
@@ -150,6 +157,7 @@ pub async fn run(
             fault: None,
             pause_requested: false,
             clock,
+            quality: QualityTracker::new(waveform_of(&job.acquisition)),
         },
     };
     let result = e.scan().await;
@@ -177,6 +185,7 @@ struct State<'a, 'o> {
     fault: Option<(String, String)>,
     pause_requested: bool,
     clock: std::sync::Arc<dyn vinescan_drivers::Clock>,
+    quality: QualityTracker,
 }
 
 impl State<'_, '_> {
@@ -242,6 +251,7 @@ impl State<'_, '_> {
         let left = plan.total_recordings().saturating_sub(self.recordings) as f64;
         let eta = if rate > 0.0 { left / rate } else { -1.0 };
         let (fault_kind, fault_device) = self.fault.clone().unwrap_or_default();
+        let progress = self.out.processing_progress().unwrap_or_default();
         ScanStatus {
             timestamp: Some(self.now().to_proto()),
             scan_id: self.job.scan_id.clone(),
@@ -258,6 +268,11 @@ impl State<'_, '_> {
             message,
             fault_kind,
             fault_device,
+            volumes: progress.volumes,
+            points_processed: progress.processed,
+            points_processing_failed: progress.failed,
+            points_flagged: u32::try_from(self.quality.points_flagged).unwrap_or(u32::MAX),
+            recordings_recaptured: u32::try_from(self.quality.recaptured).unwrap_or(u32::MAX),
         }
     }
 
@@ -711,6 +726,39 @@ impl Engine<'_, '_> {
         .await
     }
 
+    /// One acquisition under the fault policy, checked for the configured shape.
+    async fn acquire(
+        &mut self,
+        r: u32,
+        shape: (usize, usize),
+    ) -> Result<vinescan_protocol::capture::AcousticFrame, Stop> {
+        let what = format!("acquiring recording {}", r + 1);
+        self.step(Role::Daq, &what, move |d| {
+            Box::pin(async move {
+                let f = d.daq.acquire().await?;
+                if vinescan_protocol::waveform::frame_has_shape(&f, shape.0, shape.1) {
+                    Ok(f)
+                } else {
+                    let info = d.daq.info();
+                    Err(DeviceError::new(
+                        format!("{} ({})", info.role, info.kind),
+                        "checking the record",
+                        ErrorKind::Protocol,
+                        format!(
+                            "record has {} channels × {} samples ({} values), expected {} × {}",
+                            f.channel_count,
+                            f.samples_per_channel,
+                            f.samples.len(),
+                            shape.0,
+                            shape.1
+                        ),
+                    ))
+                }
+            })
+        })
+        .await
+    }
+
     async fn visit(
         &mut self,
         point: ScanPoint,
@@ -795,37 +843,47 @@ impl Engine<'_, '_> {
             job.acquisition.adc_channels,
             job.acquisition.samples_per_channel,
         );
+        let mut flagged: Vec<String> = Vec::new();
         for r in 0..plan.recordings_per_point {
             self.s.cursor.recording = r;
             if r > 0 {
                 self.pause_point().await?;
             }
-            let what = format!("acquiring recording {}", r + 1);
-            let frame = self
-                .step(Role::Daq, &what, move |d| {
-                    Box::pin(async move {
-                        let f = d.daq.acquire().await?;
-                        if vinescan_protocol::waveform::frame_has_shape(&f, shape.0, shape.1) {
-                            Ok(f)
-                        } else {
-                            let info = d.daq.info();
-                            Err(DeviceError::new(
-                                format!("{} ({})", info.role, info.kind),
-                                "checking the record",
-                                ErrorKind::Protocol,
-                                format!(
-                                    "record has {} channels × {} samples ({} values), expected {} × {}",
-                                    f.channel_count,
-                                    f.samples_per_channel,
-                                    f.samples.len(),
-                                    shape.0,
-                                    shape.1
-                                ),
-                            ))
-                        }
+            let mut attempt = 0;
+            let frame = loop {
+                let frame = self.acquire(r, shape).await?;
+                let Some(gates) = &job.quality else {
+                    break frame;
+                };
+                let verdict = self
+                    .s
+                    .quality
+                    .assess(gates, &frame, reading.temperature_c, attempt);
+                let msg = quality_gate::message(&frame, &ctx, r, attempt, &verdict);
+                self.s
+                    .emit(Capture::Quality {
+                        at: frame.acquired_at,
+                        msg: &msg,
                     })
-                })
-                .await?;
+                    .await?;
+                if verdict.retake {
+                    let text = format!(
+                        "recording {} at {} failed its quality gates ({}); taking it again",
+                        r + 1,
+                        self.s.where_(),
+                        verdict.report.failures.join("; ")
+                    );
+                    self.s.event(LogLevel::Warning, text).await?;
+                    attempt += 1;
+                    continue;
+                }
+                for f in verdict.report.failures {
+                    if !flagged.contains(&f) {
+                        flagged.push(f);
+                    }
+                }
+                break frame;
+            };
             self.s
                 .emit(Capture::Recording {
                     frame: &frame,
@@ -844,7 +902,24 @@ impl Engine<'_, '_> {
             // and tasks it wakes would otherwise wait for the engine to yield.
             tokio::task::yield_now().await;
         }
-        self.s.emit(Capture::PointDone { ctx: &ctx }).await
+        if !flagged.is_empty() {
+            self.s.quality.points_flagged += 1;
+            let text = format!(
+                "phase `{}` point {} (grid {}, {}) is flagged: a recording failed its quality gates ({})",
+                ctx.phase,
+                point.index + 1,
+                point.grid_x,
+                point.grid_y,
+                flagged.join("; ")
+            );
+            self.s.event(LogLevel::Warning, text).await?;
+        }
+        self.s
+            .emit(Capture::PointDone {
+                ctx: &ctx,
+                at: self.s.now(),
+            })
+            .await
     }
 
     async fn finish(mut self, result: Result<(), Stop>) -> ScanReport {
@@ -906,6 +981,8 @@ impl Engine<'_, '_> {
             recordings: self.s.recordings,
             depth_frames: self.s.depth_frames,
             live_dropped: self.s.live_dropped(),
+            points_flagged: self.s.quality.points_flagged,
+            recordings_recaptured: self.s.quality.recaptured,
             wall: self.s.started.elapsed(),
             message,
         }

@@ -309,23 +309,7 @@ impl ProcessReport {
         elapsed_s: f64,
     ) -> serde_json::Value {
         let v = &self.volume;
-        let regions = v.region_volumes(cfg);
-        let mut volumes = serde_json::Map::new();
-        for (phase, per_region) in v.phases.iter().zip(&regions) {
-            let mut m = serde_json::Map::new();
-            for (region, rv) in cfg.regions.iter().zip(per_region) {
-                m.insert(
-                    region.name.clone(),
-                    serde_json::json!({
-                        "mean": rv.mean_ml,
-                        "variance_filtered": rv.variance_filtered_ml,
-                        "mean_voxels": rv.mean_voxels,
-                        "variance_filtered_voxels": rv.filtered_voxels,
-                    }),
-                );
-            }
-            volumes.insert(phase.name.clone(), m.into());
-        }
+        let volumes = crate::volume_report::volumes_ml(v, cfg);
         serde_json::json!({
             "ok": self.problems.is_empty(),
             "file": file.path().display().to_string(),

@@ -12,17 +12,25 @@
 //!
 //! A recording taken again at the same index (a retry after a fault) replaces the one
 //! before it.
+//!
+//! What the processor makes for people as it goes — messages to record and publish, the
+//! volumes so far for the status — it leaves in the sink's [`LiveOutput`]; the scan
+//! records those messages at its next point end ([`PointFeed::take_messages`]) and
+//! reads the progress whenever it reports status ([`PointFeed::progress`]).
 
+use crate::sinks::Encoded;
 use async_trait::async_trait;
 use std::collections::BTreeMap;
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use vinescan_protocol::capture::AcousticFrame;
 use vinescan_protocol::convert::{Air, CaptureContext};
+use vinescan_protocol::proto::v1;
 
 /// Most points a processing queue holds.
-pub const MAX_QUEUE_DEPTH: usize = 1024;
+pub const MAX_QUEUE_DEPTH: usize = vinescan_protocol::config::processing::MAX_LIVE_QUEUE_POINTS;
 
 /// One point's recordings, as the processor gets them.
 #[derive(Debug, Clone)]
@@ -42,6 +50,63 @@ pub trait PointProcessor: Send + 'static {
 
     /// Processes one point; an error is that point's, in words.
     fn process(&mut self, job: &PointJob) -> Result<Self::Output, String>;
+
+    /// After each point (processed or not): leaves what people should see of it in
+    /// `out`. Does nothing unless the processor has something to show.
+    fn publish(&mut self, job: &PointJob, result: &Result<Self::Output, String>, out: &LiveOutput) {
+        let _ = (job, result, out);
+    }
+}
+
+/// The processing's progress, as the status shows it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ProcessingProgress {
+    /// The volumes over the points processed so far.
+    pub volumes: Vec<v1::VolumeEstimate>,
+    /// Points processed.
+    pub processed: u32,
+    /// Points that could not be processed.
+    pub failed: u32,
+}
+
+/// What the processing thread hands back to the scan while it runs (module docs).
+#[derive(Debug, Default)]
+pub struct LiveOutput {
+    messages: Mutex<Vec<Encoded>>,
+    volumes: Mutex<Vec<v1::VolumeEstimate>>,
+    processed: AtomicU32,
+    failed: AtomicU32,
+}
+
+impl LiveOutput {
+    /// Leaves a message for the scan to record and publish.
+    pub fn push(&self, m: Encoded) {
+        if let Ok(mut v) = self.messages.lock() {
+            v.push(m);
+        }
+    }
+
+    /// Replaces the volumes so far.
+    pub fn set_volumes(&self, volumes: Vec<v1::VolumeEstimate>) {
+        if let Ok(mut v) = self.volumes.lock() {
+            *v = volumes;
+        }
+    }
+
+    fn take_messages(&self) -> Vec<Encoded> {
+        self.messages
+            .lock()
+            .map(|mut v| std::mem::take(&mut *v))
+            .unwrap_or_default()
+    }
+
+    fn progress(&self) -> ProcessingProgress {
+        ProcessingProgress {
+            volumes: self.volumes.lock().map(|v| v.clone()).unwrap_or_default(),
+            processed: self.processed.load(Ordering::Relaxed),
+            failed: self.failed.load(Ordering::Relaxed),
+        }
+    }
 }
 
 /// What became of one point.
@@ -69,6 +134,12 @@ pub trait PointFeed: Send + Sync {
     /// The point is complete: hands its recordings to the processing thread, waiting
     /// for room in the queue if the processor is `queue_depth` points behind.
     async fn point_done(&self, ctx: &CaptureContext);
+
+    /// The messages the processor has left since the last call, in order.
+    fn take_messages(&self) -> Vec<Encoded>;
+
+    /// The processing's progress so far.
+    fn progress(&self) -> ProcessingProgress;
 }
 
 /// The recordings of the point being captured.
@@ -83,6 +154,7 @@ struct Pending {
 pub struct ProcessingSink<O: Send + 'static> {
     jobs: Option<mpsc::Sender<PointJob>>,
     pending: Mutex<Pending>,
+    out: Arc<LiveOutput>,
     thread: Option<std::thread::JoinHandle<Vec<PointOutcome<O>>>>,
 }
 
@@ -100,6 +172,8 @@ impl<O: Send + 'static> ProcessingSink<O> {
         P: PointProcessor<Output = O>,
     {
         let (tx, mut rx) = mpsc::channel::<PointJob>(queue_depth.clamp(1, MAX_QUEUE_DEPTH));
+        let live = Arc::new(LiveOutput::default());
+        let shared = live.clone();
         let thread = std::thread::Builder::new()
             .name("processing".into())
             .spawn(move || {
@@ -107,7 +181,9 @@ impl<O: Send + 'static> ProcessingSink<O> {
                 while let Some(job) = rx.blocking_recv() {
                     let started = Instant::now();
                     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        processor.process(&job)
+                        let r = processor.process(&job);
+                        processor.publish(&job, &r, &shared);
+                        r
                     }))
                     .unwrap_or_else(|p| {
                         Err(format!(
@@ -115,6 +191,12 @@ impl<O: Send + 'static> ProcessingSink<O> {
                             vinescan_drivers::panic_message(p.as_ref())
                         ))
                     });
+                    let counter = if result.is_ok() {
+                        &shared.processed
+                    } else {
+                        &shared.failed
+                    };
+                    counter.fetch_add(1, Ordering::Relaxed);
                     out.push(PointOutcome {
                         phase_index: job.ctx.phase_index,
                         point_index: job.ctx.point.index,
@@ -128,23 +210,41 @@ impl<O: Send + 'static> ProcessingSink<O> {
         Ok(Self {
             jobs: Some(tx),
             pending: Mutex::new(Pending::default()),
+            out: live,
             thread: Some(thread),
         })
     }
 
     /// Closes the queue, waits for the thread to process what is queued, and returns
-    /// every point's outcome in the order the points completed. A point whose
+    /// every point's outcome in the order the points completed, with the messages the
+    /// processor left that were not taken yet and the final progress. A point whose
     /// recordings were never completed by `point_done` is not processed.
-    pub async fn finish(mut self) -> Vec<PointOutcome<O>> {
+    pub async fn finish(mut self) -> Finished<O> {
         self.jobs = None;
-        let Some(thread) = self.thread.take() else {
-            return Vec::new();
+        let outcomes = match self.thread.take() {
+            Some(thread) => match tokio::task::spawn_blocking(move || thread.join()).await {
+                Ok(Ok(out)) => out,
+                _ => Vec::new(),
+            },
+            None => Vec::new(),
         };
-        match tokio::task::spawn_blocking(move || thread.join()).await {
-            Ok(Ok(out)) => out,
-            _ => Vec::new(),
+        Finished {
+            outcomes,
+            messages: self.out.take_messages(),
+            progress: self.out.progress(),
         }
     }
+}
+
+/// What a finished processing sink gives back.
+#[derive(Debug)]
+pub struct Finished<O> {
+    /// Every point's outcome, in the order the points completed.
+    pub outcomes: Vec<PointOutcome<O>>,
+    /// Messages the processor left that the scan had not taken.
+    pub messages: Vec<Encoded>,
+    /// The final progress.
+    pub progress: ProcessingProgress,
 }
 
 fn key(ctx: &CaptureContext) -> (u32, u32) {
@@ -187,6 +287,14 @@ impl<O: Send + 'static> PointFeed for ProcessingSink<O> {
             // Fails only once the thread is gone (it never stops before `finish`).
             let _ = tx.send(job).await;
         }
+    }
+
+    fn take_messages(&self) -> Vec<Encoded> {
+        self.out.take_messages()
+    }
+
+    fn progress(&self) -> ProcessingProgress {
+        self.out.progress()
     }
 }
 
@@ -274,7 +382,7 @@ mod tests {
             sink.recording(&ctx(0, p), 1, &frame(100), AIR);
             sink.point_done(&ctx(0, p)).await;
         }
-        let out = sink.finish().await;
+        let out = sink.finish().await.outcomes;
         assert_eq!(out.len(), 6);
         for (p, o) in out.iter().enumerate() {
             let p = u32::try_from(p).unwrap();
@@ -311,7 +419,7 @@ mod tests {
             "{:?}",
             started.elapsed()
         );
-        let out = sink.finish().await;
+        let out = sink.finish().await.outcomes;
         let points: Vec<u32> = out.iter().map(|o| o.point_index).collect();
         assert_eq!(points, [0, 1, 2, 5, 6]);
         assert!(out.iter().all(|o| o.took >= Duration::from_millis(50)));
@@ -329,7 +437,7 @@ mod tests {
         // Recordings of point 0 that never completed, then point 1 done without any.
         sink.recording(&ctx(0, 0), 0, &frame(5), AIR);
         sink.point_done(&ctx(0, 1)).await;
-        let out = sink.finish().await;
+        let out = sink.finish().await.outcomes;
         assert_eq!(out.len(), 1);
         assert_eq!((out[0].point_index, out[0].recordings), (1, 0));
     }
@@ -390,6 +498,7 @@ mod scan_tests {
             home_before_scan: true,
             fault_policy: FaultPolicy::Abort,
             camera_mount_mm: cfg.devices.camera.mount_mm,
+            quality: None,
         };
         let (_requests, requests_rx) = tokio::sync::mpsc::channel(4);
         let (_abort, abort_rx) = watch::channel(None);
@@ -406,6 +515,7 @@ mod scan_tests {
                 recorder: &recorder,
                 live: Vec::new(),
                 processing: Some(&sink),
+                depth: None,
             },
             &mut controls,
             &status,
@@ -413,7 +523,7 @@ mod scan_tests {
         .await;
         recorder.finish().await.unwrap();
         assert_eq!(report.state, ScanState::Finished, "{}", report.message);
-        let out = sink.finish().await;
+        let out = sink.finish().await.outcomes;
         let points = plan.points_per_phase();
         assert_eq!(out.len() as u64, 2 * u64::from(points));
         assert_eq!(out.len() as u64, report.points_done);

@@ -5,6 +5,9 @@ use crate::config_file::LoadedConfig;
 use crate::devices::Devices;
 use crate::engine::{self, Controls, ScanJob};
 use crate::live::LivePublisher;
+use crate::live_berries::{BerriesSummary, BerrySink, DepthFeed};
+use crate::live_volume::{ScanVolumes, VolumeProcessor};
+use crate::processing_sink::{PointFeed, ProcessingSink};
 use crate::recorder::Recorder;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -25,6 +28,10 @@ pub struct ScanOutcome {
     pub bytes: u64,
     /// The engine's report.
     pub report: engine::ScanReport,
+    /// The acoustic volumes of the live processing (`[processing] live`), if it ran.
+    pub volumes: Option<ScanVolumes>,
+    /// What the live berry search did (`[berries] live`), if it ran.
+    pub berries: Option<BerriesSummary>,
 }
 
 impl ScanOutcome {
@@ -49,6 +56,38 @@ pub async fn record(
     let part = recorder.part_path().to_owned();
     let started = devices.clock.now();
     let header = write_header(devices, job, loaded, &recorder, started).await;
+    let mut live_paths: Vec<&dyn crate::sinks::LiveSink> = Vec::new();
+    if let Some(l) = live {
+        live_paths.push(l);
+    }
+    if let Some(f) = foxglove {
+        live_paths.push(f);
+    }
+    let processing = &loaded.config.processing;
+    let sink = if processing.live {
+        let processor =
+            VolumeProcessor::new(processing, &job.plan, engine::waveform_of(&job.acquisition));
+        match ProcessingSink::start(processor, processing.live_queue_points) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                tracing::warn!("live processing not started: {e}");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let berries = if loaded.config.berries.live && devices.camera.is_some() {
+        match BerrySink::start(&loaded.config.berries) {
+            Ok(b) => Some(b),
+            Err(e) => {
+                tracing::warn!("live berry search not started: {e}");
+                None
+            }
+        }
+    } else {
+        None
+    };
     let report = match header {
         Ok(()) => {
             engine::run(
@@ -56,18 +95,9 @@ pub async fn record(
                 job,
                 crate::sinks::Sinks {
                     recorder: &recorder,
-                    live: {
-                        let mut v: Vec<&dyn crate::sinks::LiveSink> = Vec::new();
-                        if let Some(l) = live {
-                            v.push(l);
-                        }
-                        if let Some(f) = foxglove {
-                            v.push(f);
-                        }
-                        v
-                    },
-                    // Live per-point processing (the acoustic volumes) plugs in here.
-                    processing: None,
+                    live: live_paths.clone(),
+                    processing: sink.as_ref().map(|s| s as &dyn PointFeed),
+                    depth: berries.as_ref().map(|b| b as &dyn DepthFeed),
                 },
                 controls,
                 status,
@@ -80,9 +110,44 @@ pub async fn record(
             recordings: 0,
             depth_frames: 0,
             live_dropped: 0,
+            points_flagged: 0,
+            recordings_recaptured: 0,
             wall: Duration::ZERO,
             message: format!("recording the scan header failed: {e}"),
         },
+    };
+    let mut report = report;
+    let sinks = crate::sinks::Sinks {
+        recorder: &recorder,
+        live: live_paths,
+        processing: None,
+        depth: None,
+    };
+    let berries = match berries {
+        Some(b) => {
+            let (messages, summary) = b.finish().await;
+            let messages = crate::sinks::logged_at(messages, devices.clock.now());
+            if let Err(e) = sinks.emit_encoded(&messages).await {
+                report.state = ScanState::Failed;
+                report.message = format!("{}; recording the berries failed: {e}", report.message);
+            }
+            Some(summary)
+        }
+        None => None,
+    };
+    let volumes = match sink {
+        Some(sink) => match finish_volumes(sink, &sinks, loaded, job, devices, status).await {
+            Ok(v) => Some(v),
+            Err(e) => {
+                report.state = ScanState::Failed;
+                report.message = format!(
+                    "{}; recording the acoustic volumes failed: {e}",
+                    report.message
+                );
+                None
+            }
+        },
+        None => None,
     };
     let outcome = BTreeMap::from([
         (
@@ -96,7 +161,6 @@ pub async fn record(
         ("message".to_string(), report.message.clone()),
         ("ended_at".to_string(), devices.clock.now().to_rfc3339()),
     ]);
-    let mut report = report;
     let closed = match recorder.metadata("scan_outcome", outcome).await {
         Ok(()) => recorder.finish().await,
         Err(e) => Err(e),
@@ -111,6 +175,8 @@ pub async fn record(
             file_complete: true,
             bytes: summary.bytes,
             report,
+            volumes,
+            berries,
         },
         Err(e) => {
             report.state = ScanState::Failed;
@@ -122,9 +188,59 @@ pub async fn record(
                 file_complete: false,
                 bytes,
                 report,
+                volumes,
+                berries,
             }
         }
     }
+}
+
+/// Waits for the live processing to finish the queued points, then records what it
+/// left, the final volume (scene and `acoustic_volumes` metadata) and a status with the
+/// final volumes.
+async fn finish_volumes(
+    sink: ProcessingSink<crate::live_volume::LivePoint>,
+    sinks: &crate::sinks::Sinks<'_>,
+    loaded: &LoadedConfig,
+    job: &ScanJob,
+    devices: &Devices,
+    status: &watch::Sender<ScanStatus>,
+) -> Result<ScanVolumes, crate::recorder::RecorderError> {
+    let finished = sink.finish().await;
+    let messages = crate::sinks::logged_at(finished.messages, devices.clock.now());
+    sinks.emit_encoded(&messages).await?;
+    let volumes =
+        ScanVolumes::from_outcomes(&loaded.config.processing, &job.plan, &finished.outcomes);
+    let at = devices.clock.now();
+    sinks.emit_encoded(&[volumes.scene(at)]).await?;
+    sinks
+        .recorder
+        .metadata(
+            "acoustic_volumes",
+            BTreeMap::from([
+                ("volumes_ml".to_string(), volumes.volumes_ml().to_string()),
+                ("processing".to_string(), volumes.summary().to_string()),
+                (
+                    "parameters".to_string(),
+                    serde_json::to_string(&volumes.cfg).unwrap_or_default(),
+                ),
+            ]),
+        )
+        .await?;
+    let mut final_status = status.borrow().clone();
+    final_status.timestamp = Some(at.to_proto());
+    final_status.volumes = crate::live_volume::estimates_of(&volumes);
+    final_status.points_processed = u32::try_from(volumes.processed).unwrap_or(u32::MAX);
+    final_status.points_processing_failed =
+        u32::try_from(volumes.problems.len()).unwrap_or(u32::MAX);
+    status.send_replace(final_status.clone());
+    sinks
+        .emit(crate::sinks::Capture::Status {
+            at,
+            status: &final_status,
+        })
+        .await?;
+    Ok(volumes)
 }
 
 async fn write_header(

@@ -78,11 +78,22 @@ pub enum Capture<'a> {
         /// The status.
         status: &'a v1::ScanStatus,
     },
+    /// The quality gates of one acquisition.
+    Quality {
+        /// When the acquisition was taken.
+        at: Timestamp,
+        /// The measures, as recorded.
+        msg: &'a v1::RecordingQuality,
+    },
     /// Every recording of a point is in (no message: it tells the processing sink to
     /// process the point).
     PointDone {
         /// Which point.
         ctx: &'a CaptureContext,
+        /// When: the log time of the messages the processing made since the last point
+        /// end (their own stamps stay in their payloads), so that the file stays in
+        /// log-time order.
+        at: Timestamp,
     },
 }
 
@@ -187,6 +198,7 @@ impl Capture<'_> {
                 &convert::log(*at, *level, *text, "vinescan.engine"),
             )],
             Capture::Status { at, status } => vec![enc(&topics::SCAN_STATUS, *at, *status)],
+            Capture::Quality { at, msg } => vec![enc(&topics::ACOUSTIC_QUALITY, *at, *msg)],
             Capture::PointDone { .. } => Vec::new(),
         }
     }
@@ -243,6 +255,15 @@ impl LiveSink for crate::foxglove_ws::FoxgloveServer {
     }
 }
 
+/// `messages` logged no earlier than `at` (a message made from earlier data is recorded
+/// when it is ready; its payload keeps the data's own time).
+pub fn logged_at(mut messages: Vec<Encoded>, at: Timestamp) -> Vec<Encoded> {
+    for m in &mut messages {
+        m.at = m.at.max(at);
+    }
+    messages
+}
+
 /// The sinks of one scan.
 pub struct Sinks<'a> {
     /// The MCAP recorder: every message, in order; waits when the disk is slow.
@@ -252,13 +273,27 @@ pub struct Sinks<'a> {
     /// The processing sink, if the scan processes points live: it gets the domain
     /// captures, not messages; waits only when its queue is full.
     pub processing: Option<&'a dyn crate::processing_sink::PointFeed>,
+    /// The live berry search, if the scan has one: it gets the depth frames and never
+    /// makes the scan wait.
+    pub depth: Option<&'a dyn crate::live_berries::DepthFeed>,
 }
 
 impl Sinks<'_> {
     /// Encodes `capture` once, records every message, offers each to the live paths,
     /// and hands recordings and point ends to the processing sink. Fails only when the
     /// recording fails.
+    ///
+    /// At a point's end, the messages the live processing and the berry search have
+    /// made since the last one (voxels, berries) are recorded and offered too.
     pub async fn emit(&self, capture: Capture<'_>) -> Result<(), RecorderError> {
+        let mut messages = capture.encode();
+        if let Some(d) = self.depth {
+            match &capture {
+                Capture::Depth { frame, .. } => d.offer(frame),
+                Capture::PointDone { at, .. } => messages.extend(logged_at(d.take_messages(), *at)),
+                _ => {}
+            }
+        }
         if let Some(p) = self.processing {
             match &capture {
                 Capture::Recording {
@@ -268,19 +303,32 @@ impl Sinks<'_> {
                     air,
                     ..
                 } => p.recording(ctx, *index, frame, *air),
-                Capture::PointDone { ctx } => p.point_done(ctx).await,
+                Capture::PointDone { ctx, at } => {
+                    p.point_done(ctx).await;
+                    messages.extend(logged_at(p.take_messages(), *at));
+                }
                 _ => {}
             }
         }
-        for m in capture.encode() {
+        self.emit_encoded(&messages).await
+    }
+
+    /// Records every message in order and offers each to the live paths.
+    pub async fn emit_encoded(&self, messages: &[Encoded]) -> Result<(), RecorderError> {
+        for m in messages {
             self.recorder
                 .write(m.stream, m.at, m.payload.clone())
                 .await?;
             for l in &self.live {
-                l.offer(&m);
+                l.offer(m);
             }
         }
         Ok(())
+    }
+
+    /// The live processing's progress, if the scan is processed live.
+    pub fn processing_progress(&self) -> Option<crate::processing_sink::ProcessingProgress> {
+        self.processing.map(|p| p.progress())
     }
 
     /// Live messages dropped so far over every live path.

@@ -55,6 +55,17 @@ pub fn status(s: &ScanStatus) -> Value {
         "fault_kind": s.fault_kind,
         "fault_device": s.fault_device,
         "context": ctx,
+        "points_flagged": s.points_flagged,
+        "recordings_recaptured": s.recordings_recaptured,
+        "points_processed": s.points_processed,
+        "points_processing_failed": s.points_processing_failed,
+        "volumes": s.volumes.iter().map(|v| json!({
+            "phase": v.phase,
+            "region": v.region,
+            "mean_ml": v.mean_ml,
+            "variance_filtered_ml": v.variance_filtered_ml,
+            "points": v.points,
+        })).collect::<Vec<_>>(),
     })
 }
 
@@ -73,6 +84,19 @@ pub struct ScanSummaryJson {
     pub duration_s: f64,
     /// Live messages dropped.
     pub live_dropped: u64,
+    /// Points with a recorded acoustic recording that failed a quality gate.
+    pub points_flagged: u64,
+    /// Acoustic recordings discarded for failing a gate and taken again.
+    pub recordings_recaptured: u64,
+    /// The acoustic volumes of the live processing (`{"<phase>": {"<region>": {"mean":
+    /// mL, "variance_filtered": mL, …}}}`), null when the scan was not processed live.
+    pub volumes_ml: Option<Value>,
+    /// The live processing: mode, points processed, problems, time per point; null when
+    /// the scan was not processed live.
+    pub processing: Option<Value>,
+    /// The live berry search (`frames_searched`, `frames_dropped`, `berries_found`), null
+    /// when it did not run.
+    pub berries: Option<Value>,
 }
 
 #[cfg(test)]
@@ -88,6 +112,11 @@ mod tests {
             depth_frames: 3,
             duration_s: 0.5,
             live_dropped: 0,
+            points_flagged: 0,
+            recordings_recaptured: 0,
+            volumes_ml: None,
+            processing: None,
+            berries: None,
         })
         .unwrap();
         let mut keys: Vec<_> = v.as_object().unwrap().keys().cloned().collect();
@@ -95,12 +124,17 @@ mod tests {
         assert_eq!(
             keys,
             [
+                "berries",
                 "depth_frames",
                 "duration_s",
                 "live_dropped",
                 "mcap",
                 "points",
-                "recordings"
+                "points_flagged",
+                "processing",
+                "recordings",
+                "recordings_recaptured",
+                "volumes_ml"
             ]
         );
     }

@@ -226,15 +226,29 @@ fn json_prints_exactly_one_object_with_the_documented_keys() {
     assert_eq!(
         keys,
         [
+            "berries",
             "depth_frames",
             "duration_s",
             "live_dropped",
             "mcap",
             "points",
-            "recordings"
+            "points_flagged",
+            "processing",
+            "recordings",
+            "recordings_recaptured",
+            "volumes_ml"
         ]
     );
     assert_eq!(v["points"], 6);
+    // Processed live: every point, the volumes per phase and region.
+    assert_eq!(v["processing"]["points_processed"], 6);
+    assert!(v["volumes_ml"]["static"]["all"]["mean"].is_number(), "{v}");
+    assert_eq!(
+        v["berries"]["frames_searched"].as_u64().unwrap()
+            + v["berries"]["frames_dropped"].as_u64().unwrap(),
+        6
+    );
+    assert_eq!(v["points_flagged"], 0);
     assert_eq!(v["recordings"], 18);
     assert_eq!(v["depth_frames"], 6);
     let mcap = PathBuf::from(v["mcap"].as_str().unwrap());

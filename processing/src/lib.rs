@@ -38,6 +38,7 @@ pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
 pub mod pipeline;
+pub mod quality;
 pub mod volume;
 mod windows;
 
@@ -46,5 +47,5 @@ pub use correlation::{envelope, envelope_peak_range_mm, matched_filter, resample
 pub use pipeline::{
     transmit_reference, Notch, PointProcessor, PointProfile, PointSignals, ProcessError,
 };
-pub use volume::{PhaseVolume, PointVoxels, RegionVolume, ScanVolume};
+pub use volume::{PhaseVolume, PointVoxels, RegionVolume, ScanVolume, VoxelRule};
 pub use windows::{rms_window_centre_range_mm, rms_windows};

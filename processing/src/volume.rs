@@ -67,6 +67,33 @@ pub struct RegionVolume {
     pub variance_filtered_ml: f64,
 }
 
+/// Which voxels are occupied and which of those are moving (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VoxelRule {
+    /// Lowest mean RMS of an occupied voxel, V (never occupied at 0: an empty scan).
+    pub occupancy: f64,
+    /// The variance limit: above it ([`VarianceMethod::Correlated`]) or at it
+    /// ([`VarianceMethod::Thesis`]) a voxel is moving.
+    pub variance_limit: f64,
+    /// How the variance was computed.
+    pub method: VarianceMethod,
+}
+
+impl VoxelRule {
+    /// Whether a voxel with this mean RMS is occupied.
+    pub fn occupied(&self, mean_rms: f64) -> bool {
+        self.occupancy > 0.0 && mean_rms >= self.occupancy
+    }
+
+    /// Whether a voxel with this variance is moving.
+    pub fn moving(&self, variance: f64) -> bool {
+        match self.method {
+            VarianceMethod::Correlated => variance > self.variance_limit,
+            VarianceMethod::Thesis => variance >= self.variance_limit && self.variance_limit > 0.0,
+        }
+    }
+}
+
 impl ScanVolume {
     /// An empty volume for a grid and the processing's bins, with `phases` by name.
     pub fn new(
@@ -117,17 +144,22 @@ impl ScanVolume {
             .fold(0.0, |m, &v| if v > m { v } else { m })
     }
 
+    /// The occupancy and motion rule of this volume under `cfg` (thresholds relative to
+    /// this volume's maxima).
+    pub fn rule(&self, cfg: &ProcessingConfig) -> VoxelRule {
+        VoxelRule {
+            occupancy: cfg.occupancy_threshold * self.max_mean(),
+            variance_limit: match cfg.variance_method {
+                VarianceMethod::Correlated => cfg.variance_threshold,
+                VarianceMethod::Thesis => cfg.variance_threshold * self.max_variance(),
+            },
+            method: cfg.variance_method,
+        }
+    }
+
     /// Per phase (in order), per region of `cfg` (in order): the volumes.
     pub fn region_volumes(&self, cfg: &ProcessingConfig) -> Vec<Vec<RegionVolume>> {
-        let occ = cfg.occupancy_threshold * self.max_mean();
-        let var_limit = match cfg.variance_method {
-            VarianceMethod::Correlated => cfg.variance_threshold,
-            VarianceMethod::Thesis => cfg.variance_threshold * self.max_variance(),
-        };
-        let moving = |v: f64| match cfg.variance_method {
-            VarianceMethod::Correlated => v > var_limit,
-            VarianceMethod::Thesis => v >= var_limit && var_limit > 0.0,
-        };
+        let rule = self.rule(cfg);
         let voxel = self.voxel_ml();
         self.phases
             .iter()
@@ -142,10 +174,10 @@ impl ScanVolume {
                                     continue;
                                 }
                                 let m = p.profile.mean_rms.get(i).copied().unwrap_or(0.0);
-                                if occ > 0.0 && m >= occ {
+                                if rule.occupied(m) {
                                     rv.mean_voxels += 1;
                                     let v = p.profile.variance.get(i).copied().unwrap_or(0.0);
-                                    if !moving(v) {
+                                    if !rule.moving(v) {
                                         rv.filtered_voxels += 1;
                                     }
                                 }

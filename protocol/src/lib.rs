@@ -29,6 +29,7 @@ pub mod gantry_control;
 pub mod plan;
 pub mod preflight;
 pub mod proto;
+pub mod scene3d;
 pub mod schema;
 pub mod time;
 pub mod topics;

@@ -131,9 +131,53 @@ pub const IR_IMAGE: Stream = Stream {
     live: LivePolicy::DropOldest,
 };
 
+/// The acoustic voxels of each point as soon as it is processed live
+/// (`foxglove.PointCloud` in the `vine` frame, see
+/// [`crate::scene3d::voxel_cloud`]): the point's depth bins at or above the occupancy
+/// threshold of the scan so far. With a decay time, Foxglove's 3D panel shows the volume
+/// growing.
+pub const ACOUSTIC_VOXELS: Stream = Stream {
+    name: "acoustic/voxels",
+    schema: "foxglove.PointCloud",
+    live: LivePolicy::DropOldest,
+};
+
+/// The scan's acoustic volume once every point is processed (`foxglove.SceneUpdate`,
+/// one entity per phase in the `vine` frame: a cube per occupied voxel, see
+/// [`crate::scene3d::volume_scene`]).
+pub const ACOUSTIC_VOLUME: Stream = Stream {
+    name: "acoustic/volume",
+    schema: "foxglove.SceneUpdate",
+    live: LivePolicy::Reliable,
+};
+
+/// The quality gates of every acoustic recording as it is taken
+/// (`vinescan.v1.RecordingQuality`; `[processing.quality]`).
+pub const ACOUSTIC_QUALITY: Stream = Stream {
+    name: "acoustic/quality",
+    schema: "vinescan.v1.RecordingQuality",
+    live: LivePolicy::DropOldest,
+};
+
+/// The berries found in each depth frame during a scan (`foxglove.SceneUpdate`: spheres
+/// in the `depth_camera` frame, see [`crate::scene3d::berry_scene`]; `[berries]`).
+pub const BERRIES: Stream = Stream {
+    name: "berries",
+    schema: "foxglove.SceneUpdate",
+    live: LivePolicy::DropOldest,
+};
+
+/// Each depth frame searched for berries as a point cloud in the `depth_camera` frame,
+/// subsampled (`foxglove.PointCloud`, see [`crate::scene3d::depth_cloud`]).
+pub const DEPTH_POINTS: Stream = Stream {
+    name: "depth/points",
+    schema: "foxglove.PointCloud",
+    live: LivePolicy::DropOldest,
+};
+
 /// Every stream, in catalog order (new streams go last: the Foxglove WebSocket's
 /// channel ids are positions in this list).
-pub const ALL_STREAMS: [Stream; 13] = [
+pub const ALL_STREAMS: [Stream; 18] = [
     ACOUSTIC,
     DEPTH_IMAGE,
     DEPTH_CONFIDENCE,
@@ -147,6 +191,11 @@ pub const ALL_STREAMS: [Stream; 13] = [
     EVENTS,
     SCAN_STATUS,
     IR_IMAGE,
+    ACOUSTIC_VOXELS,
+    ACOUSTIC_VOLUME,
+    ACOUSTIC_QUALITY,
+    BERRIES,
+    DEPTH_POINTS,
 ];
 
 /// Foxglove frame ids used in poses and images.

@@ -147,6 +147,14 @@ def main() -> int:
     incomplete = [k for k, v in recordings_seen.items() if v != set(range(a.recordings))]
     if incomplete:
         failures.append(f"{len(incomplete)} points lack some recording indices, e.g. {incomplete[:3]}")
+    # Live processing (on in configs/sim.toml) leaves one voxel cloud per point, one
+    # volume scene and the quality of every recording.
+    if topics["/acoustic/voxels"] and topics["/acoustic/voxels"] != a.points:
+        failures.append(f"/acoustic/voxels has {topics['/acoustic/voxels']} messages, expected one per point ({a.points})")
+    if topics["/acoustic/voxels"] and topics["/acoustic/volume"] != 1:
+        failures.append(f"/acoustic/volume has {topics['/acoustic/volume']} messages, expected 1")
+    if topics["/acoustic/quality"] and topics["/acoustic/quality"] != expected_acoustic:
+        failures.append(f"/acoustic/quality has {topics['/acoustic/quality']} messages, expected {expected_acoustic}")
     if len(poses) != a.points:
         failures.append(f"/gantry/pose has {len(poses)} messages, expected one per point ({a.points})")
     if depth_images != a.points * a.depth_frames:
@@ -161,6 +169,11 @@ def main() -> int:
         ("/depth/image", "foxglove.RawImage"),
         ("/events", "foxglove.Log"),
         ("/scan/status", "vinescan.v1.ScanStatus"),
+        ("/acoustic/voxels", "foxglove.PointCloud"),
+        ("/acoustic/volume", "foxglove.SceneUpdate"),
+        ("/acoustic/quality", "vinescan.v1.RecordingQuality"),
+        ("/berries", "foxglove.SceneUpdate"),
+        ("/depth/points", "foxglove.PointCloud"),
     ]:
         if topics[topic] and schemas.get(topic) != want:
             failures.append(f"{topic} has schema {schemas.get(topic)}, expected {want}")

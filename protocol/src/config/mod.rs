@@ -10,6 +10,7 @@
 //! same checks.
 
 pub mod acquisition;
+pub mod berries;
 pub mod bounds;
 pub mod devices;
 pub mod driver;
@@ -22,11 +23,12 @@ pub mod sim;
 pub mod zenoh;
 
 pub use acquisition::AcquisitionConfig;
+pub use berries::BerriesConfig;
 pub use devices::{CameraConfig, DaqConfig, DevicesConfig, EnvConfig, FanConfig, GantryConfig};
 pub use driver::{DriverKind, DriverSettings};
 pub use error::ConfigError;
 pub use foxglove::FoxgloveConfig;
-pub use processing::{ProcessingConfig, ProcessingMode, Region, VarianceMethod};
+pub use processing::{ProcessingConfig, ProcessingMode, QualityConfig, Region, VarianceMethod};
 pub use recording::{Compression, RecordingConfig};
 pub use scan::{PlanOverrides, ScanConfig};
 pub use sim::{EchoModelKind, SimConfig, SimFault, WorldConfig};
@@ -66,6 +68,9 @@ pub struct Config {
     /// Acoustic processing: recordings into volumes (thesis defaults).
     #[serde(default)]
     pub processing: ProcessingConfig,
+    /// Berries in the depth frames during scans.
+    #[serde(default)]
+    pub berries: BerriesConfig,
     /// Device emulators the daemon starts in-process before opening the devices, by
     /// name (`[emulators.grbl]`: a GRBL board on a pseudo-terminal). Each table's keys
     /// belong to its emulator, which checks them. Remove the table and the same
@@ -96,6 +101,7 @@ impl Config {
             zenoh: ZenohConfig::default(),
             foxglove: FoxgloveConfig::default(),
             processing: ProcessingConfig::default(),
+            berries: BerriesConfig::default(),
             emulators: Default::default(),
         }
     }
@@ -111,6 +117,7 @@ impl Config {
         self.zenoh.validate()?;
         self.foxglove.validate()?;
         self.processing.validate()?;
+        self.berries.validate()?;
         self.plan_for(&self.scan)?;
         Ok(())
     }

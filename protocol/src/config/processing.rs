@@ -162,7 +162,107 @@ pub struct ProcessingConfig {
     pub notch: bool,
     /// Regions over which volumes are counted (1 to 64, unique names).
     pub regions: Vec<Region>,
+    /// Whether scans are processed live, each point as soon as its recordings are in
+    /// (default true): the volumes then grow in the status and on `/acoustic/voxels`,
+    /// and the scan's summary has them.
+    pub live: bool,
+    /// Points the live processing may fall behind before the scan waits for it (1 to
+    /// 1024, default 16).
+    pub live_queue_points: usize,
+    /// `[processing.quality]`: the per-recording quality gates.
+    pub quality: QualityConfig,
 }
+
+/// `[processing.quality]`: gates every recording must pass, checked as it is taken
+/// (measures in `vinescan_processing::quality`; the echo region is the processing's
+/// `range_min_mm`–`range_max_mm`). The thresholds are assumptions, not the thesis's: it
+/// names no gates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QualityConfig {
+    /// Whether the gates run (default true).
+    pub enabled: bool,
+    /// Whether a recording that fails is discarded and taken once more (default false:
+    /// it is recorded and flagged). A second failure is recorded and flagged.
+    pub recapture: bool,
+    /// Most clipped samples, a fraction of the record (0 to 1; default 0.001).
+    pub max_clipped_fraction: f64,
+    /// Lowest SNR of the echo region over the record's tail after correlation, dB (−100
+    /// to 100). Unset by default: the SNR is measured and recorded on every recording
+    /// but gates nothing, because a point that looks at nothing (the scene's edge) has
+    /// a legitimately low one, and single simulated recordings measure 0–7 dB (their
+    /// echoes stand out only averaged over the point's recordings).
+    pub min_snr_db: Option<f64>,
+    /// A channel whose RMS is below this fraction of the channels' median is dead
+    /// (0 to 1; default 0.05).
+    pub dead_channel_ratio: f64,
+    /// Largest change of the direct-coupling level against the scan's first recording,
+    /// dB (above 0, to 60; default 6).
+    pub max_coupling_change_db: f64,
+    /// End of the direct-coupling region, mm of range (above 0, to 5000; default 500,
+    /// the thesis's blind zone).
+    pub coupling_end_mm: f64,
+    /// The record's tail taken as the noise floor, a fraction (above 0, to 0.5; default
+    /// 0.2).
+    pub noise_fraction: f64,
+}
+
+impl Default for QualityConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            recapture: false,
+            max_clipped_fraction: 0.001,
+            min_snr_db: None,
+            dead_channel_ratio: 0.05,
+            max_coupling_change_db: 6.0,
+            coupling_end_mm: 500.0,
+            noise_fraction: 0.2,
+        }
+    }
+}
+
+impl QualityConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        let k = |n: &str| format!("processing.quality.{n}");
+        bounds::float(
+            &k("max_clipped_fraction"),
+            self.max_clipped_fraction,
+            FloatRange::closed(0.0, 1.0, ""),
+        )?;
+        if let Some(snr) = self.min_snr_db {
+            bounds::float(
+                &k("min_snr_db"),
+                snr,
+                FloatRange::closed(-100.0, 100.0, "dB"),
+            )?;
+        }
+        bounds::float(
+            &k("dead_channel_ratio"),
+            self.dead_channel_ratio,
+            FloatRange::closed(0.0, 1.0, ""),
+        )?;
+        bounds::float(
+            &k("max_coupling_change_db"),
+            self.max_coupling_change_db,
+            FloatRange::above(0.0, 60.0, "dB"),
+        )?;
+        bounds::float(
+            &k("coupling_end_mm"),
+            self.coupling_end_mm,
+            FloatRange::above(0.0, MAX_RANGE_MM, "mm"),
+        )?;
+        bounds::float(
+            &k("noise_fraction"),
+            self.noise_fraction,
+            FloatRange::above(0.0, 0.5, ""),
+        )?;
+        Ok(())
+    }
+}
+
+/// Most points the live processing may fall behind.
+pub const MAX_LIVE_QUEUE_POINTS: usize = 1024;
 
 impl Default for ProcessingConfig {
     fn default() -> Self {
@@ -178,6 +278,9 @@ impl Default for ProcessingConfig {
             variance_method: VarianceMethod::Correlated,
             notch: true,
             regions: vec![Region::all()],
+            live: true,
+            live_queue_points: 16,
+            quality: QualityConfig::default(),
         }
     }
 }
@@ -247,6 +350,13 @@ impl ProcessingConfig {
             self.variance_threshold,
             FloatRange::above(0.0, 1e6, ""),
         )?;
+        bounds::int(
+            "processing.live_queue_points",
+            self.live_queue_points,
+            1,
+            MAX_LIVE_QUEUE_POINTS,
+        )?;
+        self.quality.validate()?;
         bounds::int("processing.regions", self.regions.len(), 1, MAX_REGIONS)?;
         for (i, r) in self.regions.iter().enumerate() {
             let key = |k: &str| format!("processing.regions[{i}].{k}");
@@ -310,6 +420,19 @@ mod tests {
             (|p| p.range_min_mm = -1.0, "processing.range_min_mm"),
             (|p| p.range_max_mm = 400.0, "processing.range_max_mm"),
             (|p| p.bin_mm = 0.0, "processing.bin_mm"),
+            (|p| p.live_queue_points = 0, "processing.live_queue_points"),
+            (
+                |p| p.quality.min_snr_db = Some(f64::INFINITY),
+                "processing.quality.min_snr_db",
+            ),
+            (
+                |p| p.quality.noise_fraction = 0.9,
+                "processing.quality.noise_fraction",
+            ),
+            (
+                |p| p.quality.max_coupling_change_db = 0.0,
+                "processing.quality.max_coupling_change_db",
+            ),
             (|p| p.bin_mm = 0.01, "processing.bin_mm"),
             (|p| p.bin_mm = 900.0, "processing.bin_mm"),
             (

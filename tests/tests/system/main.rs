@@ -14,6 +14,7 @@ mod foxglove_viewer;
 mod gantry_control;
 mod grbl_emulated;
 mod grbl_pyserial;
+mod live_volumes;
 mod mcap_independent_reader;
 mod openni2_dummy;
 mod temper_emulated;

@@ -1,0 +1,110 @@
+//! `[berries]`: berries found in the depth frames while a scan runs (thesis ch. 4; the
+//! detector is `vinescan_processing::berries`, the same one `vinescan berries` runs on
+//! a file).
+
+use super::bounds::{self, FloatRange};
+use super::ConfigError;
+use serde::{Deserialize, Serialize};
+
+/// Most depth frames the live detector may fall behind.
+pub const MAX_QUEUE_FRAMES: usize = 64;
+/// Coarsest subsampling of the live depth cloud, pixels.
+pub const MAX_CLOUD_STRIDE: u32 = 64;
+
+/// `[berries]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BerriesConfig {
+    /// Whether each depth frame of a scan is searched for berries as it is taken
+    /// (default true): spheres on `/berries`, the frame as a cloud on `/depth/points`.
+    pub live: bool,
+    /// Frames the detector may fall behind; a frame that finds the queue full is not
+    /// searched, and counted (1 to 64, default 4). Acquisition never waits for it.
+    pub queue_frames: usize,
+    /// Least confidence kept, 0–255 (default 128: the thesis's 50 %).
+    pub min_confidence: u8,
+    /// Farthest depth kept, mm (above 0, to 20000); unset keeps every depth.
+    pub max_range_mm: Option<f64>,
+    /// Least persistence of a peak, mm (above 0, to 100; default 3, an assumption).
+    pub min_persistence_mm: f64,
+    /// Least distance of a peak from the kept region's edge, px (0 to 100; default 7,
+    /// the thesis's).
+    pub edge_px: f64,
+    /// Every `cloud_stride`-th pixel in each direction goes into `/depth/points` (1 to
+    /// 64, default 4); 0 publishes no cloud.
+    pub cloud_stride: u32,
+}
+
+impl Default for BerriesConfig {
+    fn default() -> Self {
+        Self {
+            live: true,
+            queue_frames: 4,
+            min_confidence: 128,
+            max_range_mm: None,
+            min_persistence_mm: 3.0,
+            edge_px: 7.0,
+            cloud_stride: 4,
+        }
+    }
+}
+
+impl BerriesConfig {
+    /// Checks every number, naming the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        bounds::int(
+            "berries.queue_frames",
+            self.queue_frames,
+            1,
+            MAX_QUEUE_FRAMES,
+        )?;
+        if let Some(r) = self.max_range_mm {
+            bounds::float(
+                "berries.max_range_mm",
+                r,
+                FloatRange::above(0.0, 20_000.0, "mm"),
+            )?;
+        }
+        bounds::float(
+            "berries.min_persistence_mm",
+            self.min_persistence_mm,
+            FloatRange::above(0.0, 100.0, "mm"),
+        )?;
+        bounds::float(
+            "berries.edge_px",
+            self.edge_px,
+            FloatRange::closed(0.0, 100.0, "px"),
+        )?;
+        bounds::int(
+            "berries.cloud_stride",
+            self.cloud_stride,
+            0,
+            MAX_CLOUD_STRIDE,
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_values_name_their_key() {
+        BerriesConfig::default().validate().unwrap();
+        type Edit = fn(&mut BerriesConfig);
+        let cases: Vec<(Edit, &str)> = vec![
+            (|b| b.queue_frames = 0, "berries.queue_frames"),
+            (|b| b.max_range_mm = Some(f64::NAN), "berries.max_range_mm"),
+            (|b| b.min_persistence_mm = 0.0, "berries.min_persistence_mm"),
+            (|b| b.edge_px = -1.0, "berries.edge_px"),
+            (|b| b.cloud_stride = 65, "berries.cloud_stride"),
+        ];
+        for (edit, key) in cases {
+            let mut b = BerriesConfig::default();
+            edit(&mut b);
+            let e = b.validate().unwrap_err();
+            assert_eq!(e.key, key, "{e}");
+        }
+    }
+}
