@@ -11,7 +11,8 @@
 //!    pixels inside a berry, which ToF cameras drop here and there, do not count as
 //!    edges (an assumption: without it a few percent of scattered dropout puts an
 //!    "edge" within 7 px of every peak).
-//! 4. Back-project each peak, grow one sphere per peak together.
+//! 4. Back-project each peak (its depth less `berry_bias_mm`, the camera's known depth
+//!    bias on berries, if set), grow one sphere per peak together.
 
 use crate::berry_sizing::{back_project, edge_distance, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
@@ -31,6 +32,10 @@ pub struct BerrySettings {
     /// Radius of the closing that fills small holes before the edge is found, px
     /// (0: none).
     pub close_px: u32,
+    /// Depth bias of the camera on berries, mm, subtracted from each peak's depth before
+    /// back-projection (thesis ch. 3: ToF and LiDAR read grapes ≈ 8 mm too deep; 0 for
+    /// painted berries and other cameras; default 0: no correction).
+    pub berry_bias_mm: f64,
     /// Sphere growing.
     pub growing: Growing,
 }
@@ -43,6 +48,7 @@ impl Default for BerrySettings {
             min_persistence_mm: 3.0,
             edge_px: 7.0,
             close_px: 1,
+            berry_bias_mm: 0.0,
             growing: Growing::default(),
         }
     }
@@ -121,7 +127,7 @@ impl BerryDetector {
                 back_project(
                     f64::from(p.u),
                     f64::from(p.v),
-                    f64::from(p.depth) * unit,
+                    (f64::from(p.depth) * unit - s.berry_bias_mm).max(unit),
                     &k,
                 )
             })

@@ -16,6 +16,9 @@
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
 //! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
+//! | depth points into the colour image (nearest kept) | [`registration`] | ch. 4 eq. 1–4 |
+//! | snapping 2-D detections to depth peaks | [`peak_snap`] | ch. 4 eq. 5–8 |
+//! | found berries scored against true ones (simulated bunches) | [`berry_score`] | — |
 //!
 //! ```
 //! use vinescan_processing::{matched_filter, resample_reference, envelope_peak_range_mm};
@@ -34,10 +37,13 @@
 
 mod beamforming;
 pub mod berries;
+pub mod berry_score;
 pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
+pub mod peak_snap;
 pub mod pipeline;
+pub mod registration;
 pub mod volume;
 mod windows;
 
