@@ -358,7 +358,7 @@ pub(crate) fn infrared(b: &Buffers) -> Vec<u16> {
             let rho = match b.material[i] {
                 Material::None => return 0,
                 Material::Berry => BERRY_REFLECTANCE,
-                Material::Leaf => LEAF_REFLECTANCE,
+                Material::Leaf | Material::Background => LEAF_REFLECTANCE,
             };
             let z = f64::from(b.z[i]);
             if !(z > 0.0 && z.is_finite()) {

@@ -48,6 +48,7 @@
 pub mod array;
 mod array_echo;
 mod camera;
+pub mod bunch;
 pub mod camera_model;
 mod clock;
 mod daq;
@@ -67,6 +68,7 @@ mod scene;
 pub mod temper;
 mod world;
 
+pub use bunch::{BunchFrame, BunchScene, BunchSpec, TrueBerry};
 pub use camera::{SimCamera, FRAME_PERIOD};
 pub use camera_model::{CameraModel, Lighting, Optics, SimCameraSettings};
 pub use clock::SimClock;

@@ -14,7 +14,8 @@
 //!   (at least 8), so it falls at grazing angles and berry edges; 0 where there is no
 //!   depth. Returns beyond [`MAX_RANGE_MM`] are dropped (0), like a camera's range limit.
 //! - Colour is registered to depth (same pixels, identity extrinsics) and Lambert-shaded:
-//!   berries dark purple, leaves green, background dark grey.
+//!   berries dark purple, leaves green, background dark grey (a berry scene's backdrop,
+//!   [`raster_with_background`], light grey; it reflects like a leaf in the infrared).
 
 use crate::geometry::{self, Vec3};
 use crate::world::Snapshot;
@@ -34,12 +35,16 @@ const NEAR_MM: f64 = 100.0;
 const BERRY_RGB: [f64; 3] = [70.0, 25.0, 85.0];
 const LEAF_RGB: [f64; 3] = [45.0, 125.0, 35.0];
 const BACKGROUND_RGB: [u8; 3] = [40, 40, 40];
+/// The backdrop of a berry scene: light grey board.
+const BACKDROP_RGB: [f64; 3] = [170.0, 170.0, 165.0];
 
 /// What a pixel's ray hit first.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Material {
-    /// Nothing within range (background).
+    /// Nothing within range.
     None,
+    /// The flat background behind a berry scene ([`raster_with_background`]).
+    Background,
     /// A berry (sphere).
     Berry,
     /// A leaf (disc).
@@ -65,7 +70,12 @@ pub(crate) struct Buffers {
     /// Cosine of the angle between the surface normal and the viewing ray.
     pub(crate) cos: Vec<f32>,
     pub(crate) material: Vec<Material>,
+    /// Index of the berry hit first (in `scene.berries`), [`NO_BERRY`] elsewhere.
+    pub(crate) berry: Vec<u32>,
 }
+
+/// The [`Buffers::berry`] of a pixel whose first hit is not a berry.
+pub(crate) const NO_BERRY: u32 = u32::MAX;
 
 /// Pixel bounding box `(u0, u1, v0, v1)` (inclusive) of a sphere of radius `r` centred at
 /// camera-frame `c`, or `None` if it is behind the near plane or off the image.
@@ -105,15 +115,16 @@ impl Buffers {
         [(u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0]
     }
 
-    fn put(&mut self, i: usize, z: f64, cos: f64, m: Material) {
+    fn put(&mut self, i: usize, z: f64, cos: f64, m: Material, berry: u32) {
         if (z as f32) < self.z[i] {
             self.z[i] = z as f32;
             self.cos[i] = cos as f32;
             self.material[i] = m;
+            self.berry[i] = berry;
         }
     }
 
-    fn sphere(&mut self, k: &Intrinsics, c: Vec3, r: f64) {
+    fn sphere(&mut self, k: &Intrinsics, c: Vec3, r: f64, id: u32) {
         let Some((u0, u1, v0, v1)) = bbox(k, c, r) else {
             return;
         };
@@ -133,7 +144,7 @@ impl Buffers {
                 }
                 let n = geometry::scale(geometry::sub(geometry::scale(d, t), c), 1.0 / r);
                 let cos = (-geometry::dot(n, d) / a.sqrt()).clamp(0.0, 1.0);
-                self.put(v * self.w + u, t, cos, Material::Berry);
+                self.put(v * self.w + u, t, cos, Material::Berry, id);
             }
         }
     }
@@ -160,7 +171,7 @@ impl Buffers {
                     continue;
                 }
                 let cos = denom.abs() / geometry::norm(d);
-                self.put(v * self.w + u, t, cos, Material::Leaf);
+                self.put(v * self.w + u, t, cos, Material::Leaf, NO_BERRY);
             }
         }
     }
@@ -173,6 +184,17 @@ fn to_camera(p: Vec3, cam: Vec3) -> Vec3 {
 
 /// Ray-casts `snap` seen from `camera_mm` (rig frame) through `k`: no noise, no bias.
 pub(crate) fn raster(snap: &Snapshot, k: &Intrinsics, camera_mm: Vec3) -> Buffers {
+    raster_with_background(snap, k, camera_mm, None)
+}
+
+/// [`raster`], plus, if `background_z_mm` is given, a flat background facing the
+/// camera at that optical depth behind everything (the backdrop of a berry scene).
+pub(crate) fn raster_with_background(
+    snap: &Snapshot,
+    k: &Intrinsics,
+    camera_mm: Vec3,
+    background_z_mm: Option<f64>,
+) -> Buffers {
     let (w, h) = (k.width as usize, k.height as usize);
     let mut b = Buffers {
         w,
@@ -180,17 +202,27 @@ pub(crate) fn raster(snap: &Snapshot, k: &Intrinsics, camera_mm: Vec3) -> Buffer
         z: vec![f32::INFINITY; w * h],
         cos: vec![0.0; w * h],
         material: vec![Material::None; w * h],
+        berry: vec![NO_BERRY; w * h],
     };
-    for berry in &snap.scene.berries {
+    for (id, berry) in snap.scene.berries.iter().enumerate() {
         b.sphere(
             k,
             to_camera(snap.to_rig(berry.centre_mm), camera_mm),
             berry.radius_mm,
+            u32::try_from(id).unwrap_or(NO_BERRY),
         );
     }
     for (leaf, centre) in snap.scene.leaves.iter().zip(&snap.leaf_centres_mm) {
         let n = [leaf.normal[0], -leaf.normal[1], leaf.normal[2]];
         b.disc(k, to_camera(*centre, camera_mm), n, leaf.radius_mm);
+    }
+    if let Some(zb) = background_z_mm.filter(|z| *z > NEAR_MM) {
+        for v in 0..h {
+            for u in 0..w {
+                let d = Buffers::ray(k, u, v);
+                b.put(v * w + u, zb, 1.0 / geometry::norm(d), Material::Background, NO_BERRY);
+            }
+        }
     }
     b
 }
@@ -229,16 +261,16 @@ pub(crate) fn shade(b: &Buffers) -> Vec<u8> {
     let mut rgb = vec![0u8; 3 * b.w * b.h];
     for i in 0..b.w * b.h {
         let m = b.material[i];
-        let mut shade_rgb = BACKGROUND_RGB;
-        if m != Material::None {
-            let base = if m == Material::Berry {
-                BERRY_RGB
-            } else {
-                LEAF_RGB
-            };
+        let base = match m {
+            Material::None => None,
+            Material::Berry => Some(BERRY_RGB),
+            Material::Leaf => Some(LEAF_RGB),
+            Material::Background => Some(BACKDROP_RGB),
+        };
+        let shade_rgb = base.map_or(BACKGROUND_RGB, |base| {
             let s = 0.35 + 0.65 * f64::from(b.cos[i]);
-            shade_rgb = base.map(|c| (c * s).round().clamp(0.0, 255.0) as u8);
-        }
+            base.map(|c| (c * s).round().clamp(0.0, 255.0) as u8)
+        });
         rgb[3 * i..3 * i + 3].copy_from_slice(&shade_rgb);
     }
     rgb
@@ -287,12 +319,14 @@ mod tests {
             z: vec![f32::INFINITY; w * h],
             cos: vec![0.0; w * h],
             material: vec![Material::None; w * h],
+            berry: vec![NO_BERRY; w * h],
         };
         for berry in &snap.scene.berries {
             b.sphere(
                 k,
                 to_camera(snap.to_rig(berry.centre_mm), camera_mm),
                 berry.radius_mm,
+                0,
             );
         }
         for (leaf, centre) in snap.scene.leaves.iter().zip(&snap.leaf_centres_mm) {

@@ -94,8 +94,7 @@ impl Sway {
 }
 
 impl Leaf {
-    /// A leaf that never sways (for tests of the echo models).
-    #[cfg(test)]
+    /// A leaf that never sways (for tests of the echo models and berry scenes).
     pub(crate) fn still(centre_mm: Vec3, normal: Vec3, radius_mm: f64) -> Leaf {
         Leaf {
             centre_mm,

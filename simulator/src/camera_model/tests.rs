@@ -8,6 +8,7 @@ fn plane(w: usize, h: usize, z: impl Fn(usize, usize) -> f32, m: Material) -> Bu
         z: vec![0.0; w * h],
         cos: vec![1.0; w * h],
         material: vec![m; w * h],
+        berry: vec![crate::render::NO_BERRY; w * h],
     };
     for v in 0..h {
         for u in 0..w {

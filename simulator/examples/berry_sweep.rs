@@ -1,0 +1,171 @@
+//! The berry detector scored on simulated bunches: per camera model, distance and
+//! painted or not, and sweeps of the detector settings that matter.
+//!
+//! `cargo run --release -p vinescan-simulator --example berry_sweep [SEEDS]`
+//!
+//! Every row is the mean over seeds 1..=SEEDS (default 10) of the per-bunch precision and
+//! recall (as the thesis averages its per-scan precision), the radius errors of all
+//! matched berries pooled (MAE, median, signed mean), and the mean number of peaks. The
+//! detector settings are those of `vinescan berries --sim-bunch` (the thesis's chain,
+//! range mask at the bunch distance + 150 mm, the 8 mm ToF/LiDAR bias taken off for
+//! unpainted berries) unless the row says otherwise. Matching rule:
+//! `vinescan_processing::berry_score`.
+
+use vinescan_processing::berries::{BerryDetector, BerrySettings};
+use vinescan_processing::berry_score::{median, score, TrueSphere};
+use vinescan_simulator::{BunchScene, BunchSpec, CameraModel};
+
+struct Row {
+    precision: f64,
+    recall: f64,
+    mae: f64,
+    median: f64,
+    bias: f64,
+    peaks: f64,
+    visible: f64,
+}
+
+fn defaults(model: CameraModel, painted: bool, distance: f64) -> BerrySettings {
+    BerrySettings {
+        max_range_mm: Some(distance + 150.0),
+        berry_bias_mm: if !painted && model.berry_tip_mm() > 0.0 {
+            8.0
+        } else {
+            0.0
+        },
+        ..BerrySettings::default()
+    }
+}
+
+fn run(seeds: u64, model: CameraModel, painted: bool, distance: f64, s: &BerrySettings) -> Row {
+    let (mut p, mut r, mut n, mut vis) = (Vec::new(), Vec::new(), 0.0, 0.0);
+    let (mut errors, mut signed) = (Vec::new(), Vec::new());
+    let mut det = BerryDetector::new();
+    for seed in 1..=seeds {
+        let spec = BunchSpec {
+            distance_mm: distance,
+            ..BunchSpec::default()
+        };
+        let (frame, truth) = BunchScene::generate(&spec, seed).capture(model, painted, seed ^ 0x5eed_ca3e);
+        let found = det.detect(&frame, s);
+        let t: Vec<TrueSphere> = truth
+            .iter()
+            .map(|t| TrueSphere {
+                centre: t.centre_mm,
+                r: t.radius_mm,
+                visible: t.centre_visible,
+            })
+            .collect();
+        let pairs: Vec<_> = found.iter().map(|b| (b.centre_mm, b.r_mm)).collect();
+        let sc = score(&pairs, &t);
+        p.push(sc.precision().unwrap_or(0.0));
+        r.push(sc.recall().unwrap_or(0.0));
+        n += found.len() as f64;
+        vis += sc.visible as f64;
+        if let Some(b) = sc.radius_bias_mm {
+            signed.push(b * sc.radius_errors.len() as f64);
+        }
+        errors.extend(sc.radius_errors);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    Row {
+        precision: mean(&p),
+        recall: mean(&r),
+        mae: mean(&errors),
+        median: median(&errors).unwrap_or(f64::NAN),
+        bias: signed.iter().sum::<f64>() / errors.len().max(1) as f64,
+        peaks: n / seeds as f64,
+        visible: vis / seeds as f64,
+    }
+}
+
+fn print(label: &str, r: &Row) {
+    println!(
+        "| {label} | {:.3} | {:.3} | {:.2} | {:.2} | {:+.2} | {:.1} | {:.1} |",
+        r.precision, r.recall, r.mae, r.median, r.bias, r.peaks, r.visible
+    );
+}
+
+fn header(first: &str) {
+    println!("\n| {first} | precision | recall | radius MAE mm | median mm | bias mm | peaks | visible centres |");
+    println!("|---|---|---|---|---|---|---|---|");
+}
+
+fn main() {
+    let seeds: u64 = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(10)
+        .clamp(1, 1000);
+    println!("berry detector on simulated bunches, seeds 1..={seeds}");
+    header("camera, distance, berries");
+    let models = [
+        CameraModel::PhoneTof,
+        CameraModel::AzureKinect,
+        CameraModel::KinectV2,
+        CameraModel::L515,
+        CameraModel::D415,
+        CameraModel::KinectV1,
+        CameraModel::Ideal,
+    ];
+    for model in models {
+        for distance in [250.0, 350.0, 400.0, 1100.0] {
+            for painted in [false, true] {
+                if painted && model.berry_tip_mm() == 0.0 {
+                    continue;
+                }
+                let s = defaults(model, painted, distance);
+                let r = run(seeds, model, painted, distance, &s);
+                let label = format!(
+                    "{} {distance:.0} mm {}",
+                    model.name(),
+                    if painted { "painted" } else { "unpainted" }
+                );
+                print(&label, &r);
+            }
+        }
+    }
+    let m = CameraModel::PhoneTof;
+    let base = defaults(m, false, 350.0);
+    header("phone-tof 350 mm: min persistence mm");
+    for p in [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] {
+        let s = BerrySettings {
+            min_persistence_mm: p,
+            ..base
+        };
+        print(&format!("{p}"), &run(seeds, m, false, 350.0, &s));
+        let sp = BerrySettings {
+            min_persistence_mm: p,
+            ..defaults(m, true, 350.0)
+        };
+        print(&format!("{p} painted"), &run(seeds, m, true, 350.0, &sp));
+    }
+    header("phone-tof 350 mm: edge filter px");
+    for e in [0.0, 3.0, 5.0, 7.0, 10.0, 14.0] {
+        let s = BerrySettings {
+            edge_px: e,
+            ..base
+        };
+        print(&format!("{e}"), &run(seeds, m, false, 350.0, &s));
+    }
+    header("phone-tof 350 mm: overlap allowed, bias taken off");
+    for o in [0.0, 0.1, 0.25, 0.5] {
+        for bias in [0.0, 8.0] {
+            let mut s = BerrySettings {
+                berry_bias_mm: bias,
+                ..base
+            };
+            s.growing.overlap_allowed = o;
+            print(&format!("overlap {o}, bias {bias}"), &run(seeds, m, false, 350.0, &s));
+        }
+    }
+    header("phone-tof 350 mm: range mask, close px");
+    for (range, close) in [(None, 1), (Some(500.0), 1), (Some(500.0), 0)] {
+        let s = BerrySettings {
+            max_range_mm: range,
+            close_px: close,
+            ..base
+        };
+        print(&format!("range {range:?}, close {close}"), &run(seeds, m, false, 350.0, &s));
+    }
+}
