@@ -8,11 +8,15 @@
 //! each with a pointed tip like a ToF camera's; one thread; the finder's buffers are
 //! reused as on a live stream. Prints the median and worst time of 50 runs and the
 //! peaks found above 3 mm of persistence; then grows spheres for 150 surface points of
-//! a bunch (a 70 mm ball of berries about 16 mm apart at 350 mm), median of 20 runs.
+//! a bunch (a 70 mm ball of berries about 16 mm apart at 350 mm), median of 20 runs;
+//! and the whole `BerryDetector::detect` chain on the frame, median of 30 runs.
 
 use std::time::{Duration, Instant};
+use vinescan_processing::berries::{BerryDetector, BerrySettings};
 use vinescan_processing::berry_sizing::{grow_spheres, Growing};
 use vinescan_processing::depth_peaks::PeakFinder;
+use vinescan_protocol::capture::{DepthFrame, Distortion, Extrinsics, Intrinsics};
+use vinescan_protocol::time::Timestamp;
 
 fn frame() -> Vec<u16> {
     let (w, h) = (640usize, 480usize);
@@ -65,6 +69,40 @@ fn main() {
         ms(times[times.len() / 2]),
         ms(times[times.len() - 1])
     );
+    // The whole chain of BerryDetector::detect on the same frame (confidence mask,
+    // peaks, closing, edge distance, back-projection, sphere growing), raw and after
+    // the 3 × 3 masked mean.
+    let frame = DepthFrame {
+        acquired_at: Timestamp(0),
+        intrinsics: Intrinsics::from_fov(640, 480, 58.5, 46.6),
+        distortion: Distortion::None,
+        confidence: vec![255; depth.len()],
+        depth: depth.clone(),
+        depth_unit_mm: 1.0,
+        color: None,
+        ir: None,
+        depth_to_color: Extrinsics::IDENTITY,
+    };
+    let mut detector = BerryDetector::new();
+    for smooth_px in [0u32, 1] {
+        let s = BerrySettings {
+            smooth_px,
+            ..BerrySettings::default()
+        };
+        let mut times = Vec::new();
+        let mut n = 0;
+        for _ in 0..30 {
+            let t = Instant::now();
+            n = detector.detect(&frame, &s).len();
+            times.push(t.elapsed());
+        }
+        times.sort_unstable();
+        println!(
+            "berry detection (whole chain, smooth_px {smooth_px}), 640x480: median {:.2} ms, max {:.2} ms, {n} berries",
+            ms(times[times.len() / 2]),
+            ms(times[times.len() - 1])
+        );
+    }
     // 150 surface points on a jittered lattice 16 mm apart, the bunch's front half.
     let mut surface = Vec::new();
     'fill: for a in -4i32..=4 {

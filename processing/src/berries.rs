@@ -4,7 +4,8 @@
 //! 1. Keep pixels with confidence ≥ `min_confidence` (thesis: 50 %, 128 of 255) and,
 //!    if set, depth ≤ `max_range_mm` (thesis, lab: 300 mm).
 //! 2. Peaks of the kept depth map with persistence ≥ `min_persistence_mm` (the thesis
-//!    gives no value; default 3 mm, an assumption).
+//!    gives no value; default 3 mm, an assumption), optionally after a masked sliding
+//!    mean of radius `smooth_px` (default 0: none, as the thesis).
 //! 3. Drop peaks closer than `edge_px` to the kept region's edge (thesis: 7 px). The
 //!    edge is that of the kept region after a morphological closing of radius
 //!    `close_px` (default 1: a 3 × 3 dilation, then erosion), so that isolated missing
@@ -16,6 +17,7 @@
 
 use crate::berry_sizing::{back_project, edge_distance, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
+use crate::peak_snap::SmoothedDepth;
 use vinescan_protocol::capture::DepthFrame;
 
 /// Settings of [`BerryDetector`].
@@ -36,6 +38,10 @@ pub struct BerrySettings {
     /// back-projection (thesis ch. 3: ToF and LiDAR read grapes ≈ 8 mm too deep; 0 for
     /// painted berries and other cameras; default 0: no correction).
     pub berry_bias_mm: f64,
+    /// Radius of a masked sliding mean applied to the depth before the peak search, px
+    /// (0: none, the thesis's raw map; 1: 3 × 3; 2: 5 × 5, the window the thesis smooths
+    /// with before snapping detections to peaks). Only kept pixels are averaged.
+    pub smooth_px: u32,
     /// Sphere growing.
     pub growing: Growing,
 }
@@ -49,6 +55,7 @@ impl Default for BerrySettings {
             edge_px: 7.0,
             close_px: 1,
             berry_bias_mm: 0.0,
+            smooth_px: 0,
             growing: Growing::default(),
         }
     }
@@ -77,7 +84,12 @@ pub struct BerryDetector {
     kept: Vec<bool>,
     closed: Vec<bool>,
     scratch: Vec<bool>,
+    smoothed: Vec<u16>,
 }
+
+/// Smoothed depth is searched for peaks in tenths of a depth unit (so up to 6553.5
+/// units, 6.5 m in millimetres; farther depths clip).
+const SMOOTH_SCALE: f64 = 10.0;
 
 impl BerryDetector {
     /// A detector with empty buffers.
@@ -100,9 +112,38 @@ impl BerryDetector {
             .extend(frame.depth.iter().zip(&frame.confidence).map(|(&d, &c)| {
                 d != 0 && c >= s.min_confidence && max_counts.is_none_or(|m| f64::from(d) <= m)
             }));
-        let min_persistence = (s.min_persistence_mm / unit).ceil().max(0.0) as u32;
+        // Peaks of the raw depth, or of its masked mean in tenths of a depth unit.
+        let scale = if s.smooth_px > 0 {
+            let Some(j) = SmoothedDepth::with_radius(
+                &frame.depth,
+                &self.kept,
+                k.width,
+                k.height,
+                s.smooth_px as usize,
+            ) else {
+                return Vec::new();
+            };
+            self.smoothed.clear();
+            self.smoothed
+                .extend(j.values().iter().zip(&self.kept).map(|(&v, &keep)| {
+                    if keep && !v.is_nan() {
+                        (f64::from(v) * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16
+                    } else {
+                        0
+                    }
+                }));
+            SMOOTH_SCALE
+        } else {
+            1.0
+        };
+        let min_persistence = (s.min_persistence_mm / unit * scale).ceil().max(0.0) as u32;
+        let depth_map = if s.smooth_px > 0 {
+            &self.smoothed
+        } else {
+            &frame.depth
+        };
         let peaks = self.peaks.find_peaks(
-            &frame.depth,
+            depth_map,
             Some(&self.kept),
             k.width,
             k.height,
@@ -127,7 +168,7 @@ impl BerryDetector {
                 back_project(
                     f64::from(p.u),
                     f64::from(p.v),
-                    (f64::from(p.depth) * unit - s.berry_bias_mm).max(unit),
+                    (f64::from(p.depth) / scale * unit - s.berry_bias_mm).max(unit),
                     &k,
                 )
             })
@@ -140,7 +181,7 @@ impl BerryDetector {
                 v: p.v,
                 centre_mm: sphere.centre,
                 r_mm: sphere.r,
-                persistence_mm: f64::from(p.persistence) * unit,
+                persistence_mm: f64::from(p.persistence) / scale * unit,
             })
             .collect()
     }

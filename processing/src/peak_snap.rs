@@ -29,6 +29,17 @@ impl SmoothedDepth {
     /// pixels where `keep` is true and the depth is non-zero. `None` if a plane's size
     /// does not match.
     pub fn new(depth: &[u16], keep: &[bool], width: u32, height: u32) -> Option<Self> {
+        Self::with_radius(depth, keep, width, height, 2)
+    }
+
+    /// As [`SmoothedDepth::new`] with a `(2r + 1)²` window instead of 5 × 5.
+    pub fn with_radius(
+        depth: &[u16],
+        keep: &[bool],
+        width: u32,
+        height: u32,
+        r: usize,
+    ) -> Option<Self> {
         let (w, h) = (width as usize, height as usize);
         let n = w.checked_mul(h)?;
         if depth.len() != n || keep.len() != n {
@@ -51,8 +62,8 @@ impl SmoothedDepth {
         let mut values = vec![f32::NAN; n];
         for v in 0..h {
             for u in 0..w {
-                let (u0, u1) = (u.saturating_sub(2), (u + 3).min(w));
-                let (v0, v1) = (v.saturating_sub(2), (v + 3).min(h));
+                let (u0, u1) = (u.saturating_sub(r), (u + r + 1).min(w));
+                let (v0, v1) = (v.saturating_sub(r), (v + r + 1).min(h));
                 let a = |x: usize, y: usize| y * sw + x;
                 let c = cnt[a(u1, v1)] + cnt[a(u0, v0)] - cnt[a(u0, v1)] - cnt[a(u1, v0)];
                 if c > 0 {
@@ -66,6 +77,11 @@ impl SmoothedDepth {
             height: h,
             values,
         })
+    }
+
+    /// The smoothed depth per pixel, row-major, NaN where there is none.
+    pub fn values(&self) -> &[f32] {
+        &self.values
     }
 
     /// The smoothed depth at pixel `(u, v)`, if it has one.
