@@ -7,15 +7,19 @@
 //! recorders publish calibration less often than images). A frame without confidence
 //! counts every pixel with depth as fully confident, and says so. A frame that does not
 //! decode is listed with its error: none is skipped silently, and the exit code is 1 if
-//! any failed.
+//! any failed. `--ply DIR` also writes each frame's cloud and spheres
+//! ([`crate::ply`]); `--sim-bunch SEED` scores a simulated bunch instead
+//! ([`crate::sim_bunch_ops`]).
 
 use crate::cli::CliError;
+use crate::ply;
 use clap::Args;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
-use vinescan_processing::berries::{BerryDetector, BerrySettings};
+use vinescan_processing::berries::{Berry, BerryDetector, BerrySettings};
+use vinescan_processing::berry_sizing::{back_project, Growing};
 use vinescan_protocol::capture::{DepthFrame, Distortion, Extrinsics, Intrinsics};
 use vinescan_protocol::decode;
 use vinescan_protocol::proto::foxglove;
@@ -24,8 +28,9 @@ use vinescan_protocol::time::Timestamp;
 /// `vinescan berries`.
 #[derive(Debug, Args, Clone)]
 pub struct BerriesArgs {
-    /// The MCAP file.
-    pub file: PathBuf,
+    /// The MCAP file (not with `--sim-bunch`).
+    #[arg(required_unless_present = "sim_bunch", conflicts_with = "sim_bunch")]
+    pub file: Option<PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -46,9 +51,48 @@ pub struct BerriesArgs {
     /// none).
     #[arg(long, default_value_t = 3.0)]
     pub min_persistence_mm: f64,
-    /// Drop depths beyond this, mm (1 to 20000; the thesis's lab setting is 300).
+    /// Drop depths beyond this, mm (1 to 20000; the thesis's lab setting is 300; with
+    /// `--sim-bunch` the default is the bunch distance + 150 mm).
     #[arg(long)]
     pub max_range_mm: Option<f64>,
+    /// Radius of a masked mean over the depth before the peak search, px (0 to 5; 0: the
+    /// thesis's raw map; 1: 3 × 3).
+    #[arg(long, default_value_t = 0)]
+    pub smooth_px: u32,
+    /// Least distance of a peak from the kept region's edge, px (0 to 50; thesis: 7).
+    #[arg(long, default_value_t = 7.0)]
+    pub edge_px: f64,
+    /// Overlap of neighbouring spheres allowed before they shrink, as a fraction of the
+    /// radius (0 to 1; thesis: 0.5, for squashed Chardonnay berries).
+    #[arg(long, default_value_t = 0.5)]
+    pub overlap_allowed: f64,
+    /// The camera's depth bias on berries, mm, taken off each peak before sizing (0 to
+    /// 30; thesis ch. 3: ≈ 8 for ToF and LiDAR). Default 0; with `--sim-bunch` 8 for a
+    /// ToF or LiDAR model and unpainted berries, else 0.
+    #[arg(long)]
+    pub berry_bias_mm: Option<f64>,
+    /// Also write each frame's depth cloud and berry spheres as PLY files into this
+    /// directory.
+    #[arg(long, value_name = "DIR")]
+    pub ply: Option<PathBuf>,
+    /// Instead of a file: render one simulated bunch from this seed and score the
+    /// berries found against the true ones.
+    #[arg(long, value_name = "SEED")]
+    pub sim_bunch: Option<u64>,
+    /// With `--sim-bunch`: the camera model (ideal, kinect-v1, kinect-v2, azure-kinect,
+    /// d415, l515, phone-tof).
+    #[arg(long, default_value = "phone-tof")]
+    pub camera: String,
+    /// With `--sim-bunch`: painted berries (no ToF/LiDAR bias or peak).
+    #[arg(long)]
+    pub painted: bool,
+    /// With `--sim-bunch`: distance from the camera to the nearest berry, mm (150 to
+    /// 3000; lab 250–400, scan 1100).
+    #[arg(long, default_value_t = 350.0)]
+    pub distance_mm: f64,
+    /// With `--sim-bunch`: berries in the bunch (1 to 500).
+    #[arg(long, default_value_t = 60)]
+    pub berries: u32,
 }
 
 /// The messages of one log time.
@@ -59,7 +103,8 @@ struct Parts {
     calibration: Option<foxglove::CameraCalibration>,
 }
 
-fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, CliError> {
+/// `v` if it is finite and within `lo..=hi`, else an input error naming `flag`.
+pub(crate) fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, CliError> {
     if v.is_finite() && (lo..=hi).contains(&v) {
         Ok(v)
     } else {
@@ -69,20 +114,86 @@ fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, CliError> {
     }
 }
 
-/// Runs `vinescan berries`. Exit 0 when every frame was processed, 1 when some did not
-/// decode, 2 for bad input (flags out of range, a file that is not an MCAP).
-pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
-    let settings = BerrySettings {
+/// The detector settings of the flags; `default_range_mm` and `default_bias_mm` stand
+/// in for the flags left out.
+pub(crate) fn settings(
+    args: &BerriesArgs,
+    default_range_mm: Option<f64>,
+    default_bias_mm: f64,
+) -> Result<BerrySettings, CliError> {
+    let d = BerrySettings::default();
+    Ok(BerrySettings {
         min_persistence_mm: bounded("--min-persistence-mm", args.min_persistence_mm, 0.0, 100.0)?,
-        max_range_mm: match args.max_range_mm {
+        max_range_mm: match args.max_range_mm.or(default_range_mm) {
             Some(r) => Some(bounded("--max-range-mm", r, 1.0, 20_000.0)?),
             None => None,
         },
-        ..BerrySettings::default()
+        edge_px: bounded("--edge-px", args.edge_px, 0.0, 50.0)? as f32,
+        smooth_px: bounded("--smooth-px", f64::from(args.smooth_px), 0.0, 5.0)? as u32,
+        berry_bias_mm: bounded(
+            "--berry-bias-mm",
+            args.berry_bias_mm.unwrap_or(default_bias_mm),
+            0.0,
+            30.0,
+        )?,
+        growing: Growing {
+            overlap_allowed: bounded("--overlap-allowed", args.overlap_allowed, 0.0, 1.0)?,
+            ..d.growing
+        },
+        ..d
+    })
+}
+
+/// One berry as the JSON of `vinescan berries`.
+pub(crate) fn berry_json(b: &Berry) -> serde_json::Value {
+    serde_json::json!({
+        "u": b.u, "v": b.v,
+        "x_mm": b.centre_mm[0], "y_mm": b.centre_mm[1], "z_mm": b.centre_mm[2],
+        "r_mm": b.r_mm, "persistence": b.persistence_mm,
+    })
+}
+
+/// Writes `<stem>-cloud.ply` (every pixel with depth, back-projected) and
+/// `<stem>-berries.ply` (the spheres) into `dir`.
+pub(crate) fn write_ply(
+    dir: &Path,
+    stem: &str,
+    f: &DepthFrame,
+    berries: &[Berry],
+) -> Result<(), CliError> {
+    let k = &f.intrinsics;
+    let w = k.width as usize;
+    let points: Vec<[f64; 3]> = f
+        .depth
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| **d > 0)
+        .map(|(i, d)| {
+            let z = f64::from(*d) * f.depth_unit_mm;
+            back_project((i % w) as f64, (i / w) as f64, z, k)
+        })
+        .collect();
+    let spheres: Vec<([f64; 3], f64)> = berries.iter().map(|b| (b.centre_mm, b.r_mm)).collect();
+    ply::write(dir, &format!("{stem}-cloud.ply"), &ply::cloud(&points)).map_err(CliError::Input)?;
+    ply::write(dir, &format!("{stem}-berries.ply"), &ply::spheres(&spheres))
+        .map_err(CliError::Input)
+}
+
+/// Runs `vinescan berries`. Exit 0 when every frame was processed, 1 when some did not
+/// decode, 2 for bad input (flags out of range, a file that is not an MCAP).
+pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
+    if let Some(seed) = args.sim_bunch {
+        return crate::sim_bunch_ops::run(&args, seed);
+    }
+    let Some(file) = args.file.as_ref() else {
+        return Err(CliError::Input(
+            "give an MCAP file or --sim-bunch SEED".into(),
+        ));
     };
+    let settings = settings(&args, None, 0.0)?;
     let unit = bounded("--depth-unit-mm", args.depth_unit_mm, 1e-3, 1.0)?;
-    let shown = args.file.display().to_string();
-    let bytes = std::fs::read(&args.file)
+    let shown = file.display().to_string();
+    let bytes = std::fs::read(file)
         .map_err(|e| CliError::Input(format!("{shown}: cannot read: {e}")))?;
     if !bytes.starts_with(b"\x89MCAP") {
         return Err(CliError::Input(format!(
@@ -139,15 +250,14 @@ pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
         ) {
             Ok((f, has_confidence)) => {
                 let berries = detector.detect(&f, &settings);
+                if let Some(dir) = &args.ply {
+                    write_ply(dir, &format!("frame-{t}"), &f, &berries)?;
+                }
                 serde_json::json!({
                     "log_time_ns": t,
                     "count": berries.len(),
                     "confidence": has_confidence,
-                    "berries": berries.iter().map(|b| serde_json::json!({
-                        "u": b.u, "v": b.v,
-                        "x_mm": b.centre_mm[0], "y_mm": b.centre_mm[1], "z_mm": b.centre_mm[2],
-                        "r_mm": b.r_mm, "persistence": b.persistence_mm,
-                    })).collect::<Vec<_>>(),
+                    "berries": berries.iter().map(berry_json).collect::<Vec<_>>(),
                 })
             }
             Err(e) => {

@@ -1,5 +1,5 @@
 //! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera |
-//! berries | sim`.
+//! berries | labels | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -49,8 +49,12 @@ pub enum CliCommand {
     /// Process a recorded scan offline into acoustic volumes (thesis ch. 5 §4): per
     /// phase and region, the mean and the variance-filtered volume in mL.
     Process(ProcessArgs),
-    /// Count and size the berries in every depth frame of an MCAP recording.
+    /// Count and size the berries in every depth frame of an MCAP recording, or in a
+    /// simulated bunch scored against its true berries (`--sim-bunch SEED`).
     Berries(crate::berries_ops::BerriesArgs),
+    /// Auto-label the colour images of a recording for detector training (YOLO format:
+    /// a 50 × 50 px box per berry found in depth, a bunch box).
+    Labels(crate::labels_ops::LabelsArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {
