@@ -8,7 +8,8 @@
 //! matched berries pooled (MAE, median, signed mean), and the mean number of peaks. The
 //! detector settings are those of `vinescan berries --sim-bunch` (the thesis's chain,
 //! range mask at the bunch distance + 150 mm, the 8 mm ToF/LiDAR bias taken off for
-//! unpainted berries) unless the row says otherwise. Matching rule:
+//! unpainted berries) unless the row says otherwise ("3 × 3 mean, 2 mm": `smooth_px` 1
+//! and a 2 mm persistence threshold). Matching rule:
 //! `vinescan_processing::berry_score`.
 
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
@@ -99,6 +100,10 @@ fn main() {
         .clamp(1, 1000);
     println!("berry detector on simulated bunches, seeds 1..={seeds}");
     header("camera, distance, berries");
+    if std::env::args().nth(2).as_deref() == Some("sweep-only") {
+        sweeps(seeds);
+        return;
+    }
     let models = [
         CameraModel::PhoneTof,
         CameraModel::AzureKinect,
@@ -115,16 +120,26 @@ fn main() {
                     continue;
                 }
                 let s = defaults(model, painted, distance);
-                let r = run(seeds, model, painted, distance, &s);
                 let label = format!(
                     "{} {distance:.0} mm {}",
                     model.name(),
                     if painted { "painted" } else { "unpainted" }
                 );
-                print(&label, &r);
+                print(&label, &run(seeds, model, painted, distance, &s));
+                let smoothed = BerrySettings {
+                    smooth_px: 1,
+                    min_persistence_mm: 2.0,
+                    ..s
+                };
+                let r = run(seeds, model, painted, distance, &smoothed);
+                print(&format!("{label}, 3 × 3 mean, 2 mm"), &r);
             }
         }
     }
+    sweeps(seeds);
+}
+
+fn sweeps(seeds: u64) {
     let m = CameraModel::PhoneTof;
     let base = defaults(m, false, 350.0);
     header("phone-tof 350 mm: min persistence mm");
@@ -140,13 +155,41 @@ fn main() {
         };
         print(&format!("{p} painted"), &run(seeds, m, true, 350.0, &sp));
     }
-    header("phone-tof 350 mm: edge filter px");
+    header("phone-tof 350 mm: smoothing radius px, min persistence mm, overlap");
+    for smooth in [0u32, 1, 2] {
+        for p in [2.0, 3.0, 4.0] {
+            for o in [0.5, 0.0] {
+                let mut s = BerrySettings {
+                    smooth_px: smooth,
+                    min_persistence_mm: p,
+                    ..base
+                };
+                s.growing.overlap_allowed = o;
+                print(&format!("smooth {smooth}, persistence {p}, overlap {o}"), &run(seeds, m, false, 350.0, &s));
+                let mut sp = BerrySettings {
+                    smooth_px: smooth,
+                    min_persistence_mm: p,
+                    ..defaults(m, true, 350.0)
+                };
+                sp.growing.overlap_allowed = o;
+                print(&format!("smooth {smooth}, persistence {p}, overlap {o}, painted"), &run(seeds, m, true, 350.0, &sp));
+            }
+        }
+    }
+    header("phone-tof 350 mm: edge filter px (raw; 3 × 3 mean, persistence 2 mm)");
     for e in [0.0, 3.0, 5.0, 7.0, 10.0, 14.0] {
         let s = BerrySettings {
             edge_px: e,
             ..base
         };
         print(&format!("{e}"), &run(seeds, m, false, 350.0, &s));
+        let s1 = BerrySettings {
+            edge_px: e,
+            smooth_px: 1,
+            min_persistence_mm: 2.0,
+            ..base
+        };
+        print(&format!("{e}, smoothed"), &run(seeds, m, false, 350.0, &s1));
     }
     header("phone-tof 350 mm: overlap allowed, bias taken off");
     for o in [0.0, 0.1, 0.25, 0.5] {
