@@ -193,8 +193,8 @@ pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
     let settings = settings(&args, None, 0.0)?;
     let unit = bounded("--depth-unit-mm", args.depth_unit_mm, 1e-3, 1.0)?;
     let shown = file.display().to_string();
-    let bytes = std::fs::read(file)
-        .map_err(|e| CliError::Input(format!("{shown}: cannot read: {e}")))?;
+    let bytes =
+        std::fs::read(file).map_err(|e| CliError::Input(format!("{shown}: cannot read: {e}")))?;
     if !bytes.starts_with(b"\x89MCAP") {
         return Err(CliError::Input(format!(
             "{shown}: not an MCAP file (it does not start with MCAP's magic bytes)"

@@ -108,14 +108,30 @@ pub fn boxes(frame: &DepthFrame, berries: &[Berry], box_px: f64, margin_px: f64)
     let mut out: Vec<LabelBox> = pixels
         .iter()
         .filter_map(|p| {
-            clip([p[0] - half, p[1] - half, p[0] + half, p[1] + half], kc.width, kc.height)
-                .map(|rect| LabelBox { class: 0, rect })
+            clip(
+                [p[0] - half, p[1] - half, p[0] + half, p[1] + half],
+                kc.width,
+                kc.height,
+            )
+            .map(|rect| LabelBox { class: 0, rect })
         })
         .collect();
     if !pixels.is_empty() {
         let ext = pixels.iter().fold(
-            [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
-            |e, p| [e[0].min(p[0]), e[1].min(p[1]), e[2].max(p[0]), e[3].max(p[1])],
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |e, p| {
+                [
+                    e[0].min(p[0]),
+                    e[1].min(p[1]),
+                    e[2].max(p[0]),
+                    e[3].max(p[1]),
+                ]
+            },
         );
         let grown = [
             ext[0] - margin_px,
@@ -142,7 +158,8 @@ pub fn write_png(path: &Path, rgb: &[u8], width: u32, height: u32) -> Result<(),
         .map_err(|e| format!("{shown}: writing PNG header: {e}"))?;
     w.write_image_data(rgb)
         .map_err(|e| format!("{shown}: writing PNG data: {e}"))?;
-    w.finish().map_err(|e| format!("{shown}: finishing PNG: {e}"))
+    w.finish()
+        .map_err(|e| format!("{shown}: finishing PNG: {e}"))
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
@@ -213,7 +230,10 @@ pub fn run(args: LabelsArgs) -> Result<ExitCode, CliError> {
     if args.json {
         println!("{report}");
     } else {
-        for f in report["frames"].as_array().map_or(&[][..], |v| v.as_slice()) {
+        for f in report["frames"]
+            .as_array()
+            .map_or(&[][..], |v| v.as_slice())
+        {
             match f["skipped"].as_str() {
                 Some(why) => println!("{}  skipped: {why}", f["name"]),
                 None => println!(
@@ -221,7 +241,11 @@ pub fn run(args: LabelsArgs) -> Result<ExitCode, CliError> {
                     f["name"],
                     f["berries_found"],
                     f["berry_boxes"],
-                    if f["bunch_box"] == true { " + bunch" } else { "" }
+                    if f["bunch_box"] == true {
+                        " + bunch"
+                    } else {
+                        ""
+                    }
                 ),
             }
         }
@@ -242,7 +266,8 @@ mod tests {
 
     #[test]
     fn every_berry_gets_a_box_on_it_and_the_bunch_box_holds_them() {
-        let sim = crate::sim_bunch_ops::render(4, CameraModel::PhoneTof, false, &BunchSpec::default());
+        let sim =
+            crate::sim_bunch_ops::render(4, CameraModel::PhoneTof, false, &BunchSpec::default());
         let s = BerrySettings {
             max_range_mm: Some(500.0),
             ..BerrySettings::default()
@@ -250,20 +275,32 @@ mod tests {
         let berries = BerryDetector::new().detect(&sim.frame, &s);
         assert!(berries.len() > 5, "{} berries", berries.len());
         let bx = boxes(&sim.frame, &berries, 50.0, 40.0);
-        let (berry, bunch): (Vec<&LabelBox>, Vec<&LabelBox>) = bx.iter().partition(|b| b.class == 0);
+        let (berry, bunch): (Vec<&LabelBox>, Vec<&LabelBox>) =
+            bx.iter().partition(|b| b.class == 0);
         // Registered colour (identity): each box is centred on its peak unless clipped.
         assert_eq!(berry.len(), berries.len());
         assert_eq!(bunch.len(), 1);
         for (b, p) in berry.iter().zip(&berries) {
             let c = [(b.rect[0] + b.rect[2]) / 2.0, (b.rect[1] + b.rect[3]) / 2.0];
             if b.rect[2] - b.rect[0] == 50.0 && b.rect[3] - b.rect[1] == 50.0 {
-                assert!((c[0] - f64::from(p.u)).abs() < 1e-9 && (c[1] - f64::from(p.v)).abs() < 1e-9);
+                assert!(
+                    (c[0] - f64::from(p.u)).abs() < 1e-9 && (c[1] - f64::from(p.v)).abs() < 1e-9
+                );
             }
             let u = bunch[0].rect;
-            assert!(c[0] > u[0] + 39.0 && c[0] < u[2] - 39.0 && c[1] > u[1] + 39.0 && c[1] < u[3] - 39.0);
+            assert!(
+                c[0] > u[0] + 39.0
+                    && c[0] < u[2] - 39.0
+                    && c[1] > u[1] + 39.0
+                    && c[1] < u[3] - 39.0
+            );
         }
         let line = berry[0].yolo(640, 480);
-        let f: Vec<f64> = line.split(' ').skip(1).map(|x| x.parse().expect("number")).collect();
+        let f: Vec<f64> = line
+            .split(' ')
+            .skip(1)
+            .map(|x| x.parse().expect("number"))
+            .collect();
         assert!(f.iter().all(|x| (0.0..=1.0).contains(x)));
         assert!((f[2] - 50.0 / 640.0).abs() < 1e-6 || f[2] < 50.0 / 640.0);
         // A colour camera 30 mm to the left: the boxes move right by f·30/z.
@@ -277,7 +314,9 @@ mod tests {
         let z = f64::from(sim.frame.depth[p.v as usize * 640 + p.u as usize]);
         let k = sim.frame.intrinsics;
         let cx = |b: &LabelBox| (b.rect[0] + b.rect[2]) / 2.0;
-        if moved[0].rect[2] - moved[0].rect[0] == 50.0 && berry[0].rect[2] - berry[0].rect[0] == 50.0 {
+        if moved[0].rect[2] - moved[0].rect[0] == 50.0
+            && berry[0].rect[2] - berry[0].rect[0] == 50.0
+        {
             assert!((cx(&moved[0]) - cx(berry[0]) - k.fx * 30.0 / z).abs() < 1e-6);
         }
         // No colour, no boxes.

@@ -23,7 +23,9 @@ pub fn cloud(points: &[[f64; 3]]) -> String {
     s.push_str("property float x\nproperty float y\nproperty float z\n");
     s.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n");
     for p in points {
-        let g = (230.0 - 180.0 * (p[2] - lo) / span).round().clamp(0.0, 255.0) as u8;
+        let g = (230.0 - 180.0 * (p[2] - lo) / span)
+            .round()
+            .clamp(0.0, 255.0) as u8;
         let _ = writeln!(s, "{:.2} {:.2} {:.2} {g} {g} {g}", p[0], p[1], p[2]);
     }
     s
@@ -35,7 +37,9 @@ pub fn spheres(spheres: &[([f64; 3], f64)]) -> String {
     let per_vertex = (RINGS - 1) * SEGMENTS + 2;
     let per_face = 2 * SEGMENTS * (RINGS - 1);
     let mut s = String::new();
-    s.push_str("ply\nformat ascii 1.0\ncomment vinescan berries as spheres, depth camera frame, mm\n");
+    s.push_str(
+        "ply\nformat ascii 1.0\ncomment vinescan berries as spheres, depth camera frame, mm\n",
+    );
     let _ = writeln!(s, "element vertex {}", per_vertex * spheres.len());
     s.push_str("property float x\nproperty float y\nproperty float z\n");
     s.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\n");
@@ -67,7 +71,13 @@ pub fn spheres(spheres: &[([f64; 3], f64)]) -> String {
         let bottom = base + per_vertex - 1;
         for j in 0..SEGMENTS {
             let _ = writeln!(s, "3 {} {} {}", base, ring(1, j + 1), ring(1, j));
-            let _ = writeln!(s, "3 {} {} {}", bottom, ring(RINGS - 1, j), ring(RINGS - 1, j + 1));
+            let _ = writeln!(
+                s,
+                "3 {} {} {}",
+                bottom,
+                ring(RINGS - 1, j),
+                ring(RINGS - 1, j + 1)
+            );
         }
         for i in 1..RINGS - 1 {
             for j in 0..SEGMENTS {
@@ -136,12 +146,19 @@ mod tests {
         assert_eq!(body.len(), 2 * nv + 2 * nf);
         // Every vertex of the first sphere lies on it; every face indexes vertices.
         for l in &body[..nv] {
-            let v: Vec<f64> = l.split_whitespace().take(3).map(|x| x.parse().expect("n")).collect();
+            let v: Vec<f64> = l
+                .split_whitespace()
+                .take(3)
+                .map(|x| x.parse().expect("n"))
+                .collect();
             let r = (v[0].powi(2) + v[1].powi(2) + (v[2] - 400.0).powi(2)).sqrt();
             assert!((r - 8.0).abs() < 1e-2, "{r}");
         }
         for l in &body[2 * nv..] {
-            let f: Vec<usize> = l.split_whitespace().map(|x| x.parse().expect("n")).collect();
+            let f: Vec<usize> = l
+                .split_whitespace()
+                .map(|x| x.parse().expect("n"))
+                .collect();
             assert_eq!(f[0], 3);
             assert!(f[1..].iter().all(|&i| i < 2 * nv));
         }

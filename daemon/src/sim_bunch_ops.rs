@@ -9,11 +9,11 @@
 //! before sizing for ToF and LiDAR models with unpainted berries (≈ 8 mm, thesis ch. 3).
 
 use crate::berries_ops::{berry_json, bounded, settings, write_ply, BerriesArgs};
-use vinescan_processing::berry_score::{score, Score, TrueSphere};
 use crate::cli::CliError;
 use std::process::ExitCode;
 use std::time::Instant;
 use vinescan_processing::berries::{Berry, BerryDetector, BerrySettings};
+use vinescan_processing::berry_score::{score, Score, TrueSphere};
 use vinescan_protocol::capture::DepthFrame;
 use vinescan_simulator::{BunchScene, BunchSpec, CameraModel};
 
@@ -48,7 +48,8 @@ pub struct SimBunch {
 
 /// Renders bunch `seed` of `spec` with `model` ([`BunchScene::capture`]).
 pub fn render(seed: u64, model: CameraModel, painted: bool, spec: &BunchSpec) -> SimBunch {
-    let (frame, truth) = BunchScene::generate(spec, seed).capture(model, painted, seed ^ 0x5eed_ca3e);
+    let (frame, truth) =
+        BunchScene::generate(spec, seed).capture(model, painted, seed ^ 0x5eed_ca3e);
     SimBunch { frame, truth }
 }
 

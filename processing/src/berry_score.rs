@@ -136,10 +136,10 @@ mod tests {
     fn nearest_pairs_match_once_and_the_rest_are_false_positives() {
         let truth = [t(0.0, 8.0, true), t(16.0, 8.0, true), t(40.0, 8.0, false)];
         let found = [
-            ([1.0, 0.0, 402.0], 9.0),  // the first berry
-            ([3.0, 0.0, 400.0], 7.0),  // also nearest the first, which is taken: none
-            ([15.0, 0.0, 405.0], 8.5), // the second berry
-            ([41.0, 0.0, 400.0], 8.0), // a berry with hidden centre: counts for precision
+            ([1.0, 0.0, 402.0], 9.0),   // the first berry
+            ([3.0, 0.0, 400.0], 7.0),   // also nearest the first, which is taken: none
+            ([15.0, 0.0, 405.0], 8.5),  // the second berry
+            ([41.0, 0.0, 400.0], 8.0),  // a berry with hidden centre: counts for precision
             ([100.0, 0.0, 400.0], 8.0), // nothing there
         ];
         let s = score(&found, &truth);

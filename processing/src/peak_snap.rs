@@ -53,7 +53,11 @@ impl SmoothedDepth {
             for u in 0..w {
                 let i = v * w + u;
                 let ok = keep[i] && depth[i] != 0;
-                let (d, c) = if ok { (f64::from(depth[i]), 1) } else { (0.0, 0) };
+                let (d, c) = if ok {
+                    (f64::from(depth[i]), 1)
+                } else {
+                    (0.0, 0)
+                };
                 let j = (v + 1) * sw + u + 1;
                 sum[j] = d + sum[j - 1] + sum[j - sw] - sum[j - sw - 1];
                 cnt[j] = c + cnt[j - 1] + cnt[j - sw] - cnt[j - sw - 1];
@@ -222,7 +226,12 @@ mod tests {
             let p = snap_to_peak(&j, u, v, &s);
             assert!(!p.kept_original);
             let off = (p.u - want.0).hypot(p.v - want.1);
-            assert!(off <= 1.5, "from ({u}, {v}) to ({}, {}), {off} px off", p.u, p.v);
+            assert!(
+                off <= 1.5,
+                "from ({u}, {v}) to ({}, {}), {off} px off",
+                p.u,
+                p.v
+            );
         }
         // On the flat plane nothing moves.
         let p = snap_to_peak(&j, 10.0, 10.0, &s);

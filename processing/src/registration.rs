@@ -29,10 +29,8 @@ pub fn project_to_color(x: [f64; 3], e: &Extrinsics, k: &Intrinsics) -> Option<(
     }
     let u = k.fx * c[0] / c[2] + k.cx;
     let v = k.fy * c[1] / c[2] + k.cy;
-    let inside = u >= -0.5
-        && v >= -0.5
-        && u < f64::from(k.width) - 0.5
-        && v < f64::from(k.height) - 0.5;
+    let inside =
+        u >= -0.5 && v >= -0.5 && u < f64::from(k.width) - 0.5 && v < f64::from(k.height) - 0.5;
     inside.then_some(([u, v], c[2]))
 }
 

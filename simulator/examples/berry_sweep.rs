@@ -47,7 +47,8 @@ fn run(seeds: u64, model: CameraModel, painted: bool, distance: f64, s: &BerrySe
             distance_mm: distance,
             ..BunchSpec::default()
         };
-        let (frame, truth) = BunchScene::generate(&spec, seed).capture(model, painted, seed ^ 0x5eed_ca3e);
+        let (frame, truth) =
+            BunchScene::generate(&spec, seed).capture(model, painted, seed ^ 0x5eed_ca3e);
         let found = det.detect(&frame, s);
         let t: Vec<TrueSphere> = truth
             .iter()
@@ -165,23 +166,26 @@ fn sweeps(seeds: u64) {
                     ..base
                 };
                 s.growing.overlap_allowed = o;
-                print(&format!("smooth {smooth}, persistence {p}, overlap {o}"), &run(seeds, m, false, 350.0, &s));
+                print(
+                    &format!("smooth {smooth}, persistence {p}, overlap {o}"),
+                    &run(seeds, m, false, 350.0, &s),
+                );
                 let mut sp = BerrySettings {
                     smooth_px: smooth,
                     min_persistence_mm: p,
                     ..defaults(m, true, 350.0)
                 };
                 sp.growing.overlap_allowed = o;
-                print(&format!("smooth {smooth}, persistence {p}, overlap {o}, painted"), &run(seeds, m, true, 350.0, &sp));
+                print(
+                    &format!("smooth {smooth}, persistence {p}, overlap {o}, painted"),
+                    &run(seeds, m, true, 350.0, &sp),
+                );
             }
         }
     }
     header("phone-tof 350 mm: edge filter px (raw; 3 × 3 mean, persistence 2 mm)");
     for e in [0.0, 3.0, 5.0, 7.0, 10.0, 14.0] {
-        let s = BerrySettings {
-            edge_px: e,
-            ..base
-        };
+        let s = BerrySettings { edge_px: e, ..base };
         print(&format!("{e}"), &run(seeds, m, false, 350.0, &s));
         let s1 = BerrySettings {
             edge_px: e,
@@ -199,7 +203,10 @@ fn sweeps(seeds: u64) {
                 ..base
             };
             s.growing.overlap_allowed = o;
-            print(&format!("overlap {o}, bias {bias}"), &run(seeds, m, false, 350.0, &s));
+            print(
+                &format!("overlap {o}, bias {bias}"),
+                &run(seeds, m, false, 350.0, &s),
+            );
         }
     }
     header("phone-tof 350 mm: range mask, close px");
@@ -209,6 +216,9 @@ fn sweeps(seeds: u64) {
             close_px: close,
             ..base
         };
-        print(&format!("range {range:?}, close {close}"), &run(seeds, m, false, 350.0, &s));
+        print(
+            &format!("range {range:?}, close {close}"),
+            &run(seeds, m, false, 350.0, &s),
+        );
     }
 }

@@ -197,7 +197,12 @@ impl BunchScene {
 
     /// Renders the bunch through `k` as the camera of `settings` would see it, its noise
     /// drawn from `noise_seed`.
-    pub fn render(&self, k: &Intrinsics, settings: SimCameraSettings, noise_seed: u64) -> BunchFrame {
+    pub fn render(
+        &self,
+        k: &Intrinsics,
+        settings: SimCameraSettings,
+        noise_seed: u64,
+    ) -> BunchFrame {
         let rng = &mut SmallRng::seed_from_u64(noise_seed);
         let snap = Snapshot {
             at: Timestamp(0),
@@ -363,7 +368,9 @@ mod tests {
         let near = f
             .truth
             .iter()
-            .min_by(|a, b| (a.centre_mm[2] - a.radius_mm).total_cmp(&(b.centre_mm[2] - b.radius_mm)))
+            .min_by(|a, b| {
+                (a.centre_mm[2] - a.radius_mm).total_cmp(&(b.centre_mm[2] - b.radius_mm))
+            })
             .expect("berries");
         assert!(near.centre_visible);
         // Each visible centre's pixel reads about its front surface (+ the ToF bias).

@@ -47,8 +47,8 @@
 
 pub mod array;
 mod array_echo;
-mod camera;
 pub mod bunch;
+mod camera;
 pub mod camera_model;
 mod clock;
 mod daq;

@@ -220,7 +220,13 @@ pub(crate) fn raster_with_background(
         for v in 0..h {
             for u in 0..w {
                 let d = Buffers::ray(k, u, v);
-                b.put(v * w + u, zb, 1.0 / geometry::norm(d), Material::Background, NO_BERRY);
+                b.put(
+                    v * w + u,
+                    zb,
+                    1.0 / geometry::norm(d),
+                    Material::Background,
+                    NO_BERRY,
+                );
             }
         }
     }

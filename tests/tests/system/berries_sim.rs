@@ -84,7 +84,10 @@ fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
 fn painted_berries_give_fewer_peaks() {
     let unpainted = pooled(CameraModel::PhoneTof, false, 350.0);
     let painted = pooled(CameraModel::PhoneTof, true, 350.0);
-    eprintln!("peaks: unpainted {}, painted {}", unpainted.peaks, painted.peaks);
+    eprintln!(
+        "peaks: unpainted {}, painted {}",
+        unpainted.peaks, painted.peaks
+    );
     assert!(
         (painted.peaks as f64) < PAINTED_RATIO * unpainted.peaks as f64,
         "painted {} vs unpainted {}",
