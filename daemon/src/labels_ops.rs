@@ -234,11 +234,11 @@ pub fn run(args: LabelsArgs) -> Result<ExitCode, CliError> {
             .as_array()
             .map_or(&[][..], |v| v.as_slice())
         {
+            let name = f["name"].as_str().unwrap_or("?");
             match f["skipped"].as_str() {
-                Some(why) => println!("{}  skipped: {why}", f["name"]),
+                Some(why) => println!("{name}  skipped: {why}"),
                 None => println!(
-                    "{}  {} berries, {} boxes{}",
-                    f["name"],
+                    "{name}  {} berries, {} boxes{}",
                     f["berries_found"],
                     f["berry_boxes"],
                     if f["bunch_box"] == true {
@@ -249,7 +249,7 @@ pub fn run(args: LabelsArgs) -> Result<ExitCode, CliError> {
                 ),
             }
         }
-        println!("{labelled} images labelled in {}", report["out_dir"]);
+        println!("{labelled} images labelled in {}", args.out_dir.display());
     }
     Ok(if labelled > 0 {
         ExitCode::SUCCESS
