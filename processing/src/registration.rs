@@ -24,7 +24,7 @@ pub fn to_color_frame(x: [f64; 3], e: &Extrinsics) -> [f64; 3] {
 /// depth, or `None` if it lies behind the colour camera or outside its image.
 pub fn project_to_color(x: [f64; 3], e: &Extrinsics, k: &Intrinsics) -> Option<([f64; 2], f64)> {
     let c = to_color_frame(x, e);
-    if !(c[2] > 0.0) {
+    if c[2].is_nan() || c[2] <= 0.0 {
         return None;
     }
     let u = k.fx * c[0] / c[2] + k.cx;
