@@ -47,6 +47,7 @@
 
 pub mod array;
 mod array_echo;
+pub mod bunch;
 mod camera;
 pub mod camera_model;
 mod clock;
@@ -67,6 +68,7 @@ mod scene;
 pub mod temper;
 mod world;
 
+pub use bunch::{BunchFrame, BunchScene, BunchSpec, TrueBerry};
 pub use camera::{SimCamera, FRAME_PERIOD};
 pub use camera_model::{CameraModel, Lighting, Optics, SimCameraSettings};
 pub use clock::SimClock;
