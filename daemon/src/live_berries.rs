@@ -73,6 +73,8 @@ pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
         max_range_mm: cfg.max_range_mm,
         min_persistence_mm: cfg.min_persistence_mm,
         edge_px: cfg.edge_px as f32,
+        smooth_px: cfg.smooth_px,
+        berry_bias_mm: cfg.berry_bias_mm,
         ..BerrySettings::default()
     }
 }

@@ -30,6 +30,12 @@ pub struct BerriesConfig {
     /// Least distance of a peak from the kept region's edge, px (0 to 100; default 7,
     /// the thesis's).
     pub edge_px: f64,
+    /// Radius of the masked mean applied to the depth before the peak search, px (0 to
+    /// 8; default 0, the thesis's raw map; 1 is 3 × 3: see docs/VALIDATION.md).
+    pub smooth_px: u32,
+    /// The camera's depth bias on unpainted berries, mm, taken off before sizing (0 to
+    /// 50; default 0; the thesis measures ≈ 8 mm for ToF and LiDAR cameras).
+    pub berry_bias_mm: f64,
     /// Every `cloud_stride`-th pixel in each direction goes into `/depth/points` (1 to
     /// 64, default 4); 0 publishes no cloud.
     pub cloud_stride: u32,
@@ -44,6 +50,8 @@ impl Default for BerriesConfig {
             max_range_mm: None,
             min_persistence_mm: 3.0,
             edge_px: 7.0,
+            smooth_px: 0,
+            berry_bias_mm: 0.0,
             cloud_stride: 4,
         }
     }
@@ -75,6 +83,12 @@ impl BerriesConfig {
             self.edge_px,
             FloatRange::closed(0.0, 100.0, "px"),
         )?;
+        bounds::int("berries.smooth_px", self.smooth_px, 0, 8)?;
+        bounds::float(
+            "berries.berry_bias_mm",
+            self.berry_bias_mm,
+            FloatRange::closed(0.0, 50.0, "mm"),
+        )?;
         bounds::int(
             "berries.cloud_stride",
             self.cloud_stride,
@@ -99,6 +113,8 @@ mod tests {
             (|b| b.min_persistence_mm = 0.0, "berries.min_persistence_mm"),
             (|b| b.edge_px = -1.0, "berries.edge_px"),
             (|b| b.cloud_stride = 65, "berries.cloud_stride"),
+            (|b| b.smooth_px = 9, "berries.smooth_px"),
+            (|b| b.berry_bias_mm = -1.0, "berries.berry_bias_mm"),
         ];
         for (edit, key) in cases {
             let mut b = BerriesConfig::default();
