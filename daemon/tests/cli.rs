@@ -617,7 +617,7 @@ fn out_of_range_numbers_are_refused_before_anything_runs() {
             "devices.camera.width",
         ),
         (
-            base.replace("berries = 120", "berries = 4294967295"),
+            base.replace("berries = 140", "berries = 4294967295"),
             vec![],
             "sim.world.berries",
         ),

@@ -61,6 +61,7 @@ mod fft;
 mod gantry;
 mod geometry;
 pub mod grbl;
+mod point_echo;
 mod profile;
 pub mod render;
 mod scene;
@@ -80,6 +81,7 @@ pub use fan::{SimFan, SPIN_TIME};
 pub use gantry::{trapezoid_move_time, SimGantry, MOTION_STEP, RESOLUTION_MM};
 pub use geometry::Vec3;
 pub use grbl::{GrblEmulator, GrblEmulatorConfig, GrblFault};
+pub use point_echo::PointEcho;
 pub use scene::{Berry, Leaf, Scene};
 pub use temper::{
     TemperEmulator, TemperEmulatorConfig, TemperEmulatorHandle, TemperFault, TemperFaultPlan,

@@ -5,20 +5,28 @@
 //! the vine's reference point, and z the absolute distance from the array plane (the
 //! vine hangs at `world.vine_distance_mm`). [`crate::World`] shifts x/y with the gantry.
 //!
-//! Assumptions (the thesis describes the real bunch only by its volume, 580 mL):
+//! Assumptions (the thesis describes the real bunch only by its volumes, 580 mL of
+//! berries and a 1200 mL convex hull, Table 2; the defaults of `[sim.world]` and why
+//! they give those are in `protocol/src/config/sim.rs`):
 //! - The bunch is a solid of revolution about a vertical axis through the reference
 //!   point: radius `R_top·((y − y_tip)/H)^0.7` from the tip (`y = −H/2`) to the top
-//!   (`y = +H/2`), `H = 3·R_top`, sized so the berries fill about 35 % of it (defaults:
-//!   120 berries of 8 mm give `R_top` ≈ 62 mm). Berries (radius ±10 %) are placed by
-//!   random sequential addition without overlapping by more than 10 % of their radii;
-//!   if the cluster is full, fewer than `world.berries` are placed.
-//! - Leaves are flat discs (radius ±20 %), tilted up to 35° from facing the array, with
-//!   centres in an annulus 0.9–3.5 × `R_top` around the bunch axis (biased upwards) and
-//!   150 mm in front of to 50 mm behind the reference plane: some hang in front of the
-//!   bunch's edges, none hides all of it.
+//!   (`y = +H/2`), `H = 3·R_top`, sized so the berries fill [`PACKING`] of it (defaults:
+//!   140 berries of 10 mm give `R_top` ≈ 65 mm; seed 1 places 139, 600 mL of berries
+//!   with a convex hull of 1173 mL, tested). Berries (radius ±10 %) lie inside the
+//!   envelope, placed by random sequential addition with centres at least [`CLOSEST`]
+//!   of the sum of their radii apart (squeezed by up to 20 %); if the cluster is full,
+//!   fewer than `world.berries` are placed.
+//! - Leaves are flat discs (radius ±20 %), tilted up to 35° from facing the array. Their
+//!   centres are `world.leaf_distance_min_mm` to `world.leaf_distance_max_mm` from the
+//!   array (uniform; the thesis's canopy in front of the bunch), at a lateral distance
+//!   `ρ` from the bunch axis uniform between `R_top·z/z_vine + r_leaf/2` (seen from the
+//!   array's centre with the bunch on axis, at most half a leaf overlaps the bunch's
+//!   silhouette) and `3.5·R_top`, upwards biased: some hang in front of the bunch's
+//!   edges and shadow it from some gantry points, none hides all of it.
 //! - Each leaf sways rigidly (no rotation) along a smooth random path: per axis the sum
 //!   of three sines of 0.8–3.5 Hz with random phases, normalised to unit RMS, scaled by
-//!   the sway amplitude. The bunch does not sway.
+//!   the sway amplitude. The bunch does not sway (the thesis's berries "barely" move
+//!   with the fan on; the simulator keeps them still).
 
 use crate::geometry::{self, Vec3};
 use rand::rngs::SmallRng;
@@ -141,10 +149,16 @@ pub struct Scene {
     pub bunch_height_mm: f64,
 }
 
-/// Fraction of the bunch envelope the berries fill (assumption).
-const PACKING: f64 = 0.35;
+/// Fraction of the bunch envelope the berries fill (assumption, chosen with
+/// [`CLOSEST`] so that the default bunch's berries fill about half of their convex
+/// hull, as the thesis's 580 mL in 1200 mL).
+pub const PACKING: f64 = 0.5;
+/// Closest two berry centres, as a fraction of the sum of their radii (assumption: a
+/// tight bunch squeezes its berries; random sequential addition of spheres that may not
+/// overlap at all jams at about 40 % of their hull, below the thesis's bunch).
+pub const CLOSEST: f64 = 0.8;
 /// Placement attempts per berry before the bunch counts as full.
-const ATTEMPTS: usize = 400;
+const ATTEMPTS: usize = 2000;
 
 impl Scene {
     /// Generates the scene for `world` from `seed`; the same inputs give the same scene.
@@ -163,12 +177,12 @@ impl Scene {
             for _ in 0..ATTEMPTS {
                 let s: f64 = rng.random_range(0.0..1.0);
                 let y = -height / 2.0 + s * height;
-                let rad = (r_top * s.powf(0.7) - 0.5 * r).max(0.0);
+                let rad = (r_top * s.powf(0.7) - r).max(0.0);
                 let rho = rad * rng.random_range(0.0f64..1.0).sqrt();
                 let phi = rng.random_range(0.0..std::f64::consts::TAU);
                 let c = [rho * phi.cos(), y, z0 + rho * phi.sin()];
                 let free = berries.iter().all(|b| {
-                    geometry::norm(geometry::sub(b.centre_mm, c)) >= 0.9 * (b.radius_mm + r)
+                    geometry::norm(geometry::sub(b.centre_mm, c)) >= CLOSEST * (b.radius_mm + r)
                 });
                 if free {
                     berries.push(Berry {
@@ -179,22 +193,27 @@ impl Scene {
                 }
             }
         }
+        let (z_near, z_far) = (world.leaf_distance_min_mm, world.leaf_distance_max_mm);
         let leaves = (0..world.leaves)
             .map(|_| {
-                let rho = r_top * rng.random_range(0.9..3.5);
+                let z = if z_far > z_near {
+                    rng.random_range(z_near..z_far)
+                } else {
+                    z_near
+                };
+                let r_leaf = world.leaf_radius_mm * rng.random_range(0.8..1.2);
+                let rho_min = r_top * z / z0.max(1.0) + 0.5 * r_leaf;
+                let rho_max = (3.5 * r_top).max(rho_min + 1.0);
+                let rho = rng.random_range(rho_min..rho_max);
                 let phi = rng.random_range(0.0..std::f64::consts::TAU);
-                let centre = [
-                    rho * phi.cos(),
-                    0.8 * rho * phi.sin() + 0.25 * rho,
-                    z0 + rng.random_range(-150.0..50.0),
-                ];
+                let centre = [rho * phi.cos(), 0.8 * rho * phi.sin() + 0.25 * rho, z];
                 let tilt = rng.random_range(0.0f64..35.0).to_radians();
                 let az = rng.random_range(0.0..std::f64::consts::TAU);
                 let normal = [tilt.sin() * az.cos(), tilt.sin() * az.sin(), -tilt.cos()];
                 Leaf {
                     centre_mm: centre,
                     normal,
-                    radius_mm: world.leaf_radius_mm * rng.random_range(0.8..1.2),
+                    radius_mm: r_leaf,
                     sway: Sway::random(&mut rng),
                 }
             })
@@ -291,17 +310,21 @@ mod tests {
     use super::*;
 
     #[test]
-    fn same_seed_same_scene_and_berries_do_not_overlap() {
+    fn same_seed_same_scene_and_berries_keep_apart() {
         let w = WorldConfig::default();
         let a = Scene::generate(&w, 7);
         assert_eq!(a, Scene::generate(&w, 7));
         assert_ne!(a, Scene::generate(&w, 8));
-        assert!(a.berries.len() >= 110, "placed {}", a.berries.len());
-        assert_eq!(a.leaves.len(), 14);
+        assert!(a.berries.len() >= 130, "placed {}", a.berries.len());
+        assert_eq!(a.leaves.len(), 20);
+        // The canopy hangs in front of the bunch, 500–900 mm from the array.
+        for l in &a.leaves {
+            assert!((500.0..=900.0).contains(&l.centre_mm[2]), "{:?}", l.centre_mm);
+        }
         for (i, p) in a.berries.iter().enumerate() {
             for q in &a.berries[i + 1..] {
                 let d = geometry::norm(geometry::sub(p.centre_mm, q.centre_mm));
-                assert!(d >= 0.9 * (p.radius_mm + q.radius_mm) - 1e-9);
+                assert!(d >= CLOSEST * (p.radius_mm + q.radius_mm) - 1e-9);
             }
         }
         let near = a.bunch_nearest_surface_mm().expect("berries");
@@ -325,9 +348,10 @@ mod tests {
         };
         let (v1, h1) = (one.berry_volume_ml(), one.bunch_hull_volume_ml());
         assert!((h1 / v1 - 1.0).abs() < 0.05, "{h1} vs {v1}");
-        // Seed 1: 120 berries, 261 mL, hull 837 mL (the thesis's bunch: 580 mL, hull
-        // 1200 mL; the default scene is smaller and looser).
-        assert!(hull > v && hull < 4.0 * v, "{hull} vs {v}");
+        // The thesis's bunch (Table 2): 580 mL of berries, convex hull 1200 mL; the
+        // default scene mirrors it within the scatter of a random bunch.
+        assert!((520.0..640.0).contains(&v), "{v} mL of berries");
+        assert!((1000.0..1400.0).contains(&hull), "hull {hull} mL");
     }
 
     #[test]

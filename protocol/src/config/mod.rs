@@ -226,6 +226,14 @@ mod tests {
                 "sim.world.gantry_centre_x_mm",
             ),
             (
+                |c| c.sim.world.leaf_distance_max_mm = 50.0,
+                "sim.world.leaf_distance_max_mm",
+            ),
+            (
+                |c| c.sim.world.leaf_distance_min_mm = 1000.0,
+                "sim.world.leaf_distance_min_mm",
+            ),
+            (
                 |c| c.devices.camera.mount_mm[2] = f64::NAN,
                 "devices.camera.mount_mm[2]",
             ),

@@ -101,6 +101,13 @@ pub struct WorldConfig {
     /// Mean leaf radius, mm (1 to 500).
     #[serde(default = "default_leaf_radius")]
     pub leaf_radius_mm: f64,
+    /// Nearest distance of a leaf centre from the array, mm (100 to 10000, at most
+    /// `leaf_distance_max_mm`; thesis: the canopy ≈ 500–900 mm, in front of the bunch).
+    #[serde(default = "default_leaf_distance_min")]
+    pub leaf_distance_min_mm: f64,
+    /// Farthest distance of a leaf centre from the array, mm (100 to 10000).
+    #[serde(default = "default_leaf_distance_max")]
+    pub leaf_distance_max_mm: f64,
     /// Mean air temperature, °C (−40 to 60).
     #[serde(default = "default_temperature")]
     pub temperature_c: f64,
@@ -142,17 +149,30 @@ fn default_centre_x() -> f64 {
 fn default_centre_y() -> f64 {
     700.0
 }
+// The default scene mirrors the thesis's experiment (ch. 5 §3; FACTS "The lab rig" and
+// Table 2): a bunch of ≈ 580 mL of berries (convex hull ≈ 1200 mL) hanging 1100 mm from
+// the array behind a canopy of leaves ≈ 500–900 mm from it. Assumption: the thesis
+// gives neither the berry count nor their size, nor the leaves' count or size; 140
+// berries of 10 mm mean radius (±10 %) give 4/3·π·10³·1.01·140 ≈ 590 mL, and the
+// bunch envelope (simulator/src/scene.rs) is sized so that their convex hull is
+// ≈ 1200 mL; 20 leaves of 60 mm radius make the canopy.
 fn default_berries() -> u32 {
-    120
+    140
 }
 fn default_berry_radius() -> f64 {
-    8.0
+    10.0
 }
 fn default_leaves() -> u32 {
-    14
+    20
 }
 fn default_leaf_radius() -> f64 {
     60.0
+}
+fn default_leaf_distance_min() -> f64 {
+    500.0
+}
+fn default_leaf_distance_max() -> f64 {
+    900.0
 }
 fn default_temperature() -> f64 {
     23.0
@@ -174,6 +194,8 @@ impl Default for WorldConfig {
             berry_radius_mm: default_berry_radius(),
             leaves: default_leaves(),
             leaf_radius_mm: default_leaf_radius(),
+            leaf_distance_min_mm: default_leaf_distance_min(),
+            leaf_distance_max_mm: default_leaf_distance_max(),
             temperature_c: default_temperature(),
             adc_noise_counts: default_noise(),
             fan_sway_mm: default_sway(),
@@ -213,6 +235,26 @@ impl WorldConfig {
             self.leaf_radius_mm,
             FloatRange::closed(1.0, 500.0, "mm"),
         )?;
+        let distance = FloatRange::closed(100.0, 10_000.0, "mm");
+        bounds::float(
+            &k("leaf_distance_min_mm"),
+            self.leaf_distance_min_mm,
+            distance,
+        )?;
+        bounds::float(
+            &k("leaf_distance_max_mm"),
+            self.leaf_distance_max_mm,
+            distance,
+        )?;
+        if self.leaf_distance_min_mm > self.leaf_distance_max_mm {
+            return Err(ConfigError::new(
+                k("leaf_distance_min_mm"),
+                format!(
+                    "{} mm is beyond sim.world.leaf_distance_max_mm ({} mm)",
+                    self.leaf_distance_min_mm, self.leaf_distance_max_mm
+                ),
+            ));
+        }
         bounds::float(
             &k("temperature_c"),
             self.temperature_c,
