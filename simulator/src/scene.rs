@@ -18,11 +18,13 @@
 //!   fewer than `world.berries` are placed.
 //! - Leaves are flat discs (radius ±20 %), tilted up to 35° from facing the array. Their
 //!   centres are `world.leaf_distance_min_mm` to `world.leaf_distance_max_mm` from the
-//!   array (uniform; the thesis's canopy in front of the bunch), at a lateral distance
-//!   `ρ` from the bunch axis uniform between `R_top·z/z_vine + r_leaf/2` (seen from the
-//!   array's centre with the bunch on axis, at most half a leaf overlaps the bunch's
-//!   silhouette) and `3.5·R_top`, upwards biased: some hang in front of the bunch's
-//!   edges and shadow it from some gantry points, none hides all of it.
+//!   array (uniform; the thesis's canopy in front of the bunch), at `(ρ·cos φ,
+//!   0.8·ρ·sin φ + 0.25·ρ)` from the bunch axis (upwards biased), `ρ` uniform between
+//!   `ρ_min = R_top·z/z_vine + r_leaf/2` and `3.5·R_top`, pushed out to `ρ_min` from
+//!   the axis when the bias brings it nearer (seen from the array's centre with the
+//!   bunch on axis, at most half a leaf overlaps the bunch's widest horizontal
+//!   silhouette): some hang in front of the bunch and shadow parts of it from some
+//!   gantry points, none hides all of it.
 //! - Each leaf sways rigidly (no rotation) along a smooth random path: per axis the sum
 //!   of three sines of 0.8–3.5 Hz with random phases, normalised to unit RMS, scaled by
 //!   the sway amplitude. The bunch does not sway (the thesis's berries "barely" move
@@ -206,7 +208,15 @@ impl Scene {
                 let rho_max = (3.5 * r_top).max(rho_min + 1.0);
                 let rho = rng.random_range(rho_min..rho_max);
                 let phi = rng.random_range(0.0..std::f64::consts::TAU);
-                let centre = [rho * phi.cos(), 0.8 * rho * phi.sin() + 0.25 * rho, z];
+                let (x, y) = (rho * phi.cos(), 0.8 * rho * phi.sin() + 0.25 * rho);
+                // The upward bias may bring a centre nearer the axis than `rho_min`.
+                let lateral = x.hypot(y);
+                let push = if lateral < rho_min && lateral > 0.0 {
+                    rho_min / lateral
+                } else {
+                    1.0
+                };
+                let centre = [x * push, y * push, z];
                 let tilt = rng.random_range(0.0f64..35.0).to_radians();
                 let az = rng.random_range(0.0..std::f64::consts::TAU);
                 let normal = [tilt.sin() * az.cos(), tilt.sin() * az.sin(), -tilt.cos()];

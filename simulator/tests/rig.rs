@@ -298,7 +298,10 @@ async fn noise_is_new_each_recording_and_the_fan_decorrelates_the_leaves() {
 
 #[tokio::test]
 async fn camera_sees_the_vine_where_the_gantry_put_it() {
-    let cfg = config();
+    // Without the canopy: the default scene's leaves hang in front of the bunch, and
+    // from the camera 150 mm above the array some cover the bunch's centre.
+    let mut cfg = config();
+    cfg.sim.world.leaves = 0;
     let mut rig = ready_rig(&cfg).await;
     let k = rig.camera.intrinsics();
     assert_eq!((k.width, k.height), (640, 480));
