@@ -1,5 +1,5 @@
 //! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera |
-//! berries | sim`.
+//! berries | beam-pattern | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -51,6 +51,9 @@ pub enum CliCommand {
     Process(ProcessArgs),
     /// Count and size the berries in every depth frame of an MCAP recording.
     Berries(crate::berries_ops::BerriesArgs),
+    /// The beam-pattern experiment (thesis ch. 5 Fig. 14) on the simulated array: −3 dB
+    /// beamwidth and peak sidelobe of far-field, near-field RX and RX + TX compensation.
+    BeamPattern(crate::beam_pattern_ops::BeamPatternArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {

@@ -20,6 +20,7 @@
 //! | [`control`] | `control/{start,pause,resume,abort,status}` |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
 
+pub mod beam_pattern_ops;
 pub mod berries_ops;
 pub mod camera_ops;
 pub mod cli;

@@ -13,6 +13,7 @@
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
 //! | the whole per-point pipeline (RX/TX beamforming, notch, correlation, mean, variance, RMS bins) | [`PointProcessor`] | ch. 5 §4, app. 1 §IV–V |
 //! | the scan's volume, occupancy, variance filter, mL per region | [`ScanVolume`] | app. 1 §V |
+//! | the beam pattern of each mode: a reflector swept laterally through the pipeline | [`beam_pattern::sweep`] | ch. 5 Fig. 14 |
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
 //! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
@@ -32,6 +33,7 @@
 //! assert!((range - 800.0).abs() < 2.0);
 //! ```
 
+pub mod beam_pattern;
 mod beamforming;
 pub mod berries;
 pub mod berry_sizing;

@@ -399,7 +399,12 @@ impl ArrayEchoModel {
 
     /// Adds the echoes of `refl` to `out` (counts, channel-major), computed in the
     /// shortest power-of-two frame of the record that holds them all.
-    pub(crate) fn add_reflectors(&mut self, out: &mut [f32], refl: &[Reflector], temperature_c: f64) {
+    pub(crate) fn add_reflectors(
+        &mut self,
+        out: &mut [f32],
+        refl: &[Reflector],
+        temperature_c: f64,
+    ) {
         let refl: Vec<&Reflector> = refl.iter().filter(|r| r.pos[2] > 0.0).collect();
         if refl.is_empty() || self.wave.is_empty() {
             return;

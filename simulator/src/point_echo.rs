@@ -78,18 +78,24 @@ mod tests {
         let x = p.echo_counts([0.0, 0.0, 1100.0], 1.0);
         assert_eq!(x.len(), 12 * 4500);
         let ch0 = &x[..4500];
-        let (i_peak, peak) = ch0
-            .iter()
-            .enumerate()
-            .fold((0, 0.0f32), |a, (i, v)| if v.abs() > a.1 { (i, v.abs()) } else { a });
+        let (i_peak, peak) =
+            ch0.iter().enumerate().fold(
+                (0, 0.0f32),
+                |a, (i, v)| if v.abs() > a.1 { (i, v.abs()) } else { a },
+            );
         // The calibration of the model (array_echo.rs): ≈ 300 counts for this reflector.
         assert!((100.0..900.0).contains(&peak), "peak {peak}");
         // Nothing before the round trip but the band-limited synthesis's leakage (under
         // 1 % of the peak, the model's accuracy): no coupling, no noise.
         let arrival = (2.2 / speed_of_sound_m_s(23.0) * fs) as usize;
-        let early = ch0[..arrival - 40].iter().fold(0.0f32, |a, v| a.max(v.abs()));
+        let early = ch0[..arrival - 40]
+            .iter()
+            .fold(0.0f32, |a, v| a.max(v.abs()));
         assert!(early < 0.01 * peak, "{early} before the echo, peak {peak}");
-        assert!(i_peak > arrival && i_peak < arrival + 600, "{i_peak} vs {arrival}");
+        assert!(
+            i_peak > arrival && i_peak < arrival + 600,
+            "{i_peak} vs {arrival}"
+        );
         // Off the beam, much weaker.
         let off = p.echo_counts([300.0, 0.0, 1100.0], 1.0);
         let off_peak = off[..4500].iter().fold(0.0f32, |a, v| a.max(v.abs()));

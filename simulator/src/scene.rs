@@ -329,7 +329,11 @@ mod tests {
         assert_eq!(a.leaves.len(), 20);
         // The canopy hangs in front of the bunch, 500–900 mm from the array.
         for l in &a.leaves {
-            assert!((500.0..=900.0).contains(&l.centre_mm[2]), "{:?}", l.centre_mm);
+            assert!(
+                (500.0..=900.0).contains(&l.centre_mm[2]),
+                "{:?}",
+                l.centre_mm
+            );
         }
         for (i, p) in a.berries.iter().enumerate() {
             for q in &a.berries[i + 1..] {

@@ -7,6 +7,7 @@
 //! minutes longer. Run one module with `cargo test -p vinescan-system-tests --test
 //! system <module>::`.
 
+mod acoustic_validation;
 mod dt9836_emulated;
 mod fault_policy;
 mod foxglove_live;
