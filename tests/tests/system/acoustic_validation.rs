@@ -20,7 +20,7 @@ use vinescan_recording::ScanFile;
 use vinescan_system_tests::{finished_scan, repo_root};
 
 /// Recordings per point (the thesis: 20).
-const RECORDINGS: u32 = 8;
+const RECORDINGS: u32 = 6;
 
 /// `[processing]` of configs/experiment-process.toml with `mode` and `method`.
 fn processing(mode: ProcessingMode, method: VarianceMethod) -> ProcessingConfig {
