@@ -149,12 +149,12 @@ pub fn measure(
 ) -> Result<BeamPattern, CliError> {
     let acq = &cfg.acquisition;
     let fs = acq.adc_sample_rate_hz;
-    let samples = acq.samples_per_channel as usize;
+    let samples = acq.samples_per_channel;
     let temperature_c = cfg.sim.world.temperature_c;
     let mut echo = PointEcho::new(
         fs,
         samples,
-        acq.adc_channels as usize,
+        acq.adc_channels,
         waveform.clone(),
         temperature_c,
     );
@@ -163,7 +163,7 @@ pub fn measure(
     let peak = on_axis
         .iter()
         .fold(0.0f64, |a, v| a.max(f64::from(v.abs())));
-    if !(peak > 0.0) {
+    if peak <= 0.0 || !peak.is_finite() {
         return Err(CliError::Input(format!(
             "no echo from a reflector at {depth_mm} mm with this waveform"
         )));
