@@ -981,8 +981,19 @@ fn the_v4l2_sample_config_plans_and_a_missing_camera_names_its_node() {
 /// file that is not an MCAP and a flag out of range exit 2 with one line.
 #[test]
 fn berries_lists_every_depth_frame_of_a_recording() {
-    let text = sim_toml().replace("vine_distance_mm = 1100.0", "vine_distance_mm = 400.0");
-    assert!(text.contains("vine_distance_mm = 400.0"));
+    // The leaves 150 mm in front of to 50 mm behind the vine, as the scene had them
+    // before the default canopy moved to 500–900 mm from the array.
+    let text = sim_toml()
+        .replace("vine_distance_mm = 1100.0", "vine_distance_mm = 400.0")
+        .replace(
+            "leaf_distance_min_mm = 500.0",
+            "leaf_distance_min_mm = 250.0",
+        )
+        .replace(
+            "leaf_distance_max_mm = 900.0",
+            "leaf_distance_max_mm = 450.0",
+        );
+    assert!(text.contains("vine_distance_mm = 400.0") && text.contains("= 450.0"));
     let (_dir, path, out) = config(&text);
     let o = scan_with(
         &path,
