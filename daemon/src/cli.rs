@@ -1,5 +1,5 @@
 //! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera |
-//! berries | labels | sim`.
+//! berries | labels | beam-pattern | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -55,6 +55,9 @@ pub enum CliCommand {
     /// Auto-label the colour images of a recording for detector training (YOLO format:
     /// a 50 × 50 px box per berry found in depth, a bunch box).
     Labels(crate::labels_ops::LabelsArgs),
+    /// The beam-pattern experiment (thesis ch. 5 Fig. 14) on the simulated array: −3 dB
+    /// beamwidth and peak sidelobe of far-field, near-field RX and RX + TX compensation.
+    BeamPattern(crate::beam_pattern_ops::BeamPatternArgs),
     /// Serve a device emulator until killed, for any client (the driver, a script, a
     /// G-code sender).
     Sim {
