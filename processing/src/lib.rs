@@ -13,6 +13,8 @@
 //! | RMS windowing into 10 mm depth bins | [`rms_windows`], [`rms_window_centre_range_mm`] | app. 1 §V |
 //! | the whole per-point pipeline (RX/TX beamforming, notch, correlation, mean, variance, RMS bins) | [`PointProcessor`] | ch. 5 §4, app. 1 §IV–V |
 //! | the scan's volume, occupancy, variance filter, mL per region | [`ScanVolume`] | app. 1 §V |
+//! | a phase's occupied voxels in the vine frame | [`occupied_voxels`] | app. 1 §V |
+//! | isosurfaces of a phase (marching tetrahedra) | [`phase_isosurface`] | app. 1 §V |
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
 //! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
@@ -37,14 +39,18 @@ pub mod berries;
 pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
+pub mod isosurface;
 pub mod pipeline;
 pub mod volume;
+pub mod voxels;
 mod windows;
 
 pub use beamforming::{delay_and_sum, far_field_sum, ring_delay_s};
 pub use correlation::{envelope, envelope_peak_range_mm, matched_filter, resample_reference};
+pub use isosurface::{marching_tetrahedra, phase_isosurface, IsoField, Mesh, ScalarGrid};
 pub use pipeline::{
     transmit_reference, Notch, PointProcessor, PointProfile, PointSignals, ProcessError,
 };
-pub use volume::{PhaseVolume, PointVoxels, RegionVolume, ScanVolume};
+pub use volume::{Occupancy, PhaseVolume, PointVoxels, RegionVolume, ScanVolume};
+pub use voxels::{occupied_voxels, Voxel};
 pub use windows::{rms_window_centre_range_mm, rms_windows};

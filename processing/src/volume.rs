@@ -117,17 +117,52 @@ impl ScanVolume {
             .fold(0.0, |m, &v| if v > m { v } else { m })
     }
 
-    /// Per phase (in order), per region of `cfg` (in order): the volumes.
-    pub fn region_volumes(&self, cfg: &ProcessingConfig) -> Vec<Vec<RegionVolume>> {
-        let occ = cfg.occupancy_threshold * self.max_mean();
-        let var_limit = match cfg.variance_method {
+    /// The occupancy and moving rules of this scan under `cfg` (thresholds against the
+    /// scan's maxima): the one rule that [`ScanVolume::region_volumes`], the voxel
+    /// export and the isosurfaces share.
+    pub fn occupancy(&self, cfg: &ProcessingConfig) -> Occupancy {
+        let variance_limit = match cfg.variance_method {
             VarianceMethod::Correlated => cfg.variance_threshold,
             VarianceMethod::Thesis => cfg.variance_threshold * self.max_variance(),
         };
-        let moving = |v: f64| match cfg.variance_method {
-            VarianceMethod::Correlated => v > var_limit,
-            VarianceMethod::Thesis => v >= var_limit && var_limit > 0.0,
-        };
+        Occupancy {
+            level: cfg.occupancy_threshold * self.max_mean(),
+            variance_limit,
+            method: cfg.variance_method,
+        }
+    }
+
+    /// Gantry position of grid cell (0, 0), mm: the mean over the processed points of
+    /// `position − grid index × step` (the plan puts point `(i, j)` at
+    /// `origin + (i·step_x, j·step_y)`); (0, 0) for an empty scan.
+    pub fn grid_origin_mm(&self) -> [f64; 2] {
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+        for phase in &self.phases {
+            for (gi, p) in phase.points.iter().enumerate() {
+                if let Some(p) = p {
+                    let (gx, gy) = self.grid_cell(gi);
+                    sx += p.x_mm - gx as f64 * self.step_x_mm;
+                    sy += p.y_mm - gy as f64 * self.step_y_mm;
+                    n += 1;
+                }
+            }
+        }
+        if n == 0 {
+            [0.0, 0.0]
+        } else {
+            [sx / n as f64, sy / n as f64]
+        }
+    }
+
+    /// `(grid_x, grid_y)` of the point at index `gi` of a phase's `points`.
+    pub fn grid_cell(&self, gi: usize) -> (usize, usize) {
+        let nx = self.nx.max(1);
+        (gi % nx, gi / nx)
+    }
+
+    /// Per phase (in order), per region of `cfg` (in order): the volumes.
+    pub fn region_volumes(&self, cfg: &ProcessingConfig) -> Vec<Vec<RegionVolume>> {
+        let rule = self.occupancy(cfg);
         let voxel = self.voxel_ml();
         self.phases
             .iter()
@@ -141,11 +176,10 @@ impl ScanVolume {
                                 if !region.contains(p.x_mm, p.y_mm, z) {
                                     continue;
                                 }
-                                let m = p.profile.mean_rms.get(i).copied().unwrap_or(0.0);
-                                if occ > 0.0 && m >= occ {
+                                let (m, v) = p.profile.bin(i);
+                                if rule.occupied(m) {
                                     rv.mean_voxels += 1;
-                                    let v = p.profile.variance.get(i).copied().unwrap_or(0.0);
-                                    if !moving(v) {
+                                    if !rule.moving(v) {
                                         rv.filtered_voxels += 1;
                                     }
                                 }
@@ -158,6 +192,44 @@ impl ScanVolume {
                     .collect()
             })
             .collect()
+    }
+}
+
+/// The occupancy and moving rules of one scan (from [`ScanVolume::occupancy`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occupancy {
+    /// Mean RMS at and above which a voxel is occupied, V (`occupancy_threshold × max`);
+    /// nothing is occupied when it is 0 (an empty or silent scan).
+    pub level: f64,
+    /// The variance limit: `q` for [`VarianceMethod::Correlated`], V² for
+    /// [`VarianceMethod::Thesis`] (`variance_threshold × max variance`).
+    pub variance_limit: f64,
+    /// Which variance the limit applies to.
+    pub method: VarianceMethod,
+}
+
+impl Occupancy {
+    /// Whether a voxel of mean RMS `mean` is occupied.
+    pub fn occupied(&self, mean: f64) -> bool {
+        self.level > 0.0 && mean >= self.level
+    }
+
+    /// Whether a voxel of variance `variance` is moving (see the module docs).
+    pub fn moving(&self, variance: f64) -> bool {
+        match self.method {
+            VarianceMethod::Correlated => variance > self.variance_limit,
+            VarianceMethod::Thesis => variance >= self.variance_limit && self.variance_limit > 0.0,
+        }
+    }
+}
+
+impl PointProfile {
+    /// `(mean RMS, variance)` of bin `i`, 0 for a bin the profile does not have.
+    pub fn bin(&self, i: usize) -> (f64, f64) {
+        (
+            self.mean_rms.get(i).copied().unwrap_or(0.0),
+            self.variance.get(i).copied().unwrap_or(0.0),
+        )
     }
 }
 
