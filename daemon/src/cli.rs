@@ -104,6 +104,14 @@ pub struct ProcessArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Write per phase the occupied voxels and the isosurfaces (mean, variance filtered)
+    /// as PLY files into DIR (created if needed).
+    #[arg(long, value_name = "DIR")]
+    pub ply: Option<PathBuf>,
+    /// Write per phase PNG depth slices (x–z per grid row, x–y at a few depths) into DIR
+    /// (created if needed).
+    #[arg(long, value_name = "DIR")]
+    pub png: Option<PathBuf>,
 }
 
 /// `vinescan daq`.

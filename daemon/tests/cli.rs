@@ -1092,6 +1092,55 @@ fn process_turns_a_small_simulated_scan_into_volumes() {
     assert!((0.0..=mean).contains(&filtered), "{v}");
     assert!(v["problems"].as_array().unwrap().is_empty());
 
+    // --ply and --png: every file written whole (no temporary left), named in "files".
+    let (ply, png) = (out.join("ply"), out.join("figures/png"));
+    let mut c = bin();
+    c.arg("process").arg(&file).arg("--json");
+    c.arg("--ply").arg(&ply).arg("--png").arg(&png);
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let files: Vec<&str> = v["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    for name in [
+        "static_voxels.ply",
+        "static_isosurface.ply",
+        "static_isosurface_filtered.ply",
+    ] {
+        assert!(ply.join(name).is_file(), "{name}");
+        assert!(files.iter().any(|f| f.ends_with(name)), "{files:?}");
+    }
+    assert!(png.join("static_xz_row0.png").is_file() && png.join("static_xz_row1.png").is_file());
+    for dir in [&ply, &png] {
+        for e in std::fs::read_dir(dir).unwrap().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            assert!(!name.ends_with(".part"), "a temporary file is left: {name}");
+            assert!(
+                files.iter().any(|f| f.ends_with(&name)),
+                "{name} not reported"
+            );
+        }
+    }
+    // A directory that cannot be created: exit 2, its flag and path named, nothing read.
+    let blocked = out.join("not.a.dir");
+    std::fs::write(&blocked, b"a file").unwrap();
+    let mut c = bin();
+    c.arg("process")
+        .arg(&file)
+        .arg("--ply")
+        .arg(blocked.join("ply"));
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("--ply") && err.contains("not.a.dir/ply"),
+        "{err}"
+    );
+
     let mut c = bin();
     c.arg("process").arg(&file).args(["--mode", "far"]);
     let o = run(c, Duration::from_secs(60));

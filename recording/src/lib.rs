@@ -9,7 +9,8 @@
 //!
 //! [`ScanFile::open`] reads the whole file and decodes it in one linear pass (see
 //! [`index`] for why), keeping the decoded scan in memory: about the size of the raw
-//! samples (≈ 0.5 GB for the default 216 × 20 scan). Any problem is a [`ReadError`] that
+//! samples (≈ 0.5 GB for the default 216 × 20 scan). [`ScanStream`] reads the acoustic
+//! recordings point by point instead, in memory for one point (see [`stream`]). Any problem is a [`ReadError`] that
 //! names the file and what is wrong: not an MCAP file, truncated, no summary, not a
 //! vinescan recording, or the topic and log time of a message that does not decode.
 //!
@@ -24,9 +25,11 @@
 
 mod error;
 pub mod index;
+pub mod stream;
 
 pub use error::ReadError;
 pub use index::PointRecord;
+pub use stream::{ScanStream, StreamedPoint};
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};

@@ -624,3 +624,66 @@ fn a_vinescan_topic_with_a_foreign_schema_is_refused() {
         "{e}"
     );
 }
+
+#[test]
+fn the_stream_yields_each_point_once_with_the_recordings_scanfile_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bytes, expected) = finished_file();
+    let path = write_to(dir.path(), "scan.mcap", &bytes);
+    let mut s = vinescan_recording::ScanStream::open(&path).unwrap();
+    assert_eq!(s.path(), path);
+    assert_eq!(s.scan_id(), SCAN_ID);
+    assert_eq!(s.plan(), Some(&plan()));
+    assert_eq!(s.scan_plan_metadata().unwrap()["points_per_phase"], "6");
+    let points: Vec<_> = s.points().collect::<Result<_, _>>().unwrap();
+    assert_eq!(points.len(), expected.len());
+    for (p, e) in points.iter().zip(&expected) {
+        assert_eq!(
+            (p.phase_index, p.point_index),
+            (e.phase_index, e.point_index)
+        );
+        assert_eq!(p.recordings, e.recordings);
+        assert_eq!(p.context, e.recordings[0].context);
+    }
+    // Each call reads the data section again from its start.
+    assert_eq!(s.points().count(), expected.len());
+}
+
+#[test]
+fn the_stream_refuses_what_scanfile_refuses_and_names_a_bad_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bytes, _) = finished_file();
+    let cut = write_to(dir.path(), "cut.mcap", &bytes[..bytes.len() / 2]);
+    let e = vinescan_recording::ScanStream::open(&cut).unwrap_err();
+    assert!(matches!(e, ReadError::Truncated { .. }), "{e:?}");
+    let other = write_to(dir.path(), "notes.txt", b"not a recording at all");
+    let e = vinescan_recording::ScanStream::open(&other).unwrap_err();
+    assert!(matches!(e, ReadError::NotMcap { .. }), "{e:?}");
+    let e = vinescan_recording::ScanStream::open(dir.path().join("missing.mcap")).unwrap_err();
+    assert!(matches!(e, ReadError::Io { .. }), "{e:?}");
+
+    let plan = plan();
+    let mut f = FileWriter::new();
+    f.header(&plan);
+    write_scan(&mut f, &plan);
+    f.raw(
+        &topics::ACOUSTIC,
+        Timestamp(1_797_000_100_000_000_000),
+        &[0x0a, 0xff],
+    );
+    let bad = write_to(dir.path(), "bad.mcap", &f.finish());
+    let mut s = vinescan_recording::ScanStream::open(&bad).unwrap();
+    let results: Vec<_> = s.points().collect();
+    let last = results.last().unwrap();
+    match last {
+        Err(ReadError::Message {
+            topic, log_time, ..
+        }) => {
+            assert_eq!(topic, "/acoustic");
+            assert_eq!(*log_time, 1_797_000_100_000_000_000);
+        }
+        other => panic!("{other:?}"),
+    }
+    // The points before the bad message were handed out first.
+    assert_eq!(results.iter().filter(|r| r.is_ok()).count(), 11);
+}

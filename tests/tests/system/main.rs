@@ -16,5 +16,6 @@ mod grbl_emulated;
 mod grbl_pyserial;
 mod mcap_independent_reader;
 mod openni2_dummy;
+mod process_exports;
 mod temper_emulated;
 mod zenoh_live_python;
