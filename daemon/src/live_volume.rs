@@ -21,7 +21,9 @@ use crate::processing_sink::{LiveOutput, PointJob, PointOutcome, PointProcessor}
 use crate::sinks::Encoded;
 use bytes::Bytes;
 use prost::Message;
-use vinescan_processing::{transmit_reference, PointSignals, PointVoxels, ScanVolume};
+use vinescan_processing::{
+    phase_isosurface, transmit_reference, IsoField, Mesh, PointSignals, PointVoxels, ScanVolume,
+};
 use vinescan_protocol::capture::AcousticFrame;
 use vinescan_protocol::config::ProcessingConfig;
 use vinescan_protocol::plan::ScanPlan;
@@ -230,7 +232,7 @@ impl PointProcessor for VolumeProcessor {
 
     fn publish(&mut self, job: &PointJob, result: &Result<LivePoint, String>, out: &LiveOutput) {
         if let Ok(point) = result {
-            let rule = self.volume.rule(&self.cfg);
+            let rule = self.volume.occupancy(&self.cfg);
             let voxels = point_voxels(
                 &self.volume,
                 &point.voxels,
@@ -312,6 +314,20 @@ fn estimates(volume: &ScanVolume, cfg: &ProcessingConfig) -> Vec<v1::VolumeEstim
 /// The final volumes as the status carries them.
 pub fn estimates_of(v: &ScanVolumes) -> Vec<v1::VolumeEstimate> {
     estimates(&v.volume, &v.cfg)
+}
+
+/// A processing mesh (mm, the left-handed vine frame of `vinescan_processing::voxels`)
+/// in Foxglove's right-handed `vine` frame, metres.
+fn mesh_m(m: &Mesh) -> scene3d::MeshM {
+    let r = m.right_handed();
+    scene3d::MeshM {
+        vertices: r
+            .vertices
+            .iter()
+            .map(|v| [v[0] / 1000.0, v[1] / 1000.0, v[2] / 1000.0])
+            .collect(),
+        triangles: r.triangles,
+    }
 }
 
 /// A point the live processing could not process.
@@ -412,7 +428,7 @@ impl ScanVolumes {
     /// The final volume as a scene: per phase the occupied voxels with the final
     /// threshold.
     pub fn scene(&self, at: Timestamp) -> Encoded {
-        let rule = self.volume.rule(&self.cfg);
+        let rule = self.volume.occupancy(&self.cfg);
         let per_phase: Vec<Vec<VoxelPoint>> = self
             .volume
             .phases
@@ -439,11 +455,23 @@ impl ScanVolumes {
             .phases
             .iter()
             .zip(&per_phase)
-            .map(|(ph, voxels)| PhaseScene {
+            .enumerate()
+            .map(|(i, (ph, voxels))| PhaseScene {
                 phase: &ph.name,
                 voxels,
                 voxel_size_mm: [v.step_x_mm, v.step_y_mm, v.bin_mm],
-                meshes: Vec::new(),
+                meshes: vec![
+                    (
+                        "isosurface",
+                        scene3d::MOVING_COLOR,
+                        mesh_m(&phase_isosurface(v, i, &self.cfg, IsoField::Mean, None)),
+                    ),
+                    (
+                        "isosurface_filtered",
+                        scene3d::STILL_COLOR,
+                        mesh_m(&phase_isosurface(v, i, &self.cfg, IsoField::Filtered, None)),
+                    ),
+                ],
             })
             .collect();
         encode(

@@ -19,5 +19,6 @@ mod grbl_pyserial;
 mod live_volumes;
 mod mcap_independent_reader;
 mod openni2_dummy;
+mod process_exports;
 mod temper_emulated;
 mod zenoh_live_python;
