@@ -224,9 +224,9 @@ mod tests {
         assert!(names.contains(&"static_xz_row0.png") && names.contains(&"static_xz_row1.png"));
         assert!(names.contains(&"static_xy_540mm.png"), "{names:?}");
         let xz = &figs[0];
-        let dec = png::Decoder::new(xz.png.as_slice());
+        let dec = png::Decoder::new(std::io::Cursor::new(xz.png.as_slice()));
         let mut reader = dec.read_info().expect("a PNG");
-        let mut img = vec![0u8; reader.output_buffer_size()];
+        let mut img = vec![0u8; reader.output_buffer_size().expect("a size")];
         let info = reader.next_frame(&mut img).expect("a frame");
         assert_eq!((info.width, info.height), (3 * 20, n as u32 * 10));
         let px = |x: u32, y: u32| {
@@ -239,10 +239,10 @@ mod tests {
         assert_eq!(px(50, 35), colour_db(0.0));
         // Row 1's grid x 2 (leftmost column) was not processed: grey.
         let xz1 = &figs[1];
-        let mut reader = png::Decoder::new(xz1.png.as_slice())
+        let mut reader = png::Decoder::new(std::io::Cursor::new(xz1.png.as_slice()))
             .read_info()
             .expect("a PNG");
-        let mut img1 = vec![0u8; reader.output_buffer_size()];
+        let mut img1 = vec![0u8; reader.output_buffer_size().expect("a size")];
         reader.next_frame(&mut img1).expect("a frame");
         assert_eq!(&img1[..3], &[90, 90, 90]);
         assert!(phase_figures(&v, 1, &cfg, "x").expect("none").is_empty());

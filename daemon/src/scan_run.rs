@@ -123,6 +123,8 @@ pub async fn record(
         processing: None,
         depth: None,
     };
+    // What the live paths drop from here on (the processing's last messages) counts too.
+    let dropped_before = sinks.live_dropped();
     let berries = match berries {
         Some(b) => {
             let (messages, summary) = b.finish().await;
@@ -149,6 +151,7 @@ pub async fn record(
         },
         None => None,
     };
+    report.live_dropped += sinks.live_dropped().saturating_sub(dropped_before);
     let outcome = BTreeMap::from([
         (
             "state".to_string(),

@@ -352,7 +352,12 @@ mod tests {
         assert_eq!((c.data[second + 20], c.data[second + 21]), (1, 1));
         // Every field lies inside the stride.
         for fl in &c.fields {
-            assert!(fl.offset + 4 <= VOXEL_STRIDE, "{}", fl.name);
+            let size = if fl.r#type == foxglove::packed_element_field::NumericType::Uint8 as i32 {
+                1
+            } else {
+                4
+            };
+            assert!(fl.offset + size <= VOXEL_STRIDE, "{}", fl.name);
         }
     }
 

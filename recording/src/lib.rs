@@ -127,7 +127,7 @@ impl ScanFile {
             builder.add(&m.channel.topic, stream, m.log_time, &m.data)?;
         }
         let index = builder.finish()?;
-        check_counts(&path, &summary, &index, message_count)?;
+        check_counts(&path, &summary, &index.topic_counts, message_count)?;
         let slots = index
             .points
             .iter()
@@ -364,10 +364,12 @@ fn channel_streams(
     Ok(out)
 }
 
-fn check_counts(
+/// Checks the messages read (`found` in all, `topic_counts` per topic) against the
+/// summary's statistics.
+pub(crate) fn check_counts(
     path: &Path,
     summary: &mcap::Summary,
-    index: &index::Index,
+    topic_counts: &BTreeMap<String, u64>,
     found: u64,
 ) -> Result<(), ReadError> {
     let Some(stats) = &summary.stats else {
@@ -396,7 +398,7 @@ fn check_counts(
         *per_topic.entry(topic).or_default() += n;
     }
     for (topic, n) in per_topic {
-        let got = index.topic_counts.get(&topic).copied().unwrap_or(0);
+        let got = topic_counts.get(&topic).copied().unwrap_or(0);
         if got != n {
             return Err(mismatch(topic, n, got));
         }

@@ -329,44 +329,12 @@ impl Points<'_> {
     }
 
     fn check_counts(&self) -> Result<(), ReadError> {
-        let path = &self.stream.path;
-        let summary = &self.stream.summary;
-        let Some(stats) = &summary.stats else {
-            return Err(ReadError::Corrupt {
-                path: path.clone(),
-                what: "summary".into(),
-                reason: "no statistics record (vinescan writes one)".into(),
-            });
-        };
-        let mismatch = |topic: String, summary: u64, found: u64| ReadError::CountMismatch {
-            path: path.clone(),
-            topic,
-            summary,
-            found,
-        };
-        if stats.message_count != self.message_count {
-            return Err(mismatch(
-                "(all)".into(),
-                stats.message_count,
-                self.message_count,
-            ));
-        }
-        let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
-        for (id, &n) in &stats.channel_message_counts {
-            let topic = summary
-                .channels
-                .get(id)
-                .map(|c| c.topic.clone())
-                .unwrap_or_else(|| format!("(channel {id})"));
-            *per_topic.entry(topic).or_default() += n;
-        }
-        for (topic, n) in per_topic {
-            let got = self.topic_counts.get(&topic).copied().unwrap_or(0);
-            if got != n {
-                return Err(mismatch(topic, n, got));
-            }
-        }
-        Ok(())
+        crate::check_counts(
+            &self.stream.path,
+            &self.stream.summary,
+            &self.topic_counts,
+            self.message_count,
+        )
     }
 }
 

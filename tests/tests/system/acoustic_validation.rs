@@ -16,7 +16,7 @@
 use std::time::Duration;
 use vinescan::process_ops::process_file;
 use vinescan_protocol::config::{PlanOverrides, ProcessingConfig, ProcessingMode, VarianceMethod};
-use vinescan_recording::ScanFile;
+use vinescan_recording::ScanStream;
 use vinescan_system_tests::{finished_scan, repo_root};
 
 /// Recordings per point (the thesis: 20).
@@ -36,8 +36,9 @@ fn processing(mode: ProcessingMode, method: VarianceMethod) -> ProcessingConfig 
 
 /// (static mean, agitated mean, agitated variance-filtered) mL of `region` (0 leaves,
 /// 1 bunch).
-fn volumes(file: &ScanFile, cfg: &ProcessingConfig, region: usize) -> [f64; 3] {
-    let report = process_file(file, cfg, 2).expect("the scan processes");
+fn volumes(path: &std::path::Path, cfg: &ProcessingConfig, region: usize) -> [f64; 3] {
+    let mut file = ScanStream::open(path).expect("the scan opens");
+    let report = process_file(&mut file, cfg, 2).expect("the scan processes");
     assert!(report.problems.is_empty(), "{:?}", report.problems);
     let v = report.volume.region_volumes(cfg);
     [
@@ -48,7 +49,6 @@ fn volumes(file: &ScanFile, cfg: &ProcessingConfig, region: usize) -> [f64; 3] {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "not yet run on its branch (deadline): its runtime is unmeasured; run it with --ignored"]
 async fn fan_averaging_variance_filtering_and_focusing_on_the_experiment_scene() {
     let out = tempfile::tempdir().unwrap();
     let outcome = finished_scan(
@@ -63,7 +63,7 @@ async fn fan_averaging_variance_filtering_and_focusing_on_the_experiment_scene()
     )
     .await;
     assert_eq!(outcome.report.points_done, 2 * 216);
-    let file = ScanFile::open(&outcome.mcap).unwrap();
+    let file = outcome.mcap.clone();
     let mut bunch = Vec::new();
     for mode in [
         ProcessingMode::Far,

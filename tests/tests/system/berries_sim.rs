@@ -6,9 +6,9 @@
 //! radius error ≤ 1 mm) are not all met: these tests assert what the detector does reach
 //! (with a 3 × 3 masked mean before the peak search, a 2 mm persistence threshold and
 //! no sphere overlap allowed),
-//! so that a regression shows; `docs/VALIDATION-berries.md` gives the causes.
+//! so that a regression shows; `docs/VALIDATION.md` gives the causes.
 //!
-//! Figures and the full table: `docs/VALIDATION-berries.md`
+//! Figures and the full table: `docs/VALIDATION.md`
 //! (`cargo run --release -p vinescan-simulator --example berry_sweep`).
 
 use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};

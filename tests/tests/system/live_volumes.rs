@@ -45,7 +45,8 @@ async fn a_scan_processed_live_matches_the_offline_pipeline_and_records_its_volu
         .clone()
         .expect("volumes_ml in the summary");
     let file = ScanFile::open(&outcome.mcap).unwrap();
-    let offline = vinescan::process_ops::process_file(&file, &cfg, 1).unwrap();
+    let mut stream = vinescan_recording::ScanStream::open(&outcome.mcap).unwrap();
+    let offline = vinescan::process_ops::process_file(&mut stream, &cfg, 1).unwrap();
     assert!(offline.problems.is_empty(), "{:?}", offline.problems);
     let offline_json = vinescan::volume_report::volumes_ml(&offline.volume, &cfg);
     assert_eq!(live_json, offline_json);

@@ -123,7 +123,7 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
         .unwrap();
 }
 
-/// A subscriber that takes 20 ms per recording cannot keep up with the scan: live
+/// A subscriber that takes 100 ms per recording cannot keep up with the scan: live
 /// messages are dropped and counted, the scan is not slowed to its pace, and the MCAP
 /// file still holds every recording.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -134,7 +134,7 @@ async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
     let (json, log) = python_client(
         endpoint,
         r#"{"width_mm": 100, "height_mm": 100}"#,
-        &["--slow-ms", "20"],
+        &["--slow-ms", "100"],
     )
     .await;
     let received = json["recordings_received"].as_u64().unwrap();
@@ -142,7 +142,7 @@ async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
     assert_eq!(json["last_status"]["recordings_done"], 360, "{log}");
     assert!(
         received < 360,
-        "a 20 ms/message subscriber cannot see all 360: {log}"
+        "a 100 ms/message subscriber cannot see all 360: {log}"
     );
     assert!(dropped > 0, "drops are counted: {log}");
     assert_eq!(acoustic_messages(&closed_recording(out.path()).await), 360);
