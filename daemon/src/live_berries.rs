@@ -10,8 +10,6 @@
 //! ([`DepthFeed::take_messages`]) and the rest at the scan's end ([`BerrySink::finish`]).
 
 use crate::sinks::Encoded;
-use bytes::Bytes;
-use prost::Message;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
@@ -79,18 +77,6 @@ pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
     }
 }
 
-fn encode<M: Message>(
-    stream: &'static topics::Stream,
-    at: vinescan_protocol::time::Timestamp,
-    m: &M,
-) -> Encoded {
-    Encoded {
-        stream,
-        at,
-        payload: Bytes::from(m.encode_to_vec()),
-    }
-}
-
 impl BerrySink {
     /// Starts the search thread for `cfg` (validated by the config loader).
     pub fn start(cfg: &BerriesConfig) -> std::io::Result<Self> {
@@ -113,7 +99,7 @@ impl BerrySink {
                     if let Ok(berries) = found {
                         let spheres: Vec<([f64; 3], f64)> =
                             berries.iter().map(|b| (b.centre_mm, b.r_mm)).collect();
-                        made.push(encode(
+                        made.push(Encoded::new(
                             &topics::BERRIES,
                             at,
                             &scene3d::berry_scene(at, &spheres),
@@ -126,7 +112,7 @@ impl BerrySink {
                         detector = BerryDetector::new();
                     }
                     if stride > 0 {
-                        made.push(encode(
+                        made.push(Encoded::new(
                             &topics::DEPTH_POINTS,
                             at,
                             &scene3d::depth_cloud(&frame, stride),
@@ -192,6 +178,7 @@ impl DepthFeed for BerrySink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use prost::Message;
     use vinescan_protocol::capture::{Distortion, Extrinsics, Intrinsics};
     use vinescan_protocol::proto::foxglove;
     use vinescan_protocol::time::Timestamp;

@@ -19,8 +19,6 @@
 
 use crate::processing_sink::{LiveOutput, PointJob, PointOutcome, PointProcessor};
 use crate::sinks::Encoded;
-use bytes::Bytes;
-use prost::Message;
 use vinescan_processing::{
     phase_isosurface, transmit_reference, IsoField, Mesh, PointSignals, PointVoxels, ScanVolume,
 };
@@ -244,21 +242,13 @@ impl PointProcessor for VolumeProcessor {
                 .recordings
                 .last()
                 .map_or(Timestamp(0), |(_, f)| f.acquired_at);
-            out.push(encode(
+            out.push(Encoded::new(
                 &topics::ACOUSTIC_VOXELS,
                 at,
                 &scene3d::voxel_cloud(at, &voxels),
             ));
         }
         out.set_volumes(estimates(&self.volume, &self.cfg));
-    }
-}
-
-fn encode<M: Message>(stream: &'static topics::Stream, at: Timestamp, m: &M) -> Encoded {
-    Encoded {
-        stream,
-        at,
-        payload: Bytes::from(m.encode_to_vec()),
     }
 }
 
@@ -474,7 +464,7 @@ impl ScanVolumes {
                 ],
             })
             .collect();
-        encode(
+        Encoded::new(
             &topics::ACOUSTIC_VOLUME,
             at,
             &scene3d::volume_scene(at, &phases),

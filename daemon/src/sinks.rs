@@ -108,12 +108,19 @@ pub struct Encoded {
     pub payload: Bytes,
 }
 
-fn enc<M: Message>(stream: &'static Stream, at: Timestamp, msg: &M) -> Encoded {
-    Encoded {
-        stream,
-        at,
-        payload: Bytes::from(msg.encode_to_vec()),
+impl Encoded {
+    /// `msg` encoded once for `stream`, logged at `at`.
+    pub fn new<M: Message>(stream: &'static Stream, at: Timestamp, msg: &M) -> Self {
+        Self {
+            stream,
+            at,
+            payload: Bytes::from(msg.encode_to_vec()),
+        }
     }
+}
+
+fn enc<M: Message>(stream: &'static Stream, at: Timestamp, msg: &M) -> Encoded {
+    Encoded::new(stream, at, msg)
 }
 
 impl Capture<'_> {
