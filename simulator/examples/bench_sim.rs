@@ -3,7 +3,7 @@
 //! [array|simple]` (the echo model, default the config's: array).
 //!
 //! Not a test: timings depend on the machine. The default scan makes 216 × 20 = 4320
-//! acquisitions per phase, so `acquire` must stay well under 3 ms.
+//! acquisitions per phase, so each millisecond of `acquire` costs 4.3 s of the scan.
 
 use std::time::Instant;
 use vinescan_drivers::{AcquisitionSetup, Daq, DepthCamera, Fan, Gantry};

@@ -48,8 +48,8 @@
 //! - Noise: white, approximately Gaussian, `world.adc_noise_counts` RMS; then 16-bit
 //!   quantisation with clipping at the ADC's codes (−32768, 32767).
 //!
-//! Speed (≈ 5 ms per 12 × 4500-sample recording of the default scene, release build;
-//! `bench_sim`): a group of scatterers (the berries of a gantry point, the leaves of a
+//! Speed (≈ 5 ms per 12 × 4500-sample recording of the default scene on two cores,
+//! ≈ 8.5 ms on one, release build; `bench_sim`): a group of scatterers (the berries of a gantry point, the leaves of a
 //! recording) is synthesised in the shortest power-of-two frame of the record that holds
 //! all its echoes with margins (2048 samples for the default scene), and its spectra are
 //! evaluated only over the band where `|W·H|` exceeds −50 dB of its peak (≈ 30–70 kHz
@@ -62,7 +62,8 @@
 //! absorption's per-element excess to first order; the bulk delay is applied exactly
 //! per bin. The berries' echo and the coupling are cached per gantry position and
 //! temperature (within 0.005 °C) as in the simple model; a recording costs the leaves,
-//! one inverse FFT per two channels, the noise and the quantisation.
+//! one inverse FFT per two channels, the noise and the quantisation. A group's
+//! scatterers are summed in two fixed halves, the second on a thread of its own.
 
 use crate::array::{
     piston_directivity, ArrayGeometry, MIC_RING_COUNTS, TRANSDUCER_APERTURE_RADIUS_MM,
@@ -95,6 +96,9 @@ const MAX_STRIDE: usize = 32;
 /// Margins of a frame before the earliest and after the latest echo, s.
 const FRAME_PRE_S: f64 = 0.5e-3;
 const FRAME_POST_S: f64 = 1.5e-3;
+/// Scatterers in the second half of a group from which it is summed on a thread of
+/// its own (below, the thread costs more than it saves).
+const MIN_PARALLEL_SCATTERERS: usize = 8;
 /// Shortest frame, samples.
 const MIN_FRAME: usize = 1024;
 const COUPLING_TEMPERATURE_TOLERANCE_C: f64 = 0.5;
@@ -254,7 +258,8 @@ pub(crate) struct ArrayEchoModel {
     bands: Vec<Band>,
     coupling: Option<Coupling>,
     cache: Option<StaticEcho>,
-    scratch: Scratch,
+    /// Work buffers of the two halves of a group of scatterers.
+    scratch: [Scratch; 2],
 }
 
 impl ArrayEchoModel {
@@ -279,7 +284,7 @@ impl ArrayEchoModel {
             bands: Vec::new(),
             coupling: None,
             cache: None,
-            scratch: Scratch::default(),
+            scratch: Default::default(),
         }
     }
 
@@ -441,18 +446,43 @@ impl ArrayEchoModel {
             fs: self.fs,
         };
         let band = &self.bands[bi];
-        let mut spectrum = vec![[0.0, 0.0]; self.channels * band.bins()];
         let t0 = n0 as f64 / self.fs;
-        for r in refl {
-            add_scatterer(
-                array,
-                band,
-                &mut self.scratch,
-                &mut spectrum,
-                r.pos,
-                r.reflectivity,
-                t0,
-            );
+        let sum = |scratch: &mut Scratch, part: &[&Reflector]| {
+            let mut spectrum = vec![[0.0, 0.0]; self.channels * band.bins()];
+            for r in part {
+                add_scatterer(
+                    array,
+                    band,
+                    scratch,
+                    &mut spectrum,
+                    r.pos,
+                    r.reflectivity,
+                    t0,
+                );
+            }
+            spectrum
+        };
+        // Always the same two halves, whether or not the second gets a thread of its
+        // own, so that the sum (and so the recording) does not depend on the machine.
+        let (first, second) = refl.split_at(refl.len().div_ceil(2));
+        let [scratch_a, scratch_b] = &mut self.scratch;
+        let (mut spectrum, other) = if second.len() >= MIN_PARALLEL_SCATTERERS {
+            std::thread::scope(|scope| {
+                let worker = std::thread::Builder::new()
+                    .name("sim-echo".into())
+                    .spawn_scoped(scope, || sum(scratch_b, second));
+                let a = sum(scratch_a, first);
+                let b = worker.ok().and_then(|handle| handle.join().ok());
+                // No thread (or it died): the same half here, with fresh buffers.
+                let b = b.unwrap_or_else(|| sum(&mut Scratch::default(), second));
+                (a, b)
+            })
+        } else {
+            (sum(scratch_a, first), sum(scratch_b, second))
+        };
+        for (a, b) in spectrum.iter_mut().zip(&other) {
+            a[0] += b[0];
+            a[1] += b[1];
         }
         let frame = to_time(band, self.channels, &spectrum);
         for ch in 0..self.channels {

@@ -375,3 +375,40 @@ fn transmit_ring_delays_delay_the_echo() {
     let got = lag_samples(channel(&plain, 3), channel(&late, 3));
     assert!((got - 10e-6 * FS).abs() < 0.02, "{got}");
 }
+
+#[test]
+fn a_group_summed_in_two_halves_equals_its_scatterers_one_by_one() {
+    // Enough scatterers for the second half to get a thread of its own.
+    let w = chirp();
+    let refl: Vec<Reflector> = (0..2 * MIN_PARALLEL_SCATTERERS + 3)
+        .map(|i| {
+            let a = i as f64 * 0.9;
+            Reflector {
+                pos: [120.0 * a.cos(), 90.0 * a.sin(), 600.0 + 17.0 * i as f64],
+                reflectivity: 0.5 + 0.05 * i as f64,
+            }
+        })
+        .collect();
+    let mut m = model(0.0);
+    m.prepare(&w, T_C);
+    let mut group = vec![0.0; m.channels * SAMPLES];
+    m.add_reflectors(&mut group, &refl, T_C);
+    let mut single = vec![0.0; m.channels * SAMPLES];
+    for r in &refl {
+        m.add_reflectors(&mut single, std::slice::from_ref(r), T_C);
+    }
+    for ch in 0..12 {
+        let (a, b) = (channel(&group, ch), channel(&single, ch));
+        let p = peak(b);
+        assert!(p > 1.0, "ring {}: peak {p}", ch + 1);
+        let err = a
+            .iter()
+            .zip(b)
+            .fold(0.0f64, |e, (x, y)| e.max(f64::from((x - y).abs())));
+        assert!(err < 0.01 * p, "ring {}: error {err} of {p}", ch + 1);
+    }
+    // And the same group again gives the same record, bit for bit.
+    let mut again = vec![0.0; m.channels * SAMPLES];
+    m.add_reflectors(&mut again, &refl, T_C);
+    assert_eq!(group, again);
+}
