@@ -173,9 +173,12 @@ impl BerryDetector {
                 )
             })
             .collect();
+        // A sphere its neighbours squeezed to nothing is a second peak on their
+        // berry, not a berry of its own.
         grow_spheres(&surface, &s.growing)
             .into_iter()
             .zip(&peaks)
+            .filter(|(sphere, _)| sphere.r > 0.0)
             .map(|(sphere, p)| Berry {
                 u: p.u,
                 v: p.v,

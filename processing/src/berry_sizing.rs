@@ -266,6 +266,17 @@ mod tests {
     }
 
     #[test]
+    fn two_peaks_on_one_spot_squeeze_each_other_to_nothing() {
+        // The case the detector drops: spheres of (nearly) one surface point overlap
+        // by more than half a radius at any radius.
+        let s = grow_spheres(
+            &[[0.0, 0.0, 350.0], [0.05, 0.0, 350.0]],
+            &Growing::default(),
+        );
+        assert!(s.iter().all(|b| b.r < 0.05), "{s:?}");
+    }
+
+    #[test]
     fn a_lone_berry_grows_to_the_largest_radius() {
         let s = grow_spheres(&[[0.0, 0.0, 350.0]], &Growing::default());
         assert!((s[0].r - 10.0).abs() < 1e-9, "{}", s[0].r);

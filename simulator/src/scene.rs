@@ -11,11 +11,13 @@
 //! - The bunch is a solid of revolution about a vertical axis through the reference
 //!   point: radius `R_top·((y − y_tip)/H)^0.7` from the tip (`y = −H/2`) to the top
 //!   (`y = +H/2`), `H = 3·R_top`, sized so the berries fill [`PACKING`] of it (defaults:
-//!   140 berries of 10 mm give `R_top` ≈ 65 mm; seed 1 places 135, 584 mL of berries
-//!   with a convex hull of 1407 mL, tested: looser than the thesis's 1200 mL, see
-//!   [`CLOSEST`]). Berry centres lie half a radius inside the envelope, placed by
-//!   random sequential addition at least [`CLOSEST`] of the sum of their radii apart;
-//!   if the cluster is full, fewer than `world.berries` are placed.
+//!   140 berries of 10 mm give `R_top` ≈ 65 mm). Berry centres lie half a radius
+//!   inside the envelope, placed by random sequential addition at least [`CLOSEST`] of
+//!   the sum of their radii apart, then drawn towards the axis ([`settle`]) to make
+//!   room for the berries that did not fit, in [`SETTLE_ROUNDS`] rounds; if the cluster
+//!   is still full, fewer than `world.berries` are placed. Seed 1 places all 140: 590
+//!   mL of berries in a convex hull of 1158 mL (tested; the thesis's bunch: 580 mL in
+//!   1200 mL). Without the settling the same bunch held 135 berries in a 1407 mL hull.
 //! - Leaves are flat discs (radius ±20 %), tilted up to 35° from facing the array. Their
 //!   centres are `world.leaf_distance_min_mm` to `world.leaf_distance_max_mm` from the
 //!   array (uniform; the thesis's canopy in front of the bunch), at `(ρ·cos φ,
@@ -150,17 +152,21 @@ pub struct Scene {
     pub bunch_height_mm: f64,
 }
 
-/// Fraction of the bunch envelope the berries fill (assumption, chosen with
-/// [`CLOSEST`] so that the default bunch's berries fill about half of their convex
-/// hull, as the thesis's 580 mL in 1200 mL).
+/// Fraction of the bunch envelope the berries fill (assumption; with [`CLOSEST`] and
+/// the settling, the default bunch's berries fill about half of their convex hull, as
+/// the thesis's 580 mL in 1200 mL).
 pub const PACKING: f64 = 0.5;
-/// Closest two berry centres, as a fraction of the sum of their radii (assumption; at
-/// 0.8 the berries' hull came to 1173 mL, near the thesis's 1200 mL, but the depth
-/// camera's berry detection then misses berries (`berries_lists_every_depth_frame_of_a_
-/// recording` failed), so the bunch is looser: hull ≈ 1400 mL).
+/// Closest two berry centres, as a fraction of the sum of their radii (assumption:
+/// berries press on each other a little; at 0.8, squeezed berries broke the depth
+/// camera's berry detection).
 pub const CLOSEST: f64 = 0.9;
 /// Placement attempts per berry before the bunch counts as full.
 const ATTEMPTS: usize = 2000;
+/// Rounds of placing the berries still missing and settling the bunch.
+const SETTLE_ROUNDS: usize = 3;
+/// Sweeps of one settling, and a sweep's step, mm ([`settle`]).
+const SETTLE_SWEEPS: usize = 60;
+const SETTLE_STEP_MM: f64 = 1.0;
 
 impl Scene {
     /// Generates the scene for `world` from `seed`; the same inputs give the same scene.
@@ -174,25 +180,21 @@ impl Scene {
         let height = 3.0 * r_top;
         let z0 = world.vine_distance_mm;
         let mut berries: Vec<Berry> = Vec::with_capacity(world.berries as usize);
-        for _ in 0..world.berries {
-            let r = r0 * rng.random_range(0.9..1.1);
-            for _ in 0..ATTEMPTS {
-                let s: f64 = rng.random_range(0.0..1.0);
-                let y = -height / 2.0 + s * height;
-                let rad = (r_top * s.powf(0.7) - 0.5 * r).max(0.0);
-                let rho = rad * rng.random_range(0.0f64..1.0).sqrt();
-                let phi = rng.random_range(0.0..std::f64::consts::TAU);
-                let c = [rho * phi.cos(), y, z0 + rho * phi.sin()];
-                let free = berries.iter().all(|b| {
-                    geometry::norm(geometry::sub(b.centre_mm, c)) >= CLOSEST * (b.radius_mm + r)
-                });
-                if free {
+        let radii: Vec<f64> = (0..world.berries)
+            .map(|_| r0 * rng.random_range(0.9..1.1))
+            .collect();
+        let envelope = Envelope { r_top, height, z0 };
+        for round in 0..SETTLE_ROUNDS {
+            for &r in &radii[berries.len()..] {
+                if let Some(c) = envelope.place(&berries, r, &mut rng) {
                     berries.push(Berry {
                         centre_mm: c,
                         radius_mm: r,
                     });
-                    break;
                 }
+            }
+            if round + 1 < SETTLE_ROUNDS {
+                settle(&mut berries, &envelope, &mut rng);
             }
         }
         let (z_near, z_far) = (world.leaf_distance_min_mm, world.leaf_distance_max_mm);
@@ -315,6 +317,73 @@ impl Scene {
     }
 }
 
+/// The bunch's envelope: a solid of revolution about the vertical axis through
+/// `(0, ·, z0)`, radius `r_top·s^0.7` at height fraction `s` from the tip.
+#[derive(Debug, Clone, Copy)]
+struct Envelope {
+    r_top: f64,
+    height: f64,
+    z0: f64,
+}
+
+impl Envelope {
+    /// A random free centre for a berry of radius `r`, half a radius inside the
+    /// envelope, or `None` after [`ATTEMPTS`] tries.
+    fn place(&self, berries: &[Berry], r: f64, rng: &mut SmallRng) -> Option<Vec3> {
+        (0..ATTEMPTS).find_map(|_| {
+            let s: f64 = rng.random_range(0.0..1.0);
+            let y = -self.height / 2.0 + s * self.height;
+            let rad = (self.r_top * s.powf(0.7) - 0.5 * r).max(0.0);
+            let rho = rad * rng.random_range(0.0f64..1.0).sqrt();
+            let phi = rng.random_range(0.0..std::f64::consts::TAU);
+            let c = [rho * phi.cos(), y, self.z0 + rho * phi.sin()];
+            free(berries, None, c, r).then_some(c)
+        })
+    }
+}
+
+/// Whether a berry of radius `r` at `c` keeps [`CLOSEST`] from every berry but `skip`.
+fn free(berries: &[Berry], skip: Option<usize>, c: Vec3, r: f64) -> bool {
+    berries.iter().enumerate().all(|(j, b)| {
+        Some(j) == skip
+            || geometry::norm(geometry::sub(b.centre_mm, c)) >= CLOSEST * (b.radius_mm + r)
+    })
+}
+
+/// The berries drawn towards the bunch's axis, as the rachis holds a real bunch
+/// together (assumption): [`SETTLE_SWEEPS`] sweeps in which every berry tries a step of
+/// [`SETTLE_STEP_MM`] towards the axis plus a random jitter of up to half a step per
+/// axis, taken when it keeps [`CLOSEST`] from every other berry and its height inside
+/// the envelope.
+fn settle(berries: &mut [Berry], envelope: &Envelope, rng: &mut SmallRng) {
+    let half = envelope.height / 2.0;
+    for _ in 0..SETTLE_SWEEPS {
+        for i in 0..berries.len() {
+            let Berry {
+                centre_mm: c,
+                radius_mm: r,
+            } = berries[i];
+            let (dx, dz) = (c[0], c[2] - envelope.z0);
+            let rho = dx.hypot(dz);
+            let step = SETTLE_STEP_MM.min(rho);
+            let (ux, uz) = if rho > 1e-9 {
+                (dx / rho, dz / rho)
+            } else {
+                (0.0, 0.0)
+            };
+            let mut jitter = || rng.random_range(-0.5..0.5) * SETTLE_STEP_MM;
+            let cand = [
+                c[0] - step * ux + jitter(),
+                (c[1] + jitter()).clamp(-half, half),
+                c[2] - step * uz + jitter(),
+            ];
+            if free(berries, Some(i), cand, r) {
+                berries[i].centre_mm = cand;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -365,7 +434,8 @@ mod tests {
         // The thesis's bunch (Table 2): 580 mL of berries, convex hull 1200 mL; the
         // default scene mirrors it within the scatter of a random bunch.
         assert!((520.0..640.0).contains(&v), "{v} mL of berries");
-        assert!((1000.0..1500.0).contains(&hull), "hull {hull} mL");
+        assert!((1050.0..1300.0).contains(&hull), "hull {hull} mL");
+        assert_eq!(s.berries.len(), 140, "the settled bunch holds every berry");
     }
 
     #[test]

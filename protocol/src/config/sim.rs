@@ -153,10 +153,9 @@ fn default_centre_y() -> f64 {
 // Table 2): a bunch of ≈ 580 mL of berries (convex hull ≈ 1200 mL) hanging 1100 mm from
 // the array behind a canopy of leaves ≈ 500–900 mm from it. Assumption: the thesis
 // gives neither the berry count nor their size, nor the leaves' count or size; 140
-// berries of 10 mm mean radius (±10 %) give 4/3·π·10³·1.01·140 ≈ 590 mL (seed 1
-// places 135: 584 mL); their convex hull comes to ≈ 1400 mL, looser than the thesis's
-// 1200 mL (simulator/src/scene.rs, `CLOSEST`); 20 leaves of 60 mm radius make the
-// canopy.
+// berries of 10 mm mean radius (±10 %) give 4/3·π·10³·1.01·140 ≈ 590 mL (seed 1: 590
+// mL); drawn together towards the bunch's axis, their convex hull comes to ≈ 1160 mL
+// (simulator/src/scene.rs, `settle`); 20 leaves of 60 mm radius make the canopy.
 fn default_berries() -> u32 {
     140
 }
