@@ -30,9 +30,9 @@
 //! - Shadowing: a berry's echo is multiplied by `v²`, `v` the fraction of 17 straight
 //!   lines from points of the array aperture (its centre and 8 points on each of the
 //!   37.5 mm and 75 mm circles) to the berry's specular point that miss every leaf disc
-//!   (leaves opaque, at their positions at the first recording of a gantry point: the
-//!   fan's sway changes the shadow little and is not followed). Leaves are not shadowed,
-//!   berries do not shadow each other, no multiple reflections.
+//!   (leaves opaque, where they are at each recording, so a leaf swaying in the fan's
+//!   air moves its shadow between recordings). Leaves are not shadowed, berries do not
+//!   shadow each other, no multiple reflections.
 //! - Direct coupling, from the geometry: every transducer → microphone pair along the
 //!   array face (θ = 90° directivity, spreading and absorption over the in-plane
 //!   distance, at least 10 mm, a transducer's face), band-passed like the echoes; the
@@ -48,8 +48,8 @@
 //! - Noise: white, approximately Gaussian, `world.adc_noise_counts` RMS; then 16-bit
 //!   quantisation with clipping at the ADC's codes (−32768, 32767).
 //!
-//! Speed (≈ 5 ms per 12 × 4500-sample recording of the default scene on two cores,
-//! ≈ 8.5 ms on one, release build; `bench_sim`): a group of scatterers (the berries of a gantry point, the leaves of a
+//! Speed (≈ 5–7 ms per 12 × 4500-sample recording of the default scene on two cores,
+//! ≈ 9.5 ms on one, release build; `bench_sim`): a group of scatterers (the berries of a gantry point, the leaves of a
 //! recording) is synthesised in the shortest power-of-two frame of the record that holds
 //! all its echoes with margins (2048 samples for the default scene), and its spectra are
 //! evaluated only over the band where `|W·H|` exceeds −50 dB of its peak (≈ 30–70 kHz
@@ -60,9 +60,11 @@
 //! 4-point Lagrange weights in between (≤ 1 % of the echo's peak against the exact
 //! pair sum, tested); the directivity is interpolated quadratically in frequency, the
 //! absorption's per-element excess to first order; the bulk delay is applied exactly
-//! per bin. The berries' echo and the coupling are cached per gantry position and
-//! temperature (within 0.005 °C) as in the simple model; a recording costs the leaves,
-//! one inverse FFT per two channels, the noise and the quantisation. A group's
+//! per bin. Each berry's unshadowed spectrum and the coupling are cached per gantry
+//! position and temperature (within 0.005 °C) as in the simple model; a recording
+//! costs the leaves, the shadow test, the berries whose shadow changed since the last
+//! recording (their spectra times the change, added to the last sum), one inverse
+//! FFT per two channels, the noise and the quantisation. A group's
 //! scatterers are summed in two fixed halves, the second on a thread of its own.
 
 use crate::array::{
@@ -232,6 +234,43 @@ struct Elem {
     dd: f64,
 }
 
+/// Where a group of scatterers is synthesised: samples `n0..n0 + n` of the record,
+/// with the band `band` of the model (of length `n`).
+#[derive(Debug, Clone, Copy)]
+struct Frame {
+    n0: usize,
+    n: usize,
+    band: usize,
+}
+
+/// The berries of one gantry position: their reflectors and each one's band spectra,
+/// unshadowed, in one frame (none without berries).
+#[derive(Debug)]
+struct BerrySpectra {
+    reflectors: Vec<Reflector>,
+    frame: Option<Frame>,
+    /// Berry-major, then channel-major band spectra.
+    spectra: Vec<C64>,
+    /// Each berry's gain (squared visibility) at the last recording, 0 before the first.
+    gains: Vec<f64>,
+    /// `Σ gains[b]·spectra[b]`.
+    sum: Vec<C64>,
+}
+
+/// The leaves of `snap` as opaque discs where they are at that moment, rig frame.
+fn leaf_discs(snap: &Snapshot) -> Vec<Disc> {
+    snap.scene
+        .leaves
+        .iter()
+        .zip(&snap.leaf_centres_mm)
+        .map(|(l, c)| Disc {
+            centre: *c,
+            normal: l.normal,
+            radius_mm: l.radius_mm,
+        })
+        .collect()
+}
+
 /// What the per-scatterer sum needs of the model.
 #[derive(Debug, Clone, Copy)]
 struct Array<'a> {
@@ -257,7 +296,7 @@ pub(crate) struct ArrayEchoModel {
     /// Bands by FFT length; the first is the whole record's.
     bands: Vec<Band>,
     coupling: Option<Coupling>,
-    cache: Option<StaticEcho>,
+    cache: Option<StaticEcho<BerrySpectra>>,
     /// Work buffers of the two halves of a group of scatterers.
     scratch: [Scratch; 2],
 }
@@ -355,15 +394,13 @@ impl ArrayEchoModel {
                 samples,
             });
         }
-        // The berries' echo, cached per gantry position and temperature.
+        // The berries' unshadowed spectra, cached per gantry position and temperature;
+        // their shadows, from where the leaves are at this recording.
         if StaticEcho::stale(self.cache.as_ref(), snap) {
-            let samples = self.berry_echo(snap);
-            self.cache = Some(StaticEcho::new(snap, samples));
+            let berries = self.berry_spectra(snap);
+            self.cache = Some(StaticEcho::new(snap, berries));
         }
-        let mut out = match &self.cache {
-            Some(s) => s.samples.clone(),
-            None => vec![0.0; self.channels * self.samples],
-        };
+        let mut out = self.shadowed_berries(snap);
         let leaves = leaf_reflectors(snap);
         self.add_reflectors(&mut out, &leaves, snap.temperature_c);
         if let Some(c) = &self.coupling {
@@ -374,32 +411,65 @@ impl ArrayEchoModel {
         out
     }
 
-    /// The berries of `snap`, shadowed by its leaves, counts, channel-major.
-    fn berry_echo(&mut self, snap: &Snapshot) -> Vec<f32> {
-        let discs: Vec<Disc> = snap
-            .scene
-            .leaves
-            .iter()
-            .zip(&snap.leaf_centres_mm)
-            .map(|(l, c)| Disc {
-                centre: *c,
-                normal: l.normal,
-                radius_mm: l.radius_mm,
-            })
-            .collect();
-        let berries: Vec<Reflector> = berry_reflectors(snap)
-            .into_iter()
-            .filter_map(|b| {
-                let v = visibility(b.pos, &discs);
-                (v > 0.0).then_some(Reflector {
-                    pos: b.pos,
-                    reflectivity: b.reflectivity * v * v,
-                })
-            })
-            .collect();
+    /// The cached berries' echo (counts, channel-major), each shadowed by the leaves
+    /// where they are in `snap`. The band spectrum is the last recording's, updated by
+    /// the berries whose shadow changed.
+    fn shadowed_berries(&mut self, snap: &Snapshot) -> Vec<f32> {
         let mut out = vec![0.0; self.channels * self.samples];
-        self.add_reflectors(&mut out, &berries, snap.temperature_c);
+        let Some(cache) = self.cache.as_mut() else {
+            return out;
+        };
+        let berries = &mut cache.samples;
+        let Some(frame) = berries.frame else {
+            return out;
+        };
+        let discs = leaf_discs(snap);
+        let aperture = shadow_aperture();
+        let size = berries.spectra.len() / berries.reflectors.len().max(1);
+        for (b, (r, block)) in berries
+            .reflectors
+            .iter()
+            .zip(berries.spectra.chunks_exact(size))
+            .enumerate()
+        {
+            let gain = visibility(r.pos, &discs, &aperture).powi(2);
+            let change = gain - berries.gains[b];
+            if change != 0.0 {
+                for (o, v) in berries.sum.iter_mut().zip(block) {
+                    o[0] += change * v[0];
+                    o[1] += change * v[1];
+                }
+                berries.gains[b] = gain;
+            }
+        }
+        let sum = std::mem::take(&mut berries.sum);
+        self.add_frame(&mut out, frame, &sum);
+        if let Some(cache) = self.cache.as_mut() {
+            cache.samples.sum = sum;
+        }
         out
+    }
+
+    /// The berries of `snap`, each one's echo spectrum unshadowed.
+    fn berry_spectra(&mut self, snap: &Snapshot) -> BerrySpectra {
+        let reflectors: Vec<Reflector> = berry_reflectors(snap)
+            .into_iter()
+            .filter(|b| b.pos[2] > 0.0)
+            .collect();
+        let refl: Vec<&Reflector> = reflectors.iter().collect();
+        let frame = self.frame_for(&refl, snap.temperature_c);
+        let spectra = match frame {
+            Some(f) => self.spectra(f, &refl, true),
+            None => Vec::new(),
+        };
+        let size = spectra.len() / reflectors.len().max(1);
+        BerrySpectra {
+            gains: vec![0.0; reflectors.len()],
+            reflectors,
+            frame,
+            spectra,
+            sum: vec![[0.0, 0.0]; size],
+        }
     }
 
     /// Adds the echoes of `refl` to `out` (counts, channel-major), computed in the
@@ -411,12 +481,21 @@ impl ArrayEchoModel {
         temperature_c: f64,
     ) {
         let refl: Vec<&Reflector> = refl.iter().filter(|r| r.pos[2] > 0.0).collect();
+        if let Some(frame) = self.frame_for(&refl, temperature_c) {
+            let spectrum = self.spectra(frame, &refl, false);
+            self.add_frame(out, frame, &spectrum);
+        }
+    }
+
+    /// The shortest power-of-two frame of the record that holds the echoes of `refl`
+    /// (none without reflectors or a waveform), its band made current.
+    fn frame_for(&mut self, refl: &[&Reflector], temperature_c: f64) -> Option<Frame> {
         if refl.is_empty() || self.wave.is_empty() {
-            return;
+            return None;
         }
         let c = speed_of_sound_m_s(temperature_c) * 1000.0;
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for r in &refl {
+        for r in refl {
             let t = 2.0 * geometry::norm(r.pos) / c;
             lo = lo.min(t);
             hi = hi.max(t);
@@ -438,35 +517,43 @@ impl ArrayEchoModel {
             n = full;
             n0 = 0;
         }
-        let bi = self.band_index(n, temperature_c);
+        let band = self.band_index(n, temperature_c);
+        Some(Frame { n0, n, band })
+    }
+
+    /// The band spectra (channel-major) of `refl` in `frame`: their sum, or with
+    /// `each` one after another. The reflectors are taken in two fixed halves, the
+    /// second on a thread of its own when it is large enough; the result does not
+    /// depend on whether it got one.
+    fn spectra(&mut self, frame: Frame, refl: &[&Reflector], each: bool) -> Vec<C64> {
         let array = Array {
             geom: &self.geom,
             tx_ring_delays_s: &self.tx_ring_delays_s,
             channels: self.channels,
             fs: self.fs,
         };
-        let band = &self.bands[bi];
-        let t0 = n0 as f64 / self.fs;
+        let band = &self.bands[frame.band];
+        let t0 = frame.n0 as f64 / self.fs;
+        let size = self.channels * band.bins();
         let sum = |scratch: &mut Scratch, part: &[&Reflector]| {
-            let mut spectrum = vec![[0.0, 0.0]; self.channels * band.bins()];
-            for r in part {
+            let mut spectra = vec![[0.0, 0.0]; if each { part.len() * size } else { size }];
+            for (i, r) in part.iter().enumerate() {
+                let at = if each { i * size } else { 0 };
                 add_scatterer(
                     array,
                     band,
                     scratch,
-                    &mut spectrum,
+                    &mut spectra[at..at + size],
                     r.pos,
                     r.reflectivity,
                     t0,
                 );
             }
-            spectrum
+            spectra
         };
-        // Always the same two halves, whether or not the second gets a thread of its
-        // own, so that the sum (and so the recording) does not depend on the machine.
         let (first, second) = refl.split_at(refl.len().div_ceil(2));
         let [scratch_a, scratch_b] = &mut self.scratch;
-        let (mut spectrum, other) = if second.len() >= MIN_PARALLEL_SCATTERERS {
+        let (mut a, b) = if second.len() >= MIN_PARALLEL_SCATTERERS {
             std::thread::scope(|scope| {
                 let worker = std::thread::Builder::new()
                     .name("sim-echo".into())
@@ -480,15 +567,29 @@ impl ArrayEchoModel {
         } else {
             (sum(scratch_a, first), sum(scratch_b, second))
         };
-        for (a, b) in spectrum.iter_mut().zip(&other) {
-            a[0] += b[0];
-            a[1] += b[1];
+        if each {
+            a.extend_from_slice(&b);
+        } else {
+            for (x, y) in a.iter_mut().zip(&b) {
+                x[0] += y[0];
+                x[1] += y[1];
+            }
         }
-        let frame = to_time(band, self.channels, &spectrum);
+        a
+    }
+
+    /// Adds the band spectra `spectrum` (channel-major) of `frame` to `out` (counts,
+    /// channel-major).
+    fn add_frame(&self, out: &mut [f32], frame: Frame, spectrum: &[C64]) {
+        let Some(band) = self.bands.get(frame.band) else {
+            return;
+        };
+        let n = frame.n;
+        let time = to_time(band, self.channels, spectrum);
         for ch in 0..self.channels {
             let row = &mut out[ch * self.samples..(ch + 1) * self.samples];
-            let src = &frame[ch * n..(ch + 1) * n];
-            for (o, v) in row.iter_mut().skip(n0).zip(src) {
+            let src = &time[ch * n..(ch + 1) * n];
+            for (o, v) in row.iter_mut().skip(frame.n0).zip(src) {
                 *o += v;
             }
         }
@@ -863,8 +964,9 @@ struct Disc {
     radius_mm: f64,
 }
 
-/// Fraction of the lines from the aperture points to `target` that miss every disc.
-fn visibility(target: Vec3, discs: &[Disc]) -> f64 {
+/// The points of the array's aperture the shadow test starts from: the centre and
+/// [`SHADOW_POINTS_PER_CIRCLE`] on each of [`SHADOW_CIRCLES_MM`].
+fn shadow_aperture() -> Vec<Vec3> {
     let mut points = vec![[0.0, 0.0, 0.0]];
     for r in SHADOW_CIRCLES_MM {
         for j in 0..SHADOW_POINTS_PER_CIRCLE {
@@ -872,6 +974,12 @@ fn visibility(target: Vec3, discs: &[Disc]) -> f64 {
             points.push([r * a.cos(), r * a.sin(), 0.0]);
         }
     }
+    points
+}
+
+/// Fraction of the lines from the aperture `points` ([`shadow_aperture`]) to `target`
+/// that miss every disc.
+fn visibility(target: Vec3, discs: &[Disc], points: &[Vec3]) -> f64 {
     let clear = points
         .iter()
         .filter(|&&a| {

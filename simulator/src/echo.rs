@@ -206,16 +206,16 @@ impl Echo {
 /// berries, and for this model the coupling), cached for one gantry position and
 /// temperature; both echo models keep one.
 #[derive(Debug)]
-pub(crate) struct StaticEcho {
+pub(crate) struct StaticEcho<T = Vec<f32>> {
     vine_offset_mm: [f64; 2],
     temperature_c: f64,
-    /// Counts, channel-major.
-    pub(crate) samples: Vec<f32>,
+    /// What is cached: counts, channel-major, unless the model keeps something else.
+    pub(crate) samples: T,
 }
 
-impl StaticEcho {
+impl<T> StaticEcho<T> {
     /// The cache for `snap`'s gantry position and temperature.
-    pub(crate) fn new(snap: &Snapshot, samples: Vec<f32>) -> Self {
+    pub(crate) fn new(snap: &Snapshot, samples: T) -> Self {
         Self {
             vine_offset_mm: snap.vine_offset_mm,
             temperature_c: snap.temperature_c,

@@ -286,10 +286,12 @@ fn leaves_shadow_berries_behind_them() {
         normal: [0.0, 0.0, -1.0],
         radius_mm: r,
     };
-    assert_eq!(visibility(target, &[]), 1.0);
-    assert_eq!(visibility(target, &[disc(0.0, 200.0)]), 0.0);
-    assert_eq!(visibility(target, &[disc(400.0, 100.0)]), 1.0);
-    let half = visibility(target, &[disc(60.0, 60.0)]);
+    let ap = shadow_aperture();
+    assert_eq!(ap.len(), 17);
+    assert_eq!(visibility(target, &[], &ap), 1.0);
+    assert_eq!(visibility(target, &[disc(0.0, 200.0)], &ap), 0.0);
+    assert_eq!(visibility(target, &[disc(400.0, 100.0)], &ap), 1.0);
+    let half = visibility(target, &[disc(60.0, 60.0)], &ap);
     assert!(half > 0.2 && half < 0.8, "{half}");
 
     // End to end: the berry's echo (≈ 1092 mm), with and without a leaf at 600 mm.
@@ -316,6 +318,34 @@ fn leaves_shadow_berries_behind_them() {
     );
     assert!(hidden < 0.02 * open, "{hidden} of {open}");
     assert!((aside / open - 1.0).abs() < 0.05, "{aside} of {open}");
+}
+
+#[test]
+fn a_swaying_leaf_shadows_a_berry_where_it_is_at_each_recording() {
+    // One gantry position, so the berries' spectra stay cached; the leaf moves from
+    // beside the berry's line of sight to right across it, and back.
+    let w = chirp();
+    let berry = Berry {
+        centre_mm: [0.0, 0.0, 1100.0],
+        radius_mm: 8.0,
+    };
+    let c = speed_of_sound_m_s(T_C) * 1000.0;
+    let n0 = (2.0 * 1092.0 / c * FS) as usize - 20;
+    let aside = snapshot(
+        vec![berry],
+        vec![Leaf::still([400.0, 0.0, 600.0], [0.0, 0.0, -1.0], 60.0)],
+    );
+    let mut across = aside.clone();
+    across.leaf_centres_mm = vec![[0.0, 0.0, 600.0]];
+    let mut m = model(0.0);
+    let mut level = |snap: &Snapshot| peak(&channel(&m.noiseless(snap, &w), 0)[n0..n0 + 400]);
+    let (open, hidden, again) = (level(&aside), level(&across), level(&aside));
+    assert!(open > 100.0, "{open}");
+    assert!(hidden < 0.02 * open, "{hidden} of {open}");
+    assert!((again / open - 1.0).abs() < 1e-6, "{again} vs {open}");
+    // Each the same as a fresh model's.
+    let fresh = peak(&channel(&model(0.0).noiseless(&across, &w), 0)[n0..n0 + 400]);
+    assert!((fresh - hidden).abs() < 1e-3 * open, "{fresh} vs {hidden}");
 }
 
 #[test]
