@@ -30,9 +30,10 @@
 //! - Shadowing: a berry's echo is multiplied by `v²`, `v` the fraction of 17 straight
 //!   lines from points of the array aperture (its centre and 8 points on each of the
 //!   37.5 mm and 75 mm circles) to the berry's specular point that miss every leaf disc
-//!   (leaves opaque, where they are at each recording, so a leaf swaying in the fan's
-//!   air moves its shadow between recordings). Leaves are not shadowed, berries do not
-//!   shadow each other, no multiple reflections.
+//!   (leaves opaque; at their rest positions by default, or where they are at each
+//!   recording with `sim.world.shadows = "swaying"`: [`ShadowMotion`] says why the
+//!   default). Leaves are not shadowed, berries do not shadow each other, no multiple
+//!   reflections.
 //! - Direct coupling, from the geometry: every transducer → microphone pair along the
 //!   array face (θ = 90° directivity, spreading and absorption over the in-plane
 //!   distance, at least 10 mm, a transducer's face), band-passed like the echoes; the
@@ -84,6 +85,7 @@ use std::f64::consts::TAU;
 use vinescan_protocol::acoustics::{
     air_absorption_db_m, speed_of_sound_m_s, transducer_response, MIC_RING_RADII_MM,
 };
+use vinescan_protocol::config::ShadowMotion;
 use vinescan_protocol::waveform::Waveform;
 
 /// Echo gain `G`, counts · mm², for a unit-amplitude transmission (assumption,
@@ -257,14 +259,19 @@ struct BerrySpectra {
     sum: Vec<C64>,
 }
 
-/// The leaves of `snap` as opaque discs where they are at that moment, rig frame.
+/// The leaves of `snap` as opaque discs, rig frame: where they are at that moment, or
+/// at rest (`snap.shadows`).
 fn leaf_discs(snap: &Snapshot) -> Vec<Disc> {
+    let [dx, dy] = snap.vine_offset_mm;
     snap.scene
         .leaves
         .iter()
         .zip(&snap.leaf_centres_mm)
         .map(|(l, c)| Disc {
-            centre: *c,
+            centre: match snap.shadows {
+                ShadowMotion::Swaying => *c,
+                ShadowMotion::Rest => [l.centre_mm[0] + dx, l.centre_mm[1] + dy, l.centre_mm[2]],
+            },
             normal: l.normal,
             radius_mm: l.radius_mm,
         })

@@ -211,6 +211,7 @@ impl BunchScene {
             leaf_centres_mm: self.scene.leaves.iter().map(|l| l.centre_mm).collect(),
             fan_on: false,
             temperature_c: 23.0,
+            shadows: Default::default(),
         };
         let b = render::raster_with_background(&snap, k, [0.0; 3], Some(self.backdrop_z_mm));
         let (depth, confidence) = camera_model::apply(settings, &b, k, rng);

@@ -18,7 +18,7 @@ use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use std::sync::{Arc, Mutex, MutexGuard};
 use vinescan_protocol::capture::Position;
-use vinescan_protocol::config::WorldConfig;
+use vinescan_protocol::config::{ShadowMotion, WorldConfig};
 use vinescan_protocol::time::Timestamp;
 
 /// The world shared by a rig's simulated devices.
@@ -61,6 +61,8 @@ pub struct Snapshot {
     pub fan_on: bool,
     /// True air temperature at `at`, °C.
     pub temperature_c: f64,
+    /// Whether the leaves' shadows follow their sway (`sim.world.shadows`).
+    pub shadows: ShadowMotion,
 }
 
 impl Snapshot {
@@ -171,6 +173,7 @@ impl World {
             leaf_centres_mm,
             fan_on: self.fan_on,
             temperature_c: self.true_temperature_c(at),
+            shadows: self.cfg.shadows,
         }
     }
 }

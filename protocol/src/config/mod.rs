@@ -31,7 +31,7 @@ pub use foxglove::FoxgloveConfig;
 pub use processing::{ProcessingConfig, ProcessingMode, QualityConfig, Region, VarianceMethod};
 pub use recording::{Compression, RecordingConfig};
 pub use scan::{PlanOverrides, ScanConfig};
-pub use sim::{EchoModelKind, SimConfig, SimFault, WorldConfig};
+pub use sim::{EchoModelKind, ShadowMotion, SimConfig, SimFault, WorldConfig};
 pub use zenoh::{ZenohConfig, ZenohMode};
 
 use crate::plan::ScanPlan;

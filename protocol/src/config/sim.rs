@@ -122,6 +122,28 @@ pub struct WorldConfig {
     /// transmitter and a Gaussian beam, faster and coarser).
     #[serde(default)]
     pub echo_model: EchoModelKind,
+    /// Where the leaves' shadows on the berries are taken, `array` echo model only:
+    /// `rest` (the leaves' rest positions at every recording of a point, the default) or
+    /// `swaying` (where each leaf is at each recording).
+    #[serde(default)]
+    pub shadows: ShadowMotion,
+}
+
+/// `sim.world.shadows`: whether the berries' shadows follow the leaves' sway.
+///
+/// The shadow test is geometric (lines from 17 aperture points), but at 45–60 kHz a
+/// 120 mm leaf 500–900 mm from the array is only a few Fresnel zones wide (√(λ·d) ≈
+/// 40–70 mm), so its real shadow is blurred over several centimetres and flickers far
+/// less under a 15 mm sway than lines cut by its edge do. `rest` keeps the mean shadow
+/// (assumption); `swaying` shows the geometric worst case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShadowMotion {
+    /// Shadows from the leaves' rest positions.
+    #[default]
+    Rest,
+    /// Shadows from where the leaves are at each recording.
+    Swaying,
 }
 
 /// `sim.world.echo_model`: which echo model the simulated DAQ runs.
@@ -200,6 +222,7 @@ impl Default for WorldConfig {
             adc_noise_counts: default_noise(),
             fan_sway_mm: default_sway(),
             echo_model: EchoModelKind::default(),
+            shadows: ShadowMotion::default(),
         }
     }
 }

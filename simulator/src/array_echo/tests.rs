@@ -4,6 +4,7 @@ use super::*;
 use crate::scene::{Berry, Leaf, Scene};
 use std::sync::Arc;
 use vinescan_protocol::acoustics::transducer_gain;
+use vinescan_protocol::config::ShadowMotion;
 use vinescan_protocol::time::Timestamp;
 use vinescan_protocol::waveform::Chirp;
 
@@ -33,6 +34,7 @@ fn snapshot(berries: Vec<Berry>, leaves: Vec<Leaf>) -> Snapshot {
         leaf_centres_mm,
         fan_on: false,
         temperature_c: T_C,
+        shadows: ShadowMotion::Swaying,
     }
 }
 
@@ -346,6 +348,14 @@ fn a_swaying_leaf_shadows_a_berry_where_it_is_at_each_recording() {
     // Each the same as a fresh model's.
     let fresh = peak(&channel(&model(0.0).noiseless(&across, &w), 0)[n0..n0 + 400]);
     assert!((fresh - hidden).abs() < 1e-3 * open, "{fresh} vs {hidden}");
+    // With shadows at rest (the default), the swayed leaf shadows nothing.
+    let rest = Snapshot {
+        shadows: ShadowMotion::Rest,
+        ..across
+    };
+    let still = peak(&channel(&model(0.0).noiseless(&rest, &w), 0)[n0..n0 + 400]);
+    // (within the moved leaf's own echo leaking into the window)
+    assert!((still / open - 1.0).abs() < 1e-2, "{still} vs {open}");
 }
 
 #[test]
