@@ -10,8 +10,10 @@
 //!
 //! Never stalling acquisition: [`FoxgloveServer::offer`] only pushes into each subscribed
 //! client's bounded drop-oldest queue, and counts what a slow client loses, as the Zenoh
-//! path does. Static transforms are latched: a viewer that subscribes to `/tf_static`
-//! late still gets the latest ones at once.
+//! path does. Transforms are latched: a viewer that subscribes to `/tf_static` or
+//! `/gantry/pose` late still gets the latest static transforms and the recent poses at
+//! once, so it can place the live volume's clouds, stamped with their data's (earlier)
+//! time.
 
 use crate::drop_queue::DropOldestQueue;
 use anyhow::Context;
@@ -28,7 +30,7 @@ use tokio_tungstenite::tungstenite::http::HeaderValue;
 use tokio_tungstenite::tungstenite::Message;
 use vinescan_protocol::schema::descriptor_set_for;
 use vinescan_protocol::time::Timestamp;
-use vinescan_protocol::topics::{Stream, ALL_STREAMS, TF_STATIC};
+use vinescan_protocol::topics::{Stream, ALL_STREAMS, GANTRY_POSE, TF_STATIC};
 
 /// The protocol's names, in the order the server prefers them.
 pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.sdk.v1", "foxglove.websocket.v1"];
@@ -299,12 +301,14 @@ async fn serve_client(
 /// Handles `subscribe` and `unsubscribe`; other requests are not offered by this server.
 fn handle_request(shared: &Shared, id: u64, queue: &DropOldestQueue<Frame>, v: &Value) {
     let tf_static = channel_id(&TF_STATIC);
+    let gantry_pose = channel_id(&GANTRY_POSE);
     match v["op"].as_str() {
         Some("subscribe") => {
             let Some(subs) = v["subscriptions"].as_array() else {
                 return;
             };
             let mut latched_for = None;
+            let mut poses_for = None;
             if let Ok(mut clients) = shared.clients.lock() {
                 let Some(c) = clients.get_mut(&id) else {
                     return;
@@ -320,10 +324,20 @@ fn handle_request(shared: &Shared, id: u64, queue: &DropOldestQueue<Frame>, v: &
                     if Some(ch) == tf_static {
                         latched_for = Some(sub);
                     }
+                    if Some(ch) == gantry_pose {
+                        poses_for = Some(sub);
+                    }
                 }
             }
-            if let Some(sub) = latched_for {
-                for (t, payload) in shared.latched.latest() {
+            let latched = [
+                (latched_for, shared.latched.latest()),
+                (poses_for, shared.latched.recent_poses()),
+            ];
+            for (sub, kept) in latched {
+                let Some(sub) = sub else {
+                    continue;
+                };
+                for (t, payload) in kept {
                     queue.push(Frame {
                         subscription: sub,
                         log_time: t.as_nanos(),

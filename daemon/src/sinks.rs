@@ -211,28 +211,53 @@ impl Capture<'_> {
     }
 }
 
-/// The latest scan's static transforms, kept for live subscribers that come late. A
-/// transform stamped other than the kept ones starts a new set (a new scan's).
+/// Gantry poses a [`TransformLatch`] keeps: the live volume's clouds are stamped with
+/// their data's time, a point or more late (up to `[processing] live_queue_points`,
+/// default 16), so a viewer that joins needs the recent poses to place them; 64 covers
+/// four times the default lag and fits a viewer's queue (`foxglove.queue_depth`,
+/// default 256).
+pub const LATCHED_POSES: usize = 64;
+
+/// The transforms kept for live subscribers that come late: the latest scan's static
+/// transforms (a transform stamped other than the kept ones starts a new set, a new
+/// scan's) and the last [`LATCHED_POSES`] gantry poses.
 #[derive(Debug, Default)]
-pub struct TransformLatch(std::sync::Mutex<Vec<(Timestamp, Bytes)>>);
+pub struct TransformLatch {
+    statics: std::sync::Mutex<Vec<(Timestamp, Bytes)>>,
+    poses: std::sync::Mutex<std::collections::VecDeque<(Timestamp, Bytes)>>,
+}
 
 impl TransformLatch {
-    /// Keeps `payload` if it is a static transform.
+    /// Keeps `payload` if it is a static transform or a gantry pose.
     pub fn keep(&self, stream: &Stream, at: Timestamp, payload: &Bytes) {
-        if stream.name != topics::TF_STATIC.name {
-            return;
-        }
-        if let Ok(mut l) = self.0.lock() {
-            if l.first().is_some_and(|(t, _)| *t != at) {
-                l.clear();
+        if stream.name == topics::TF_STATIC.name {
+            if let Ok(mut l) = self.statics.lock() {
+                if l.first().is_some_and(|(t, _)| *t != at) {
+                    l.clear();
+                }
+                l.push((at, payload.clone()));
             }
-            l.push((at, payload.clone()));
+        } else if stream.name == topics::GANTRY_POSE.name {
+            if let Ok(mut l) = self.poses.lock() {
+                if l.len() == LATCHED_POSES {
+                    l.pop_front();
+                }
+                l.push_back((at, payload.clone()));
+            }
         }
     }
 
-    /// The kept transforms, in the order they came.
+    /// The kept static transforms, in the order they came.
     pub fn latest(&self) -> Vec<(Timestamp, Bytes)> {
-        self.0.lock().map(|l| l.clone()).unwrap_or_default()
+        self.statics.lock().map(|l| l.clone()).unwrap_or_default()
+    }
+
+    /// The kept gantry poses, oldest first.
+    pub fn recent_poses(&self) -> Vec<(Timestamp, Bytes)> {
+        self.poses
+            .lock()
+            .map(|l| l.iter().cloned().collect())
+            .unwrap_or_default()
     }
 }
 
@@ -348,6 +373,26 @@ impl Sinks<'_> {
 mod tests {
     use super::*;
     use vinescan_protocol::capture::Intrinsics;
+
+    #[test]
+    fn the_latch_keeps_the_scans_static_transforms_and_the_recent_poses() {
+        let latch = TransformLatch::default();
+        let b = |x: u8| Bytes::from(vec![x]);
+        latch.keep(&topics::TF_STATIC, Timestamp(1), &b(1));
+        latch.keep(&topics::TF_STATIC, Timestamp(1), &b(2));
+        latch.keep(&topics::ENV, Timestamp(1), &b(3));
+        for i in 0..LATCHED_POSES as u64 + 5 {
+            latch.keep(&topics::GANTRY_POSE, Timestamp(10 + i), &b(4));
+        }
+        assert_eq!(latch.latest().len(), 2);
+        let poses = latch.recent_poses();
+        assert_eq!(poses.len(), LATCHED_POSES);
+        assert_eq!(poses[0].0, Timestamp(15), "the oldest were let go");
+        assert!(poses.windows(2).all(|w| w[0].0 < w[1].0));
+        // A new scan's static transforms replace the old ones.
+        latch.keep(&topics::TF_STATIC, Timestamp(99), &b(5));
+        assert_eq!(latch.latest(), vec![(Timestamp(99), b(5))]);
+    }
 
     #[test]
     fn a_depth_capture_is_its_images_and_calibrations_at_one_time() {

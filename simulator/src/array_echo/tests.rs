@@ -64,6 +64,13 @@ fn channel(x: &[f32], m: usize) -> &[f32] {
     &x[m * SAMPLES..(m + 1) * SAMPLES]
 }
 
+/// Largest sample-by-sample difference of `a` and `b`.
+fn max_difference(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |e, (x, y)| e.max(f64::from((x - y).abs())))
+}
+
 fn peak(x: &[f32]) -> f64 {
     x.iter().fold(0.0f64, |a, v| a.max(f64::from(v.abs())))
 }
@@ -122,10 +129,7 @@ fn array_model_matches_a_brute_force_sum_over_every_element_pair() {
             let (a, b) = (channel(&fast, ch), channel(&slow, ch));
             let p = peak(b);
             assert!(p > 0.01, "{pos:?} ring {}: peak {p}", ch + 1);
-            let err = a
-                .iter()
-                .zip(b)
-                .fold(0.0f64, |e, (x, y)| e.max(f64::from((x - y).abs())));
+            let err = max_difference(a, b);
             assert!(
                 err < 0.01 * p,
                 "{pos:?} ring {}: error {err} of {p}",
@@ -441,10 +445,7 @@ fn a_group_summed_in_two_halves_equals_its_scatterers_one_by_one() {
         let (a, b) = (channel(&group, ch), channel(&single, ch));
         let p = peak(b);
         assert!(p > 1.0, "ring {}: peak {p}", ch + 1);
-        let err = a
-            .iter()
-            .zip(b)
-            .fold(0.0f64, |e, (x, y)| e.max(f64::from((x - y).abs())));
+        let err = max_difference(a, b);
         assert!(err < 0.01 * p, "ring {}: error {err} of {p}", ch + 1);
     }
     // And the same group again gives the same record, bit for bit.
