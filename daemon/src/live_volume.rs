@@ -19,6 +19,7 @@
 
 use crate::processing_sink::{LiveOutput, PointJob, PointOutcome, PointProcessor};
 use crate::sinks::Encoded;
+use vinescan_processing::frame_shape::FrameShape;
 use vinescan_processing::{
     phase_isosurface, transmit_reference, IsoField, Mesh, PointSignals, PointVoxels, ScanVolume,
 };
@@ -40,65 +41,12 @@ pub struct LivePoint {
     pub voxels: PointVoxels,
 }
 
-/// The shape every recording of the scan must have: the first one's.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Shape {
-    sample_rate_hz: f64,
-    channel_count: usize,
-    samples_per_channel: usize,
-    volts_per_count: f64,
-}
-
-impl Shape {
-    fn of(f: &AcousticFrame) -> Self {
-        Self {
-            sample_rate_hz: f.sample_rate_hz,
-            channel_count: f.channel_count,
-            samples_per_channel: f.samples_per_channel,
-            volts_per_count: f.volts_per_count,
-        }
-    }
-
-    /// Why `f` does not fit, if it does not.
-    fn mismatch(&self, index: u32, f: &AcousticFrame) -> Option<String> {
-        if f.samples.len() != f.channel_count * f.samples_per_channel {
-            return Some(format!(
-                "recording {index}: {} samples for {} × {}",
-                f.samples.len(),
-                f.channel_count,
-                f.samples_per_channel
-            ));
-        }
-        let other = Shape::of(f);
-        if (other.channel_count, other.samples_per_channel)
-            != (self.channel_count, self.samples_per_channel)
-        {
-            return Some(format!(
-                "recording {index}: {} channels × {} samples, the scan's first has {} × {}",
-                other.channel_count,
-                other.samples_per_channel,
-                self.channel_count,
-                self.samples_per_channel
-            ));
-        }
-        if other.sample_rate_hz.to_bits() != self.sample_rate_hz.to_bits()
-            || other.volts_per_count.to_bits() != self.volts_per_count.to_bits()
-        {
-            return Some(format!(
-                "recording {index}: {} Hz and {} V per count, the scan's first {} Hz and {} V per count",
-                other.sample_rate_hz, other.volts_per_count, self.sample_rate_hz, self.volts_per_count
-            ));
-        }
-        None
-    }
-}
-
 /// The live volume processor of one scan (module docs).
 pub struct VolumeProcessor {
     cfg: ProcessingConfig,
     plan: ScanPlan,
     waveform: Waveform,
-    shape: Option<Shape>,
+    shape: Option<FrameShape>,
     processor: Option<vinescan_processing::PointProcessor>,
     volume: ScanVolume,
 }
@@ -139,7 +87,7 @@ impl VolumeProcessor {
             reference,
         )
         .map_err(|e| format!("the processing could not be planned: {e}"))?;
-        self.shape = Some(Shape::of(first));
+        self.shape = Some(FrameShape::of(first));
         self.processor = Some(p);
         Ok(())
     }

@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::{mpsc, Mutex};
 use std::time::{Duration, Instant};
+use vinescan_processing::frame_shape::FrameShape;
 use vinescan_processing::{
     occupied_voxels, phase_isosurface, transmit_reference, IsoField, PointProcessor, PointProfile,
     PointSignals, PointVoxels, ScanVolume,
@@ -130,47 +131,19 @@ pub struct ProcessReport {
     pub pipeline_s: f64,
 }
 
-/// Why a recording does not fit the scan's first one, if it does not.
+/// Why a recording does not fit the scan's first one, if it does not: its shape
+/// ([`FrameShape::mismatch`], as the live processing checks it) or its waveform.
 fn mismatch(first: &AcousticRecord, r: &AcousticRecord) -> Option<String> {
-    let (a, b) = (&first.frame, &r.frame);
-    if b.samples.len() != b.channel_count * b.samples_per_channel {
-        return Some(format!(
-            "recording {}: {} samples for {} × {}",
-            r.recording_index,
-            b.samples.len(),
-            b.channel_count,
-            b.samples_per_channel
-        ));
-    }
-    if (a.channel_count, a.samples_per_channel) != (b.channel_count, b.samples_per_channel) {
-        return Some(format!(
-            "recording {}: {} channels × {} samples, the scan's first has {} × {}",
-            r.recording_index,
-            b.channel_count,
-            b.samples_per_channel,
-            a.channel_count,
-            a.samples_per_channel
-        ));
-    }
-    if a.sample_rate_hz.to_bits() != b.sample_rate_hz.to_bits() {
-        return Some(format!(
-            "recording {}: {} Hz, the scan's first {} Hz",
-            r.recording_index, b.sample_rate_hz, a.sample_rate_hz
-        ));
-    }
-    if a.volts_per_count.to_bits() != b.volts_per_count.to_bits() {
-        return Some(format!(
-            "recording {}: {} V per count, the scan's first {}",
-            r.recording_index, b.volts_per_count, a.volts_per_count
-        ));
-    }
-    if first.waveform != r.waveform {
-        return Some(format!(
-            "recording {}: another transmit waveform than the scan's first",
-            r.recording_index
-        ));
-    }
-    None
+    FrameShape::of(&first.frame)
+        .mismatch(r.recording_index, &r.frame)
+        .or_else(|| {
+            (first.waveform != r.waveform).then(|| {
+                format!(
+                    "recording {}: another transmit waveform than the scan's first",
+                    r.recording_index
+                )
+            })
+        })
 }
 
 /// A point that passed the checks, for a worker.

@@ -45,6 +45,7 @@ pub mod berry_score;
 pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
+pub mod frame_shape;
 pub mod isosurface;
 pub mod peak_snap;
 pub mod pipeline;
