@@ -9,9 +9,9 @@
 //! frame's acquisition time; the sinks record and publish them at the next point end
 //! ([`DepthFeed::take_messages`]) and the rest at the scan's end ([`BerrySink::finish`]).
 
-use crate::sinks::Encoded;
+use crate::sinks::{Encoded, Outbox};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-use std::sync::{mpsc, Arc, Mutex};
+use std::sync::{mpsc, Arc};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
 use vinescan_protocol::capture::DepthFrame;
 use vinescan_protocol::config::BerriesConfig;
@@ -28,20 +28,11 @@ pub trait DepthFeed: Send + Sync {
 
 #[derive(Debug, Default)]
 struct Shared {
-    messages: Mutex<Vec<Encoded>>,
+    messages: Outbox,
     waiting: AtomicUsize,
     searched: AtomicU64,
     dropped: AtomicU64,
     berries: AtomicU64,
-}
-
-impl Shared {
-    fn take(&self) -> Vec<Encoded> {
-        self.messages
-            .lock()
-            .map(|mut v| std::mem::take(&mut *v))
-            .unwrap_or_default()
-    }
 }
 
 /// What the live berry search did over a scan.
@@ -118,9 +109,7 @@ impl BerrySink {
                             &scene3d::depth_cloud(&frame, stride),
                         ));
                     }
-                    if let Ok(mut m) = out.messages.lock() {
-                        m.extend(made);
-                    }
+                    out.messages.put(made);
                     out.searched.fetch_add(1, Ordering::Relaxed);
                     out.waiting.fetch_sub(1, Ordering::AcqRel);
                 }
@@ -142,7 +131,7 @@ impl BerrySink {
         }
         let s = &self.shared;
         (
-            s.take(),
+            s.messages.take(),
             BerriesSummary {
                 frames_searched: s.searched.load(Ordering::Relaxed),
                 frames_dropped: s.dropped.load(Ordering::Relaxed),
@@ -171,7 +160,7 @@ impl DepthFeed for BerrySink {
     }
 
     fn take_messages(&self) -> Vec<Encoded> {
-        self.shared.take()
+        self.shared.messages.take()
     }
 }
 

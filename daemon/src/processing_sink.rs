@@ -18,7 +18,7 @@
 //! records those messages at its next point end ([`PointFeed::take_messages`]) and
 //! reads the progress whenever it reports status ([`PointFeed::progress`]).
 
-use crate::sinks::Encoded;
+use crate::sinks::{Encoded, Outbox};
 use async_trait::async_trait;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -72,7 +72,7 @@ pub struct ProcessingProgress {
 /// What the processing thread hands back to the scan while it runs (module docs).
 #[derive(Debug, Default)]
 pub struct LiveOutput {
-    messages: Mutex<Vec<Encoded>>,
+    messages: Outbox,
     volumes: Mutex<Vec<v1::VolumeEstimate>>,
     processed: AtomicU32,
     failed: AtomicU32,
@@ -81,9 +81,7 @@ pub struct LiveOutput {
 impl LiveOutput {
     /// Leaves a message for the scan to record and publish.
     pub fn push(&self, m: Encoded) {
-        if let Ok(mut v) = self.messages.lock() {
-            v.push(m);
-        }
+        self.messages.put([m]);
     }
 
     /// Replaces the volumes so far.
@@ -94,10 +92,7 @@ impl LiveOutput {
     }
 
     fn take_messages(&self) -> Vec<Encoded> {
-        self.messages
-            .lock()
-            .map(|mut v| std::mem::take(&mut *v))
-            .unwrap_or_default()
+        self.messages.take()
     }
 
     fn progress(&self) -> ProcessingProgress {

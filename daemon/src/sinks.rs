@@ -211,6 +211,28 @@ impl Capture<'_> {
     }
 }
 
+/// Messages a worker thread (the live processing, the live berry search) leaves for
+/// the scan to record and publish at its next point end.
+#[derive(Debug, Default)]
+pub struct Outbox(std::sync::Mutex<Vec<Encoded>>);
+
+impl Outbox {
+    /// Leaves `messages`, in order, after those already left.
+    pub fn put(&self, messages: impl IntoIterator<Item = Encoded>) {
+        if let Ok(mut v) = self.0.lock() {
+            v.extend(messages);
+        }
+    }
+
+    /// The messages left since the last take, in order.
+    pub fn take(&self) -> Vec<Encoded> {
+        self.0
+            .lock()
+            .map(|mut v| std::mem::take(&mut *v))
+            .unwrap_or_default()
+    }
+}
+
 /// Gantry poses a [`TransformLatch`] keeps: the live volume's clouds are stamped with
 /// their data's time, a point or more late (up to `[processing] live_queue_points`,
 /// default 16), so a viewer that joins needs the recent poses to place them; 64 covers
