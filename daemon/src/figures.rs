@@ -86,41 +86,35 @@ pub fn phase_figures(
         px(volume.step_y_mm),
     );
     let mut out = Vec::new();
-    for gy in 0..ny {
-        // Columns: vine x grows to the right, so gantry x (grid x) grows to the left.
-        let cells = |col: usize, row: usize| cell(nx - 1 - col, gy, row);
+    // One slice of `rows` rows of height `cell_h` over the grid's columns.
+    let mut slice = |rows: usize,
+                     cell_h: u32,
+                     cells: &dyn Fn(usize, usize) -> Cell,
+                     name: String|
+     -> Result<(), String> {
         let png = slice_png(
             nx,
-            nz,
+            rows,
             cw,
-            ch_z,
-            &cells,
+            cell_h,
+            cells,
             |m| rule.occupied(m),
             |v| rule.moving(v),
             max,
         )?;
-        out.push(Figure {
-            name: format!("{prefix}_xz_row{gy}.png"),
-            png,
-        });
+        out.push(Figure { name, png });
+        Ok(())
+    };
+    for gy in 0..ny {
+        // Columns: vine x grows to the right, so gantry x (grid x) grows to the left.
+        let cells = |col: usize, row: usize| cell(nx - 1 - col, gy, row);
+        slice(nz, ch_z, &cells, format!("{prefix}_xz_row{gy}.png"))?;
     }
     for bin in xy_bins(volume, phase) {
         // Rows: vine y grows upwards, so grid row 0 (lowest gantry y) is at the top.
         let cells = |col: usize, row: usize| cell(nx - 1 - col, row, bin);
-        let png = slice_png(
-            nx,
-            ny,
-            cw,
-            ch_y,
-            &cells,
-            |m| rule.occupied(m),
-            |v| rule.moving(v),
-            max,
-        )?;
-        out.push(Figure {
-            name: format!("{prefix}_xy_{:.0}mm.png", volume.depths_mm[bin]),
-            png,
-        });
+        let name = format!("{prefix}_xy_{:.0}mm.png", volume.depths_mm[bin]);
+        slice(ny, ch_y, &cells, name)?;
     }
     Ok(out)
 }
