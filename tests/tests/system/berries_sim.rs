@@ -9,7 +9,7 @@
 //! so that a regression shows; `docs/VALIDATION.md` gives the causes.
 //!
 //! Figures and the full table: `docs/VALIDATION.md`
-//! (`cargo run --release -p vinescan-simulator --example berry_sweep`).
+//! (`cargo run --release -p vinescan --example berry_sweep`).
 
 use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};
 use vinescan_processing::berries::BerrySettings;

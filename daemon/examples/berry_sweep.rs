@@ -1,20 +1,22 @@
 //! The berry detector scored on simulated bunches: per camera model, distance and
 //! painted or not, and sweeps of the detector settings that matter.
 //!
-//! `cargo run --release -p vinescan-simulator --example berry_sweep [SEEDS]`
+//! `cargo run --release -p vinescan --example berry_sweep [SEEDS]`
 //!
 //! Every row is the mean over seeds 1..=SEEDS (default 10) of the per-bunch precision and
 //! recall (as the thesis averages its per-scan precision), the radius errors of all
-//! matched berries pooled (MAE, median, signed mean), and the mean number of peaks. The
-//! detector settings are those of `vinescan berries --sim-bunch` (the thesis's chain,
+//! matched berries pooled (MAE, median, signed mean), and the mean number of peaks. Each
+//! bunch is rendered, searched and scored as `vinescan berries --sim-bunch SEED` does it
+//! ([`evaluate`]), with its detector settings (the thesis's chain,
 //! range mask at the bunch distance + 150 mm, the 8 mm ToF/LiDAR bias taken off for
 //! unpainted berries) unless the row says otherwise ("3 × 3 mean, 2 mm": `smooth_px` 1
 //! and a 2 mm persistence threshold). Matching rule:
 //! `vinescan_processing::berry_score`.
 
-use vinescan_processing::berries::{BerryDetector, BerrySettings};
-use vinescan_processing::berry_score::{median, score, TrueSphere};
-use vinescan_simulator::{BunchScene, BunchSpec, CameraModel};
+use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};
+use vinescan_processing::berries::BerrySettings;
+use vinescan_processing::berry_score::median;
+use vinescan_simulator::{BunchSpec, CameraModel};
 
 struct Row {
     precision: f64,
@@ -27,13 +29,10 @@ struct Row {
 }
 
 fn defaults(model: CameraModel, painted: bool, distance: f64) -> BerrySettings {
+    let (berry_bias_mm, range) = default_bias_and_range(model, painted, distance);
     BerrySettings {
-        max_range_mm: Some(distance + 150.0),
-        berry_bias_mm: if !painted && model.berry_tip_mm() > 0.0 {
-            8.0
-        } else {
-            0.0
-        },
+        max_range_mm: Some(range),
+        berry_bias_mm,
         ..BerrySettings::default()
     }
 }
@@ -41,25 +40,13 @@ fn defaults(model: CameraModel, painted: bool, distance: f64) -> BerrySettings {
 fn run(seeds: u64, model: CameraModel, painted: bool, distance: f64, s: &BerrySettings) -> Row {
     let (mut p, mut r, mut n, mut vis) = (Vec::new(), Vec::new(), 0.0, 0.0);
     let (mut errors, mut signed) = (Vec::new(), Vec::new());
-    let mut det = BerryDetector::new();
     for seed in 1..=seeds {
         let spec = BunchSpec {
             distance_mm: distance,
             ..BunchSpec::default()
         };
-        let (frame, truth) =
-            BunchScene::generate(&spec, seed).capture(model, painted, seed ^ 0x5eed_ca3e);
-        let found = det.detect(&frame, s);
-        let t: Vec<TrueSphere> = truth
-            .iter()
-            .map(|t| TrueSphere {
-                centre: t.centre_mm,
-                r: t.radius_mm,
-                visible: t.centre_visible,
-            })
-            .collect();
-        let pairs: Vec<_> = found.iter().map(|b| (b.centre_mm, b.r_mm)).collect();
-        let sc = score(&pairs, &t);
+        let e = evaluate(seed, model, painted, &spec, s);
+        let (found, sc) = (e.found, e.score);
         p.push(sc.precision().unwrap_or(0.0));
         r.push(sc.recall().unwrap_or(0.0));
         n += found.len() as f64;
