@@ -63,9 +63,10 @@
 //! absorption's per-element excess to first order; the bulk delay is applied exactly
 //! per bin. Each berry's unshadowed spectrum and the coupling are cached per gantry
 //! position and temperature (within 0.005 °C) as in the simple model; a recording
-//! costs the leaves, the shadow test, the berries whose shadow changed since the last
-//! recording (their spectra times the change, added to the last sum), one inverse
-//! FFT per two channels, the noise and the quantisation. A group's
+//! costs the leaves, one inverse FFT per two channels, the noise and the quantisation,
+//! and with swaying shadows the shadow test and the berries whose shadow changed since
+//! the last recording (their spectra times the change, added to the last sum, one
+//! inverse FFT more); with shadows at rest the point's first berry echo is reused. A group's
 //! scatterers are summed in two fixed halves, the second on a thread of its own.
 
 use crate::array::{
@@ -257,6 +258,8 @@ struct BerrySpectra {
     gains: Vec<f64>,
     /// `Σ gains[b]·spectra[b]`.
     sum: Vec<C64>,
+    /// The echo with the rest shadows, once a recording has made it (counts).
+    at_rest: Option<Vec<f32>>,
 }
 
 /// The leaves of `snap` as opaque discs, rig frame: where they are at that moment, or
@@ -420,7 +423,8 @@ impl ArrayEchoModel {
 
     /// The cached berries' echo (counts, channel-major), each shadowed by the leaves
     /// where they are in `snap`. The band spectrum is the last recording's, updated by
-    /// the berries whose shadow changed.
+    /// the berries whose shadow changed; with shadows at rest, nothing changes within a
+    /// point, so its first recording's echo serves the rest.
     fn shadowed_berries(&mut self, snap: &Snapshot) -> Vec<f32> {
         let mut out = vec![0.0; self.channels * self.samples];
         let Some(cache) = self.cache.as_mut() else {
@@ -430,6 +434,12 @@ impl ArrayEchoModel {
         let Some(frame) = berries.frame else {
             return out;
         };
+        let at_rest = snap.shadows == ShadowMotion::Rest;
+        if at_rest {
+            if let Some(echo) = &berries.at_rest {
+                return echo.clone();
+            }
+        }
         let discs = leaf_discs(snap);
         let aperture = shadow_aperture();
         let size = berries.spectra.len() / berries.reflectors.len().max(1);
@@ -453,6 +463,7 @@ impl ArrayEchoModel {
         self.add_frame(&mut out, frame, &sum);
         if let Some(cache) = self.cache.as_mut() {
             cache.samples.sum = sum;
+            cache.samples.at_rest = at_rest.then(|| out.clone());
         }
         out
     }
@@ -476,6 +487,7 @@ impl ArrayEchoModel {
             frame,
             spectra,
             sum: vec![[0.0, 0.0]; size],
+            at_rest: None,
         }
     }
 

@@ -360,6 +360,20 @@ fn a_swaying_leaf_shadows_a_berry_where_it_is_at_each_recording() {
     let still = peak(&channel(&model(0.0).noiseless(&rest, &w), 0)[n0..n0 + 400]);
     // (within the moved leaf's own echo leaking into the window)
     assert!((still / open - 1.0).abs() < 1e-2, "{still} vs {open}");
+    // At rest the point's first echo is kept: the next recordings give it again.
+    let mut m = model(0.0);
+    let first = m.noiseless(&rest, &w);
+    assert_eq!(m.noiseless(&rest, &w), first);
+    assert_eq!(
+        m.noiseless(
+            &Snapshot {
+                at: Timestamp(5),
+                ..rest.clone()
+            },
+            &w
+        ),
+        first
+    );
 }
 
 #[test]
