@@ -93,12 +93,15 @@ async fn a_scan_is_seen_live_in_the_foxglove_web_app() {
         .await
         .unwrap();
     let addr = rig.foxglove_addr().unwrap();
-    // Real time around the vine, about a second per point, for about a minute.
+    // Real time around the vine, about a second per point: 11 x 9 points, two
+    // minutes or more, so that the scan is still running when the viewer is done
+    // (on a busy 2-core machine the app took 44 s to show the first depth image,
+    // and a one-minute scan had ended before the abort).
     let plan = PlanOverrides {
         origin_x_mm: Some(600.0),
         origin_y_mm: Some(600.0),
         width_mm: Some(200.0),
-        height_mm: Some(150.0),
+        height_mm: Some(400.0),
         settle_s: Some(0.5),
         recordings_per_point: Some(5),
         ..Default::default()
@@ -115,7 +118,9 @@ async fn a_scan_is_seen_live_in_the_foxglove_web_app() {
         rig.foxglove().unwrap().dropped()
     );
     assert!(findings["checks"]["depth_image"]["pass"] == true);
-    rig.abort("viewer test done").unwrap();
+    // The scan must still be running: the viewer saw it live, not a finished one.
+    rig.abort("viewer test done")
+        .expect("the scan was still running when the viewer was done");
     let outcome = tokio::time::timeout(Duration::from_secs(30), handle.done)
         .await
         .unwrap()
