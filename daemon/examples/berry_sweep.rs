@@ -4,13 +4,15 @@
 //! `cargo run --release -p vinescan --example berry_sweep [SEEDS]`
 //!
 //! Every row is the mean over seeds 1..=SEEDS (default 10) of the per-bunch precision and
-//! recall (as the thesis averages its per-scan precision), the radius errors of all
+//! recall (as the thesis averages its per-scan precision) and the recall over
+//! unoccluded berries (`berry_score::UNOCCLUDED_FRACTION`), the radius errors of all
 //! matched berries pooled (MAE, median, signed mean), and the mean number of peaks. Each
 //! bunch is rendered, searched and scored as `vinescan berries --sim-bunch SEED` does it
 //! ([`evaluate`]), with its detector settings (the thesis's chain,
 //! range mask at the bunch distance + 150 mm, the 8 mm ToF/LiDAR bias taken off for
 //! unpainted berries) unless the row says otherwise ("3 × 3 mean, 2 mm": `smooth_px` 1
-//! and a 2 mm persistence threshold). Matching rule:
+//! and a 2 mm persistence threshold; "3 × 3 mean, 3 mm, step 1 mm": also
+//! `max_step_mm` 1, neighbours more than 1 mm apart in depth not joined). Matching rule:
 //! `vinescan_processing::berry_score`.
 
 use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};
@@ -21,11 +23,13 @@ use vinescan_simulator::{BunchSpec, CameraModel};
 struct Row {
     precision: f64,
     recall: f64,
+    recall_unoccluded: f64,
     mae: f64,
     median: f64,
     bias: f64,
     peaks: f64,
     visible: f64,
+    unoccluded: f64,
 }
 
 fn defaults(model: CameraModel, painted: bool, distance: f64) -> BerrySettings {
@@ -39,6 +43,7 @@ fn defaults(model: CameraModel, painted: bool, distance: f64) -> BerrySettings {
 
 fn run(seeds: u64, model: CameraModel, painted: bool, distance: f64, s: &BerrySettings) -> Row {
     let (mut p, mut r, mut n, mut vis) = (Vec::new(), Vec::new(), 0.0, 0.0);
+    let (mut ru, mut unocc) = (Vec::new(), 0.0);
     let (mut errors, mut signed) = (Vec::new(), Vec::new());
     for seed in 1..=seeds {
         let spec = BunchSpec {
@@ -49,6 +54,10 @@ fn run(seeds: u64, model: CameraModel, painted: bool, distance: f64, s: &BerrySe
         let (found, sc) = (e.found, e.score);
         p.push(sc.precision().unwrap_or(0.0));
         r.push(sc.recall().unwrap_or(0.0));
+        if let Some(x) = sc.recall_unoccluded() {
+            ru.push(x);
+        }
+        unocc += sc.unoccluded as f64;
         n += found.len() as f64;
         vis += sc.visible as f64;
         if let Some(b) = sc.radius_bias_mm {
@@ -60,24 +69,34 @@ fn run(seeds: u64, model: CameraModel, painted: bool, distance: f64, s: &BerrySe
     Row {
         precision: mean(&p),
         recall: mean(&r),
+        recall_unoccluded: mean(&ru),
         mae: mean(&errors),
         median: median(&errors).unwrap_or(f64::NAN),
         bias: signed.iter().sum::<f64>() / errors.len().max(1) as f64,
         peaks: n / seeds as f64,
         visible: vis / seeds as f64,
+        unoccluded: unocc / seeds as f64,
     }
 }
 
 fn print(label: &str, r: &Row) {
     println!(
-        "| {label} | {:.3} | {:.3} | {:.2} | {:.2} | {:+.2} | {:.1} | {:.1} |",
-        r.precision, r.recall, r.mae, r.median, r.bias, r.peaks, r.visible
+        "| {label} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:+.2} | {:.1} | {:.1} | {:.1} |",
+        r.precision,
+        r.recall,
+        r.recall_unoccluded,
+        r.mae,
+        r.median,
+        r.bias,
+        r.peaks,
+        r.visible,
+        r.unoccluded
     );
 }
 
 fn header(first: &str) {
-    println!("\n| {first} | precision | recall | radius MAE mm | median mm | bias mm | peaks | visible centres |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("\n| {first} | precision | recall | recall, unoccluded | radius MAE mm | median mm | bias mm | peaks | visible centres | unoccluded |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
 }
 
 fn main() {
@@ -121,15 +140,119 @@ fn main() {
                 };
                 let r = run(seeds, model, painted, distance, &smoothed);
                 print(&format!("{label}, 3 × 3 mean, 2 mm"), &r);
+                let cut = BerrySettings {
+                    smooth_px: 1,
+                    max_step_mm: Some(STEP_MM),
+                    ..s
+                };
+                let r = run(seeds, model, painted, distance, &cut);
+                print(&format!("{label}, 3 × 3 mean, 3 mm, step 1 mm"), &r);
             }
         }
     }
     sweeps(seeds);
 }
 
+/// The step cut of the third row of each model ("step 1 mm").
+const STEP_MM: f64 = 1.0;
+
+/// Recall by how much of each visible-centre berry is seen (its image disc's visible
+/// fraction), pooled over the seeds: what the detector misses against what the bunch
+/// hides.
+fn by_visibility(seeds: u64, label: &str, s: &BerrySettings) {
+    const EDGES: [f64; 6] = [0.0, 0.6, 0.8, 0.9, 0.95, 1.01];
+    let mut counts = [(0usize, 0usize); 5];
+    for seed in 1..=seeds {
+        let e = evaluate(seed, CameraModel::PhoneTof, false, &BunchSpec::default(), s);
+        for (t, &hit) in e.sim.truth.iter().zip(&e.score.matched) {
+            if !t.centre_visible {
+                continue;
+            }
+            let Some(b) = EDGES
+                .windows(2)
+                .position(|w| (w[0]..w[1]).contains(&t.visible_fraction))
+            else {
+                continue;
+            };
+            counts[b].0 += 1;
+            counts[b].1 += usize::from(hit);
+        }
+    }
+    let cells: Vec<String> = counts
+        .iter()
+        .map(|&(n, m)| format!("{:.2} ({m}/{n})", m as f64 / n.max(1) as f64))
+        .collect();
+    println!("| {label} | {} |", cells.join(" | "));
+}
+
 fn sweeps(seeds: u64) {
     let m = CameraModel::PhoneTof;
     let base = defaults(m, false, 350.0);
+    println!(
+        "\n| phone-tof 350 mm, recall by seen fraction of the berry | < 0.6 | 0.6–0.8 | 0.8–0.9 | 0.9–0.95 | ≥ 0.95 |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let mut thesis = BerrySettings {
+        smooth_px: 1,
+        min_persistence_mm: 2.0,
+        ..base
+    };
+    thesis.growing.overlap_allowed = 0.0;
+    by_visibility(seeds, "3 × 3 mean, 2 mm, overlap 0", &thesis);
+    let cut = BerrySettings {
+        min_persistence_mm: 3.0,
+        max_step_mm: Some(STEP_MM),
+        ..thesis
+    };
+    by_visibility(seeds, "3 × 3 mean, 3 mm, step 1 mm, overlap 0", &cut);
+    header("phone-tof 350 mm: step cut mm, smoothing px, min persistence mm");
+    for smooth in [0u32, 1, 2] {
+        for step in [
+            None,
+            Some(0.5),
+            Some(0.7),
+            Some(1.0),
+            Some(1.5),
+            Some(2.0),
+            Some(3.0),
+        ] {
+            for p in [2.0, 3.0, 5.0] {
+                let s = BerrySettings {
+                    smooth_px: smooth,
+                    max_step_mm: step,
+                    min_persistence_mm: p,
+                    ..base
+                };
+                let label = match step {
+                    Some(st) => format!("step {st}, smooth {smooth}, persistence {p}"),
+                    None => format!("no cut, smooth {smooth}, persistence {p}"),
+                };
+                print(&label, &run(seeds, m, false, 350.0, &s));
+            }
+        }
+    }
+    for o in [0.0, 0.25] {
+        let mut s = BerrySettings {
+            smooth_px: 1,
+            max_step_mm: Some(STEP_MM),
+            ..base
+        };
+        s.growing.overlap_allowed = o;
+        print(
+            &format!("step 1, smooth 1, persistence 3, overlap {o}"),
+            &run(seeds, m, false, 350.0, &s),
+        );
+        let sp = BerrySettings {
+            smooth_px: 1,
+            max_step_mm: Some(STEP_MM),
+            growing: s.growing,
+            ..defaults(m, true, 350.0)
+        };
+        print(
+            &format!("step 1, smooth 1, persistence 3, overlap {o}, painted"),
+            &run(seeds, m, true, 350.0, &sp),
+        );
+    }
     header("phone-tof 350 mm: min persistence mm");
     for p in [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] {
         let s = BerrySettings {

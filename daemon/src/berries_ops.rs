@@ -59,6 +59,11 @@ pub struct BerriesArgs {
     /// thesis's raw map; 1: 3 × 3).
     #[arg(long, default_value_t = 0)]
     pub smooth_px: u32,
+    /// Largest depth step between neighbouring pixels that still joins them in the peak
+    /// search, mm (above 0, to 100; not in the thesis; unset: every pair joins). Keeps
+    /// berries partly hidden behind others: see docs/VALIDATION.md.
+    #[arg(long)]
+    pub max_step_mm: Option<f64>,
     /// Least distance of a peak from the kept region's edge, px (0 to 50; thesis: 7).
     #[arg(long, default_value_t = 7.0)]
     pub edge_px: f64,
@@ -130,6 +135,15 @@ pub(crate) fn settings(
         },
         edge_px: bounded("--edge-px", args.edge_px, 0.0, 50.0)? as f32,
         smooth_px: bounded("--smooth-px", f64::from(args.smooth_px), 0.0, 5.0)? as u32,
+        max_step_mm: match args.max_step_mm {
+            Some(m) if m > 0.0 => Some(bounded("--max-step-mm", m, 0.0, 100.0)?),
+            Some(m) => {
+                return Err(CliError::Input(format!(
+                    "--max-step-mm: {m} is not above 0 (leave it out to join every pair)"
+                )))
+            }
+            None => None,
+        },
         berry_bias_mm: bounded(
             "--berry-bias-mm",
             args.berry_bias_mm.unwrap_or(default_bias_mm),

@@ -63,6 +63,7 @@ pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
         min_persistence_mm: cfg.min_persistence_mm,
         edge_px: cfg.edge_px as f32,
         smooth_px: cfg.smooth_px,
+        max_step_mm: cfg.max_step_mm,
         berry_bias_mm: cfg.berry_bias_mm,
         ..BerrySettings::default()
     }

@@ -82,6 +82,7 @@ pub fn evaluate(
             centre: t.centre_mm,
             r: t.radius_mm,
             visible: t.centre_visible,
+            visible_fraction: t.visible_fraction,
         })
         .collect();
     let pairs: Vec<([f64; 3], f64)> = found.iter().map(|b| (b.centre_mm, b.r_mm)).collect();
@@ -137,11 +138,14 @@ pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
             "berries": sim.truth.len(),
             "small_berries": sim.truth.iter().filter(|t| t.small).count(),
             "visible_centres": sc.visible,
+            "unoccluded": sc.unoccluded,
         },
         "settings": {
             "min_persistence_mm": s.min_persistence_mm,
             "max_range_mm": s.max_range_mm,
             "edge_px": s.edge_px,
+            "smooth_px": s.smooth_px,
+            "max_step_mm": s.max_step_mm,
             "berry_bias_mm": s.berry_bias_mm,
             "overlap_allowed": s.growing.overlap_allowed,
         },
@@ -155,6 +159,7 @@ pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
         "false_positives": sc.detections - sc.matched_visible - sc.matched_hidden,
         "precision": sc.precision(),
         "recall": sc.recall(),
+        "recall_unoccluded": sc.recall_unoccluded(),
         "radius_mae_mm": sc.radius_mae_mm(),
         "radius_median_error_mm": sc.radius_median_mm(),
         "radius_bias_mm": sc.radius_bias_mm,
@@ -168,17 +173,19 @@ pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
     } else {
         let f = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.3}"));
         println!(
-            "sim bunch {seed} ({}, {}, {distance} mm): {} berries, {} with visible centre",
+            "sim bunch {seed} ({}, {}, {distance} mm): {} berries, {} with visible centre, {} unoccluded",
             model.name(),
             if args.painted { "painted" } else { "unpainted" },
             sim.truth.len(),
-            sc.visible
+            sc.visible,
+            sc.unoccluded
         );
         println!(
-            "found {}  precision {}  recall {}  radius MAE {} mm, median {} mm, bias {} mm",
+            "found {}  precision {}  recall {} (unoccluded {})  radius MAE {} mm, median {} mm, bias {} mm",
             found.len(),
             f(&report["precision"]),
             f(&report["recall"]),
+            f(&report["recall_unoccluded"]),
             f(&report["radius_mae_mm"]),
             f(&report["radius_median_error_mm"]),
             f(&report["radius_bias_mm"]),

@@ -1066,6 +1066,49 @@ fn berries_lists_every_depth_frame_of_a_recording() {
     );
 }
 
+/// `vinescan berries --sim-bunch` scores a simulated bunch: JSON with the scores and
+/// the settings used; the step cut finds more of its berries than the thesis's chain;
+/// a step of 0 is refused with one line.
+#[test]
+fn berries_sim_bunch_scores_against_the_true_berries() {
+    let sim = |extra: &[&str]| {
+        let mut c = bin();
+        c.args(["berries", "--sim-bunch", "3", "--smooth-px", "1", "--json"])
+            .args(extra);
+        let o = run(c, Duration::from_secs(60));
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let thesis = sim(&["--min-persistence-mm", "2"]);
+    let cut = sim(&["--max-step-mm", "1"]);
+    assert_eq!(cut["settings"]["max_step_mm"], 1.0);
+    assert!(thesis["settings"]["max_step_mm"].is_null());
+    for r in [&thesis, &cut] {
+        assert_eq!(r["sim_bunch"]["berries"], 60);
+        let vis = r["sim_bunch"]["visible_centres"].as_u64().unwrap();
+        let unocc = r["sim_bunch"]["unoccluded"].as_u64().unwrap();
+        assert!(unocc <= vis && vis <= 60, "{r}");
+        for key in ["precision", "recall", "recall_unoccluded"] {
+            let x = r[key].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&x), "{key}: {r}");
+        }
+        let found = r["frames"][0]["count"].as_u64().unwrap();
+        let matched =
+            r["matched_visible"].as_u64().unwrap() + r["matched_hidden"].as_u64().unwrap();
+        assert_eq!(found, matched + r["false_positives"].as_u64().unwrap());
+    }
+    assert!(
+        cut["matched_visible"].as_u64() > thesis["matched_visible"].as_u64(),
+        "cut {cut}\nthesis {thesis}"
+    );
+    let mut c = bin();
+    c.args(["berries", "--sim-bunch", "3", "--max-step-mm", "0"]);
+    let bad = run(c, Duration::from_secs(30));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("--max-step-mm"), "{}", stderr(&bad));
+    assert_eq!(stderr(&bad).trim().lines().count(), 1, "{}", stderr(&bad));
+}
+
 fn mcap_in(dir: &Path) -> PathBuf {
     let files: Vec<_> = std::fs::read_dir(dir)
         .unwrap()

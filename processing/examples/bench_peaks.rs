@@ -9,7 +9,9 @@
 //! reused as on a live stream. Prints the median and worst time of 50 runs and the
 //! peaks found above 3 mm of persistence; then grows spheres for 150 surface points of
 //! a bunch (a 70 mm ball of berries about 16 mm apart at 350 mm), median of 20 runs;
-//! and the whole `BerryDetector::detect` chain on the frame, median of 30 runs.
+//! and the whole `BerryDetector::detect` chain on the frame, median of 30 runs: the
+//! thesis's raw map, with a 3 × 3 mean, with the mean and a 1 mm step cut, and the
+//! same with a range mask at 450 mm that leaves only the berries' pixels.
 
 use std::time::{Duration, Instant};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
@@ -59,7 +61,7 @@ fn main() {
     let mut found = 0;
     for _ in 0..50 {
         let t = Instant::now();
-        found = finder.find_peaks(&depth, None, 640, 480, 3).len();
+        found = finder.find_peaks(&depth, None, 640, 480, 3, None).len();
         times.push(t.elapsed());
     }
     times.sort_unstable();
@@ -84,9 +86,18 @@ fn main() {
         depth_to_color: Extrinsics::IDENTITY,
     };
     let mut detector = BerryDetector::new();
-    for smooth_px in [0u32, 1] {
+    let cases = [
+        (0u32, None, None),
+        (1, None, None),
+        (1, Some(1.0), None),
+        // The range mask cuts the background, as at the lab: the berries' pixels only.
+        (1, Some(1.0), Some(450.0)),
+    ];
+    for (smooth_px, max_step_mm, max_range_mm) in cases {
         let s = BerrySettings {
             smooth_px,
+            max_step_mm,
+            max_range_mm,
             ..BerrySettings::default()
         };
         let mut times = Vec::new();
@@ -98,7 +109,7 @@ fn main() {
         }
         times.sort_unstable();
         println!(
-            "berry detection (whole chain, smooth_px {smooth_px}), 640x480: median {:.2} ms, max {:.2} ms, {n} berries",
+            "berry detection (whole chain, smooth_px {smooth_px}, max_step_mm {max_step_mm:?}, max_range_mm {max_range_mm:?}), 640x480: median {:.2} ms, max {:.2} ms, {n} berries",
             ms(times[times.len() / 2]),
             ms(times[times.len() - 1])
         );

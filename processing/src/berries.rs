@@ -5,7 +5,11 @@
 //!    if set, depth ≤ `max_range_mm` (thesis, lab: 300 mm).
 //! 2. Peaks of the kept depth map with persistence ≥ `min_persistence_mm` (the thesis
 //!    gives no value; default 3 mm, an assumption), optionally after a masked sliding
-//!    mean of radius `smooth_px` (default 0: none, as the thesis).
+//!    mean of radius `smooth_px` (default 0: none, as the thesis), and optionally with
+//!    neighbours more than `max_step_mm` apart in depth not joined (not in the thesis;
+//!    default: all joined). The step cut keeps a berry partly hidden behind another
+//!    from dying where its surface meets the nearer one's edge; persistence then counts
+//!    only the smooth part of each surface, up to where it steepens past the step.
 //! 3. Drop peaks closer than `edge_px` to the kept region's edge (thesis: 7 px). The
 //!    edge is that of the kept region after a morphological closing of radius
 //!    `close_px` (default 1: a 3 × 3 dilation, then erosion), so that isolated missing
@@ -15,8 +19,9 @@
 //! 4. Back-project each peak (its depth less `berry_bias_mm`, the camera's known depth
 //!    bias on berries, if set), grow one sphere per peak together.
 
-use crate::berry_sizing::{back_project, edge_distance, grow_spheres, Growing};
+use crate::berry_sizing::{back_project, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
+use crate::edge_test::EdgeTest;
 use crate::peak_snap::SmoothedDepth;
 use vinescan_protocol::capture::DepthFrame;
 
@@ -42,6 +47,10 @@ pub struct BerrySettings {
     /// (0: none, the thesis's raw map; 1: 3 × 3; 2: 5 × 5, the window the thesis smooths
     /// with before snapping detections to peaks). Only kept pixels are averaged.
     pub smooth_px: u32,
+    /// Largest depth step between neighbouring pixels that still connects them in the
+    /// peak search, mm ([`crate::depth_peaks`]; not in the thesis); `None` connects
+    /// every pair of neighbours, as the thesis.
+    pub max_step_mm: Option<f64>,
     /// Sphere growing.
     pub growing: Growing,
 }
@@ -56,6 +65,7 @@ impl Default for BerrySettings {
             close_px: 1,
             berry_bias_mm: 0.0,
             smooth_px: 0,
+            max_step_mm: None,
             growing: Growing::default(),
         }
     }
@@ -82,8 +92,7 @@ pub struct Berry {
 pub struct BerryDetector {
     peaks: PeakFinder,
     kept: Vec<bool>,
-    closed: Vec<bool>,
-    scratch: Vec<bool>,
+    edges: EdgeTest,
     smoothed: Vec<u16>,
 }
 
@@ -142,25 +151,25 @@ impl BerryDetector {
         } else {
             &frame.depth
         };
+        let max_step = s
+            .max_step_mm
+            .map(|m| (m / unit * scale).floor().clamp(0.0, f64::from(u16::MAX)) as u16);
         let peaks = self.peaks.find_peaks(
             depth_map,
             Some(&self.kept),
             k.width,
             k.height,
             min_persistence,
+            max_step,
         );
-        close(
-            &self.kept,
-            &mut self.closed,
-            &mut self.scratch,
-            k.width as usize,
-            k.height as usize,
-            s.close_px as usize,
-        );
-        let edge = edge_distance(&self.closed, k.width, k.height);
+        self.edges
+            .reset(k.width as usize, k.height as usize, s.close_px as usize);
         let peaks: Vec<_> = peaks
             .into_iter()
-            .filter(|p| edge[p.v as usize * k.width as usize + p.u as usize] >= s.edge_px)
+            .filter(|p| {
+                self.edges
+                    .far_from_edge(&self.kept, p.u as usize, p.v as usize, s.edge_px)
+            })
             .collect();
         let surface: Vec<[f64; 3]> = peaks
             .iter()
@@ -188,46 +197,6 @@ impl BerryDetector {
             })
             .collect()
     }
-}
-
-/// Morphological closing of `mask` by a square of radius `r` (dilation, then erosion)
-/// into `out`; pixels beyond the image count as outside for both.
-fn close(mask: &[bool], out: &mut Vec<bool>, tmp: &mut Vec<bool>, w: usize, h: usize, r: usize) {
-    out.clear();
-    out.extend_from_slice(mask);
-    if r == 0 {
-        return;
-    }
-    // Separable square structuring element: rows, then columns.
-    let pass = |src: &[bool], dst: &mut Vec<bool>, any: bool, along_rows: bool| {
-        dst.clear();
-        dst.resize(src.len(), false);
-        for v in 0..h {
-            for u in 0..w {
-                let (lo, hi, fixed) = if along_rows { (u, w, v) } else { (v, h, u) };
-                let a = lo.saturating_sub(r);
-                let b = (lo + r).min(hi - 1);
-                let at = |t: usize| {
-                    if along_rows {
-                        src[fixed * w + t]
-                    } else {
-                        src[t * w + fixed]
-                    }
-                };
-                let inside_image = lo >= r && lo + r < hi;
-                dst[v * w + u] = if any {
-                    (a..=b).any(at)
-                } else {
-                    inside_image && (a..=b).all(at)
-                };
-            }
-        }
-    };
-    // Dilation (mask → tmp → out), then erosion (out → tmp → out).
-    pass(mask, tmp, true, true);
-    pass(tmp, out, true, false);
-    pass(out, tmp, false, true);
-    pass(tmp, out, false, false);
 }
 
 #[cfg(test)]
@@ -302,6 +271,35 @@ mod tests {
             assert!(nearest < 3.0, "{c:?}: {nearest} mm off");
         }
         assert!(found.iter().all(|b| b.persistence_mm >= 3.0));
+    }
+
+    #[test]
+    fn a_step_cut_finds_a_berry_partly_behind_another() {
+        // A berry (r 9 mm) hides part of one behind it; the rear one's centre is seen.
+        let front = ([0.0, 0.0, 340.0], 9.0);
+        let rear = ([13.0, 0.0, 352.0], 9.0);
+        let f = frame(&[front, rear], 3.0);
+        let s = BerrySettings {
+            min_persistence_mm: 3.0,
+            ..BerrySettings::default()
+        };
+        let near_rear = |found: &[Berry]| {
+            found
+                .iter()
+                .filter(|b| (b.centre_mm[0] - rear.0[0]).abs() < 4.0)
+                .count()
+        };
+        let thesis = BerryDetector::new().detect(&f, &s);
+        let cut = BerryDetector::new().detect(
+            &f,
+            &BerrySettings {
+                max_step_mm: Some(1.0),
+                ..s
+            },
+        );
+        assert_eq!(near_rear(&thesis), 0, "{thesis:?}");
+        assert_eq!(near_rear(&cut), 1, "{cut:?}");
+        assert_eq!(cut.len(), 2, "{cut:?}");
     }
 
     #[test]

@@ -8,6 +8,10 @@
 //!
 //! - precision = matched detections (either kind) / detections;
 //! - recall = matched visible-centre berries / visible-centre berries;
+//! - unoccluded recall: the same over the visible-centre berries of which at least
+//!   [`UNOCCLUDED_FRACTION`] of the image disc is seen (no neighbour or leaf in front of
+//!   more than a sliver), which separates what the detector misses from what the
+//!   bunch hides;
 //! - radius errors `|r_found − r_true|` over every matched pair: mean (MAE) and median,
 //!   and the signed mean (positive: too big).
 
@@ -20,6 +24,18 @@ pub struct TrueSphere {
     pub r: f64,
     /// Whether its centre is visible from the camera.
     pub visible: bool,
+    /// The fraction of its image disc that is seen, 0–1.
+    pub visible_fraction: f64,
+}
+
+/// The least fraction of its image disc seen for a berry to count as unoccluded.
+pub const UNOCCLUDED_FRACTION: f64 = 0.95;
+
+impl TrueSphere {
+    /// Whether its centre is visible and at least [`UNOCCLUDED_FRACTION`] of it is seen.
+    pub fn unoccluded(&self) -> bool {
+        self.visible && self.visible_fraction >= UNOCCLUDED_FRACTION
+    }
 }
 
 /// The score of one frame.
@@ -33,6 +49,12 @@ pub struct Score {
     pub matched_visible: usize,
     /// Detections matched to a berry whose centre is hidden.
     pub matched_hidden: usize,
+    /// Unoccluded true berries ([`TrueSphere::unoccluded`]).
+    pub unoccluded: usize,
+    /// Detections matched to an unoccluded berry.
+    pub matched_unoccluded: usize,
+    /// Per true berry, in the order given: whether a detection matched it.
+    pub matched: Vec<bool>,
     /// `|r_found − r_true|` per matched pair, mm.
     pub radius_errors: Vec<f64>,
     /// Signed mean radius error, mm.
@@ -49,6 +71,11 @@ impl Score {
     /// Matched visible / visible; `None` without visible berries.
     pub fn recall(&self) -> Option<f64> {
         (self.visible > 0).then(|| self.matched_visible as f64 / self.visible as f64)
+    }
+
+    /// Matched unoccluded / unoccluded; `None` without unoccluded berries.
+    pub fn recall_unoccluded(&self) -> Option<f64> {
+        (self.unoccluded > 0).then(|| self.matched_unoccluded as f64 / self.unoccluded as f64)
     }
 
     /// Mean absolute radius error, mm.
@@ -86,6 +113,7 @@ pub fn score(found: &[([f64; 3], f64)], truth: &[TrueSphere]) -> Score {
     let mut errors = Vec::new();
     let mut signed = Vec::new();
     let mut matched = [0usize; 2];
+    let mut matched_unoccluded = 0;
     for (pass, want_visible) in [true, false].into_iter().enumerate() {
         let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
         for (i, (c, _)) in found.iter().enumerate() {
@@ -104,6 +132,7 @@ pub fn score(found: &[([f64; 3], f64)], truth: &[TrueSphere]) -> Score {
             det_used[i] = true;
             true_used[j] = true;
             matched[pass] += 1;
+            matched_unoccluded += usize::from(truth[j].unoccluded());
             let e = found[i].1 - truth[j].r;
             errors.push(e.abs());
             signed.push(e);
@@ -114,8 +143,11 @@ pub fn score(found: &[([f64; 3], f64)], truth: &[TrueSphere]) -> Score {
         visible: truth.iter().filter(|t| t.visible).count(),
         matched_visible: matched[0],
         matched_hidden: matched[1],
+        unoccluded: truth.iter().filter(|t| t.unoccluded()).count(),
+        matched_unoccluded,
         radius_bias_mm: (!signed.is_empty())
             .then(|| signed.iter().sum::<f64>() / signed.len() as f64),
+        matched: true_used,
         radius_errors: errors,
     }
 }
@@ -129,6 +161,7 @@ mod tests {
             centre: [x, 0.0, 400.0],
             r,
             visible,
+            visible_fraction: if visible { 1.0 } else { 0.3 },
         }
     }
 
@@ -144,8 +177,10 @@ mod tests {
         ];
         let s = score(&found, &truth);
         assert_eq!((s.matched_visible, s.matched_hidden), (2, 1));
+        assert_eq!(s.matched, [true, true, true]);
         assert_eq!(s.precision(), Some(3.0 / 5.0));
         assert_eq!(s.recall(), Some(1.0));
+        assert_eq!(s.recall_unoccluded(), Some(1.0));
         assert_eq!(s.radius_median_mm(), Some(0.5));
         assert!((s.radius_mae_mm().expect("matches") - 0.5).abs() < 1e-12);
         assert!((s.radius_bias_mm.expect("matches") - 0.5).abs() < 1e-12);
@@ -157,6 +192,14 @@ mod tests {
         assert_eq!(s.matched_visible, 0);
         assert_eq!(s.precision(), Some(0.0));
         assert_eq!(s.recall(), Some(0.0));
+        // A visible centre with most of the berry hidden counts for recall only.
+        let partly = TrueSphere {
+            visible_fraction: 0.6,
+            ..t(0.0, 8.0, true)
+        };
+        let s = score(&[([0.0, 0.0, 401.0], 8.0)], &[partly, t(20.0, 8.0, true)]);
+        assert_eq!((s.matched_visible, s.matched_unoccluded), (1, 0));
+        assert_eq!((s.recall(), s.recall_unoccluded()), (Some(0.5), Some(0.0)));
         let none = score(&[], &[]);
         assert_eq!((none.precision(), none.recall()), (None, None));
         assert_eq!(median(&[3.0, 1.0, 2.0, 10.0]), Some(2.5));

@@ -14,6 +14,15 @@
 //! Conventions, chosen here (the thesis does not spell them out):
 //! - Pixels are 8-connected; pixels without depth (0) or masked out are not part of
 //!   the map, so separate regions never merge.
+//! - Optionally (`max_step`, not in the thesis) two neighbours are connected only
+//!   where their depths differ by at most `max_step`: a depth jump, such as the edge
+//!   where a berry hides part of the one behind it, then separates the two surfaces as
+//!   a hole would, and the berry behind keeps the persistence of its own visible part
+//!   instead of dying where its surface meets the nearer berry's edge. The cut changes
+//!   when peaks die, never where they are: a peak is still a local minimum of the
+//!   whole map. A component that starts only because a step cut its first pixel off
+//!   from a nearer neighbour is not a peak; it is younger than every peak (it dies
+//!   first when it meets one) and is never reported.
 //! - Ties in depth are broken by pixel index (row-major): of two equal depths the
 //!   earlier pixel counts as nearer, so a flat plateau has one peak, not many.
 //! - Persistence is in depth units (the frame's `depth_unit_mm` per count).
@@ -40,13 +49,23 @@ pub struct DepthPeak {
 pub struct PeakFinder {
     order: Vec<u32>,
     counts: Vec<u32>,
-    parent: Vec<u32>,
-    /// Whether a pixel has been added to the sweep yet.
-    added: Vec<bool>,
-    /// Per root: the farthest depth in its component so far.
-    last: Vec<u16>,
-    /// The depth map, padded by one pixel of 0 on every side.
-    pdepth: Vec<u16>,
+    /// Per pixel of the map padded by one pixel on every side, together so that a
+    /// pixel's neighbours are a few cache lines.
+    cells: Vec<Cell>,
+    /// Per root: whether it was born only because a depth step cut it off from a nearer
+    /// neighbour (not a local minimum of the map: never reported as a peak).
+    cut_born: Vec<bool>,
+}
+
+/// One pixel of the sweep.
+#[derive(Debug, Clone, Copy)]
+struct Cell {
+    /// Its parent in the union-find ([`NONE`] until the sweep adds it).
+    parent: u32,
+    /// Its depth (0 on the padding).
+    depth: u16,
+    /// If it is a root: the farthest depth in its component so far.
+    last: u16,
 }
 
 const NONE: u32 = u32::MAX;
@@ -58,19 +77,22 @@ impl PeakFinder {
     }
 
     fn find(&mut self, mut x: u32) -> u32 {
-        while self.parent[x as usize] != x {
-            let p = self.parent[x as usize];
-            let gp = self.parent[p as usize];
-            self.parent[x as usize] = gp;
+        loop {
+            let p = self.cells[x as usize].parent;
+            if p == x {
+                return x;
+            }
+            let gp = self.cells[p as usize].parent;
+            self.cells[x as usize].parent = gp;
             x = gp;
         }
-        x
     }
 
     /// Every peak of `depth` (row-major, `width` × `height`) with persistence of at
     /// least `min_persistence`, nearest first. A pixel is part of the map where its
-    /// depth is non-zero and, if `mask` is given, `mask` is true. A `depth` (or `mask`)
-    /// of the wrong size gives no peaks.
+    /// depth is non-zero and, if `mask` is given, `mask` is true; with `max_step`,
+    /// neighbours whose depths differ by more are not connected (module docs). A
+    /// `depth` (or `mask`) of the wrong size gives no peaks.
     pub fn find_peaks(
         &mut self,
         depth: &[u16],
@@ -78,6 +100,7 @@ impl PeakFinder {
         width: u32,
         height: u32,
         min_persistence: u32,
+        max_step: Option<u16>,
     ) -> Vec<DepthPeak> {
         let (w, h) = (width as usize, height as usize);
         let n = w.saturating_mul(h);
@@ -112,17 +135,22 @@ impl PeakFinder {
         // Union-find over a grid padded by one pixel on every side, so that the eight
         // neighbours of any pixel are fixed offsets and the border is never added.
         let padded = pw * (h + 2);
-        self.parent.clear();
-        self.parent.extend(0..padded as u32);
-        self.added.clear();
-        self.added.resize(padded, false);
-        self.last.clear();
-        self.last.resize(padded, 0);
-        self.pdepth.clear();
-        self.pdepth.resize(padded, 0);
+        self.cells.clear();
+        self.cells.resize(
+            padded,
+            Cell {
+                parent: NONE,
+                depth: 0,
+                last: 0,
+            },
+        );
+        self.cut_born.clear();
+        self.cut_born.resize(padded, false);
         for (row, line) in depth.chunks_exact(w.max(1)).enumerate() {
             let start = (row + 1) * pw + 1;
-            self.pdepth[start..start + w].copy_from_slice(line);
+            for (cell, &d) in self.cells[start..start + w].iter_mut().zip(line) {
+                cell.depth = d;
+            }
         }
         let offsets = [
             -(pw as isize) - 1,
@@ -137,46 +165,62 @@ impl PeakFinder {
         let mut peaks = Vec::new();
         for k in 0..self.order.len() {
             let x = self.order[k] as usize;
-            let d = self.pdepth[x];
-            // The oldest root among the neighbours already added; the others die here.
-            let mut root = NONE;
+            let d = self.cells[x].depth;
+            // The distinct roots of the neighbours already added (at most 8): the
+            // oldest lives on, the others die here.
+            let mut roots = [NONE; 8];
+            let mut count = 0;
+            let mut cut = false;
             for off in offsets {
                 let ni = x.wrapping_add_signed(off);
-                if !self.added[ni] {
+                let n = self.cells[ni];
+                if n.parent == NONE {
                     continue;
                 }
-                let r = self.find(ni as u32);
-                if r == root {
+                // Neighbours added before are at most as deep as x.
+                if max_step.is_some_and(|m| d - n.depth > m) {
+                    cut = true;
                     continue;
                 }
-                if root == NONE {
-                    root = r;
-                    continue;
-                }
-                // Two components meet at x: the younger one dies.
-                let (old, young) = if self.older(r, root) {
-                    (r, root)
+                let r = if n.parent == ni as u32 {
+                    n.parent
                 } else {
-                    (root, r)
+                    self.find(ni as u32)
                 };
-                peaks.push(self.peak(young, pw, u32::from(d)));
-                self.parent[young as usize] = old;
-                root = old;
+                if !roots[..count].contains(&r) {
+                    roots[count] = r;
+                    count += 1;
+                }
             }
-            self.added[x] = true;
+            let roots = &roots[..count];
+            let mut root = NONE;
+            for &r in roots {
+                if root == NONE || self.older(r, root) {
+                    root = r;
+                }
+            }
+            for &young in roots.iter().filter(|&&r| r != root) {
+                if !self.cut_born[young as usize] {
+                    peaks.push(self.peak(young, pw, u32::from(d)));
+                }
+                self.cells[young as usize].parent = root;
+            }
             if root == NONE {
-                // A new component: a peak is born at x (its depth is the birth).
-                self.last[x] = d;
+                // A new component: a peak is born at x (its depth is the birth),
+                // unless only a step cut x off from a nearer neighbour.
+                self.cells[x].parent = x as u32;
+                self.cells[x].last = d;
+                self.cut_born[x] = cut;
             } else {
-                self.parent[x] = root;
-                self.last[root as usize] = d;
+                self.cells[x].parent = root;
+                self.cells[root as usize].last = d;
             }
         }
         // Peaks that never died: the persistence of their whole region.
         for k in 0..self.order.len() {
             let x = self.order[k] as usize;
-            if self.parent[x] == x as u32 {
-                let far = u32::from(self.last[x]);
+            if self.cells[x].parent == x as u32 && !self.cut_born[x] {
+                let far = u32::from(self.cells[x].last);
                 peaks.push(self.peak(x as u32, pw, far));
             }
         }
@@ -186,15 +230,17 @@ impl PeakFinder {
     }
 
     /// Whether root `a` was born before root `b` (nearer, or as near and earlier; the
-    /// padded index orders pixels as the unpadded one does).
+    /// padded index orders pixels as the unpadded one does). A component born at a
+    /// step cut is younger than any true peak's.
     fn older(&self, a: u32, b: u32) -> bool {
-        (self.pdepth[a as usize], a) < (self.pdepth[b as usize], b)
+        let key = |r: u32| (self.cut_born[r as usize], self.cells[r as usize].depth, r);
+        key(a) < key(b)
     }
 
     /// The peak of the component rooted at padded index `root`, dying at `dies_at`.
     fn peak(&self, root: u32, pw: usize, dies_at: u32) -> DepthPeak {
         let i = root as usize;
-        let d = self.pdepth[i];
+        let d = self.cells[i].depth;
         DepthPeak {
             u: (i % pw - 1) as u32,
             v: (i / pw - 1) as u32,
@@ -211,8 +257,9 @@ pub fn depth_peaks(
     width: u32,
     height: u32,
     min_persistence: u32,
+    max_step: Option<u16>,
 ) -> Vec<DepthPeak> {
-    PeakFinder::new().find_peaks(depth, mask, width, height, min_persistence)
+    PeakFinder::new().find_peaks(depth, mask, width, height, min_persistence, max_step)
 }
 
 #[cfg(test)]
@@ -221,9 +268,10 @@ mod tests {
 
     /// The definition, by brute force: a pixel with no nearer 8-neighbour (by depth,
     /// then index) is a peak; it dies at the first pixel, in sweep order, whose addition
-    /// connects it to a nearer one; its persistence is that pixel's depth minus its own,
+    /// connects it to a nearer peak; its persistence is that pixel's depth minus its own,
     /// or its region's farthest depth minus its own if that never happens.
-    fn brute_force(depth: &[u16], w: usize, h: usize) -> Vec<DepthPeak> {
+    /// With `max_step`, neighbours whose depths differ by more are not neighbours.
+    fn brute_force(depth: &[u16], w: usize, h: usize, max_step: Option<u16>) -> Vec<DepthPeak> {
         let n = w * h;
         let key = |i: usize| (depth[i], i);
         let mut sweep: Vec<usize> = (0..n).filter(|&i| depth[i] != 0).collect();
@@ -235,18 +283,34 @@ mod tests {
                 for du in -1..=1 {
                     let (nu, nv) = (u + du, v + dv);
                     if (du, dv) != (0, 0) && nu >= 0 && nv >= 0 && nu < w as i64 && nv < h as i64 {
-                        out.push(nv as usize * w + nu as usize);
+                        let q = nv as usize * w + nu as usize;
+                        if max_step.is_none_or(|m| depth[i].abs_diff(depth[q]) <= m) {
+                            out.push(q);
+                        }
                     }
                 }
             }
             out
         };
+        // A peak: no nearer 8-neighbour at all, connected or not.
+        let is_peak = |p: usize| {
+            let (u, v) = ((p % w) as i64, (p / w) as i64);
+            !(-1..=1i64).any(|dv| {
+                (-1..=1i64).any(|du| {
+                    let (nu, nv) = (u + du, v + dv);
+                    (du, dv) != (0, 0)
+                        && nu >= 0
+                        && nv >= 0
+                        && nu < w as i64
+                        && nv < h as i64
+                        && depth[nv as usize * w + nu as usize] != 0
+                        && key(nv as usize * w + nu as usize) < key(p)
+                })
+            })
+        };
         let mut peaks = Vec::new();
         for &p in &sweep {
-            if neighbours(p)
-                .iter()
-                .any(|&q| depth[q] != 0 && key(q) < key(p))
-            {
+            if !is_peak(p) {
                 continue;
             }
             let start = sweep.iter().position(|&x| x == p).unwrap();
@@ -265,7 +329,7 @@ mod tests {
                     }
                 }
                 region_far = seen.iter().map(|&x| depth[x]).max().unwrap();
-                if seen.iter().any(|&q| key(q) < key(p)) {
+                if seen.iter().any(|&q| key(q) < key(p) && is_peak(q)) {
                     died = Some(depth[sweep[t]]);
                     break;
                 }
@@ -310,9 +374,11 @@ mod tests {
                     }
                 })
                 .collect();
-            let got = finder.find_peaks(&depth, None, w as u32, h as u32, 0);
-            let want = brute_force(&depth, w, h);
-            assert_eq!(got, want, "case {case}: {w}x{h} {depth:?}");
+            // Every other case cuts the map at depth steps of more than 10 to 40.
+            let step = (case % 2 == 1).then(|| 10 * (1 + (rng.next() % 4) as u16));
+            let got = finder.find_peaks(&depth, None, w as u32, h as u32, 0, step);
+            let want = brute_force(&depth, w, h, step);
+            assert_eq!(got, want, "case {case}: {w}x{h} step {step:?} {depth:?}");
         }
     }
 
@@ -331,33 +397,64 @@ mod tests {
                 }
             }
         }
-        let peaks = depth_peaks(&depth, None, w as u32, h as u32, 5);
+        let peaks = depth_peaks(&depth, None, w as u32, h as u32, 5, None);
         assert_eq!(peaks.len(), 2, "{peaks:?}");
         assert_eq!((peaks[0].u, peaks[0].v, peaks[0].depth), (10, 10, 560));
         // The nearest peak owns the region: persistence to its farthest pixel.
         assert_eq!(peaks[0].persistence, 40);
         assert_eq!((peaks[1].u, peaks[1].v, peaks[1].persistence), (30, 10, 15));
         // A higher threshold keeps the big one only; a mask can hide it.
-        assert_eq!(depth_peaks(&depth, None, w as u32, h as u32, 20).len(), 1);
+        assert_eq!(
+            depth_peaks(&depth, None, w as u32, h as u32, 20, None).len(),
+            1
+        );
         let mask: Vec<bool> = (0..w * h).map(|i| i % w >= 20).collect();
-        let masked = depth_peaks(&depth, Some(&mask), w as u32, h as u32, 5);
+        let masked = depth_peaks(&depth, Some(&mask), w as u32, h as u32, 5, None);
         assert_eq!(masked.len(), 1);
         assert_eq!((masked[0].u, masked[0].persistence), (30, 15));
+    }
+
+    #[test]
+    fn a_step_cut_keeps_a_partly_hidden_cone_persistent_and_makes_no_peaks() {
+        // One row: a backdrop at 600; cone A (tip 500 at u = 10, rising 4 per px to its
+        // rim at 520, 5 px out) in front of cone B (tip 530 at u = 18, rising 2 per px),
+        // which A partly hides: from A's rim (520, u = 15) the depth jumps to B (534).
+        let w = 30usize;
+        let depth: Vec<u16> = (0..w as i64)
+            .map(|u| {
+                let a = ((u - 10).abs() <= 5).then(|| 500 + 4 * (u - 10).abs());
+                let b = ((u - 18).abs() <= 8).then(|| 530 + 2 * (u - 18).abs());
+                a.or(b).unwrap_or(600) as u16
+            })
+            .collect();
+        let peak = |v: &[DepthPeak], u: u32| *v.iter().find(|p| p.u == u).unwrap();
+        let without = depth_peaks(&depth, None, w as u32, 1, 1, None);
+        // Uncut, B dies where its side meets A's rim (534), A owns the whole row.
+        assert_eq!(peak(&without, 18).persistence, 4);
+        assert_eq!(peak(&without, 10).persistence, 100);
+        // Cut at steps over 8: B keeps its own visible side (546 − 530), A its own cone.
+        let with = depth_peaks(&depth, None, w as u32, 1, 1, Some(8));
+        assert_eq!(peak(&with, 18).persistence, 16, "{with:?}");
+        assert_eq!(peak(&with, 10).persistence, 20, "{with:?}");
+        // The backdrop, cut off from the cones, is no peak (its plateau's first pixel
+        // has persistence 0 either way): the cut makes none.
+        assert_eq!(with.len(), 2, "{with:?}");
+        assert_eq!(without.len(), 2, "{without:?}");
     }
 
     #[test]
     fn holes_plateaus_and_bad_sizes() {
         // A flat plateau is one peak; zero depth is not part of the map.
         let flat = vec![700u16; 12];
-        let p = depth_peaks(&flat, None, 4, 3, 0);
+        let p = depth_peaks(&flat, None, 4, 3, 0, None);
         assert_eq!(p.len(), 1);
         assert_eq!((p[0].u, p[0].v, p[0].persistence), (0, 0, 0));
-        assert!(depth_peaks(&[0; 12], None, 4, 3, 0).is_empty());
+        assert!(depth_peaks(&[0; 12], None, 4, 3, 0, None).is_empty());
         // Two regions split by a column of holes never merge.
         let split = [500, 0, 520, 510, 0, 530];
-        let p = depth_peaks(&split, None, 3, 2, 0);
+        let p = depth_peaks(&split, None, 3, 2, 0, None);
         assert_eq!(p.len(), 2);
-        assert!(depth_peaks(&[1, 2, 3], None, 2, 2, 0).is_empty());
-        assert!(depth_peaks(&[1; 4], Some(&[true]), 2, 2, 0).is_empty());
+        assert!(depth_peaks(&[1, 2, 3], None, 2, 2, 0, None).is_empty());
+        assert!(depth_peaks(&[1; 4], Some(&[true]), 2, 2, 0, None).is_empty());
     }
 }

@@ -83,6 +83,9 @@ pub struct TrueBerry {
     pub small: bool,
     /// Whether its centre is visible (module docs).
     pub centre_visible: bool,
+    /// The fraction of the pixels of its image disc (radius `f·r/√(z² − r²)` around
+    /// the centre's pixel) where it is the first surface hit, 0–1.
+    pub visible_fraction: f64,
 }
 
 /// A bunch in front of the camera, with its ground truth.
@@ -237,6 +240,7 @@ impl BunchScene {
                     radius_mm: berry.radius_mm,
                     small,
                     centre_visible,
+                    visible_fraction: visible_fraction(&b, k, c, berry.radius_mm, id),
                 }
             })
             .collect();
@@ -285,6 +289,38 @@ impl BunchScene {
             depth_to_color: Extrinsics::IDENTITY,
         };
         (frame, f.truth)
+    }
+}
+
+/// The fraction of the image disc of the sphere (`c`, `r`) whose pixels see berry `id`
+/// first in `b`; pixels outside the image count as hidden.
+fn visible_fraction(b: &render::Buffers, k: &Intrinsics, c: Vec3, r: f64, id: usize) -> f64 {
+    let rr = c[2] * c[2] - r * r;
+    if c[2] <= 0.0 || rr <= 0.0 {
+        return 0.0;
+    }
+    let (u0, v0) = (k.cx + k.fx * c[0] / c[2], k.cy + k.fy * c[1] / c[2]);
+    let rpx = k.fx * r / rr.sqrt();
+    let (mut all, mut seen) = (0u32, 0u32);
+    let lo = |x: f64| (x - rpx).floor() as i64;
+    let hi = |x: f64| (x + rpx).ceil() as i64;
+    for v in lo(v0)..=hi(v0) {
+        for u in lo(u0)..=hi(u0) {
+            let (du, dv) = (u as f64 - u0, v as f64 - v0);
+            if du * du + dv * dv > rpx * rpx {
+                continue;
+            }
+            all += 1;
+            let inside = u >= 0 && v >= 0 && (u as usize) < b.w && (v as usize) < b.h;
+            if inside && b.berry[v as usize * b.w + u as usize] as usize == id {
+                seen += 1;
+            }
+        }
+    }
+    if all == 0 {
+        0.0
+    } else {
+        f64::from(seen) / f64::from(all)
     }
 }
 

@@ -33,6 +33,11 @@ pub struct BerriesConfig {
     /// Radius of the masked mean applied to the depth before the peak search, px (0 to
     /// 8; default 0, the thesis's raw map; 1 is 3 × 3: see docs/VALIDATION.md).
     pub smooth_px: u32,
+    /// Largest depth step between neighbouring pixels that still joins them in the peak
+    /// search, mm (above 0, to 100); unset joins every pair, as the thesis. A step cut
+    /// keeps berries partly hidden behind others (docs/VALIDATION.md: 1 mm with
+    /// `smooth_px` 1 raises the simulated recall from 0.47 to 0.7).
+    pub max_step_mm: Option<f64>,
     /// The camera's depth bias on unpainted berries, mm, taken off before sizing (0 to
     /// 50; default 0; the thesis measures ≈ 8 mm for ToF and LiDAR cameras).
     pub berry_bias_mm: f64,
@@ -51,6 +56,7 @@ impl Default for BerriesConfig {
             min_persistence_mm: 3.0,
             edge_px: 7.0,
             smooth_px: 0,
+            max_step_mm: None,
             berry_bias_mm: 0.0,
             cloud_stride: 4,
         }
@@ -84,6 +90,13 @@ impl BerriesConfig {
             FloatRange::closed(0.0, 100.0, "px"),
         )?;
         bounds::int("berries.smooth_px", self.smooth_px, 0, 8)?;
+        if let Some(m) = self.max_step_mm {
+            bounds::float(
+                "berries.max_step_mm",
+                m,
+                FloatRange::above(0.0, 100.0, "mm"),
+            )?;
+        }
         bounds::float(
             "berries.berry_bias_mm",
             self.berry_bias_mm,
@@ -114,6 +127,11 @@ mod tests {
             (|b| b.edge_px = -1.0, "berries.edge_px"),
             (|b| b.cloud_stride = 65, "berries.cloud_stride"),
             (|b| b.smooth_px = 9, "berries.smooth_px"),
+            (|b| b.max_step_mm = Some(0.0), "berries.max_step_mm"),
+            (
+                |b| b.max_step_mm = Some(f64::INFINITY),
+                "berries.max_step_mm",
+            ),
             (|b| b.berry_bias_mm = -1.0, "berries.berry_bias_mm"),
         ];
         for (edit, key) in cases {

@@ -4,9 +4,11 @@
 //!
 //! The issue's targets (precision ≥ 0.95, recall ≥ 0.9 over visible centres, median
 //! radius error ≤ 1 mm) are not all met: these tests assert what the detector does reach
-//! (with a 3 × 3 masked mean before the peak search, a 2 mm persistence threshold and
-//! no sphere overlap allowed),
-//! so that a regression shows; `docs/VALIDATION.md` gives the causes.
+//! with the settings `docs/VALIDATION.md` recommends (a 3 × 3 masked mean before the
+//! peak search, a 3 mm persistence threshold, neighbours more than 1 mm apart in depth
+//! not joined, no sphere overlap allowed), so that a regression shows, and that the
+//! step cut finds the berries partly hidden behind others that the thesis's chain
+//! misses. `docs/VALIDATION.md` gives the causes of what is still missed.
 //!
 //! Figures and the full table: `docs/VALIDATION.md`
 //! (`cargo run --release -p vinescan --example berry_sweep`).
@@ -20,25 +22,32 @@ const SEEDS: u64 = 8;
 /// What the detector reaches on seeds 1..=8 (measured: see the test's output), with a
 /// margin.
 const PRECISION: f64 = 0.9;
-const RECALL: f64 = 0.35;
-const MEDIAN_RADIUS_MM: f64 = 1.2;
+const RECALL: f64 = 0.65;
+const RECALL_UNOCCLUDED: f64 = 0.85;
+const MEDIAN_RADIUS_MM: f64 = 1.0;
+/// Without the step cut the recall is lower by at least this much.
+const CUT_GAIN: f64 = 0.15;
 /// Painted bunches give fewer peaks than this fraction of the unpainted ones' count.
 const PAINTED_RATIO: f64 = 0.85;
 
 struct Pooled {
     precision: f64,
     recall: f64,
+    recall_unoccluded: f64,
     median_radius_error_mm: f64,
     peaks: usize,
 }
 
-fn pooled(model: CameraModel, painted: bool, distance: f64) -> Pooled {
+/// The recommended settings with a step cut (`Some`, mm), or without one and with
+/// the 2 mm threshold that then suits (`None`).
+fn pooled(model: CameraModel, painted: bool, distance: f64, step: Option<f64>) -> Pooled {
     let (bias, range) = default_bias_and_range(model, painted, distance);
     let mut s = BerrySettings {
         max_range_mm: Some(range),
         berry_bias_mm: bias,
         smooth_px: 1,
-        min_persistence_mm: 2.0,
+        min_persistence_mm: if step.is_some() { 3.0 } else { 2.0 },
+        max_step_mm: step,
         ..BerrySettings::default()
     };
     // The simulated berries are rigid spheres that touch: no overlap is right for them
@@ -48,17 +57,19 @@ fn pooled(model: CameraModel, painted: bool, distance: f64) -> Pooled {
         distance_mm: distance,
         ..BunchSpec::default()
     };
-    let (mut p, mut r, mut errors, mut peaks) = (0.0, 0.0, Vec::new(), 0);
+    let (mut p, mut r, mut ru, mut errors, mut peaks) = (0.0, 0.0, 0.0, Vec::new(), 0);
     for seed in 1..=SEEDS {
         let e = evaluate(seed, model, painted, &spec, &s);
         p += e.score.precision().unwrap_or(0.0);
         r += e.score.recall().unwrap_or(0.0);
+        ru += e.score.recall_unoccluded().unwrap_or(0.0);
         peaks += e.found.len();
         errors.extend(e.score.radius_errors);
     }
     Pooled {
         precision: p / SEEDS as f64,
         recall: r / SEEDS as f64,
+        recall_unoccluded: ru / SEEDS as f64,
         median_radius_error_mm: median(&errors).unwrap_or(f64::INFINITY),
         peaks,
     }
@@ -66,24 +77,40 @@ fn pooled(model: CameraModel, painted: bool, distance: f64) -> Pooled {
 
 #[test]
 fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
-    let p = pooled(CameraModel::PhoneTof, false, 350.0);
+    let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0));
+    let uncut = pooled(CameraModel::PhoneTof, false, 350.0, None);
     eprintln!(
-        "phone-tof 350 mm: precision {:.3}, recall {:.3}, median radius error {:.2} mm, {} peaks",
-        p.precision, p.recall, p.median_radius_error_mm, p.peaks
+        "phone-tof 350 mm, step 1 mm: precision {:.3}, recall {:.3} (unoccluded {:.3}), \
+         median radius error {:.2} mm, {} peaks; without the cut: recall {:.3}",
+        p.precision, p.recall, p.recall_unoccluded, p.median_radius_error_mm, p.peaks, uncut.recall
     );
     assert!(p.precision >= PRECISION, "precision {}", p.precision);
     assert!(p.recall >= RECALL, "recall {}", p.recall);
+    assert!(
+        p.recall_unoccluded >= RECALL_UNOCCLUDED,
+        "unoccluded recall {}",
+        p.recall_unoccluded
+    );
     assert!(
         p.median_radius_error_mm <= MEDIAN_RADIUS_MM,
         "median radius error {}",
         p.median_radius_error_mm
     );
+    assert!(
+        p.recall >= uncut.recall + CUT_GAIN,
+        "recall {} with the cut, {} without",
+        p.recall,
+        uncut.recall
+    );
 }
 
+/// With the thesis's connectivity (no step cut), where peaks stand out only by the
+/// pointed tip: the cut finds the smooth caps of painted berries too, and the
+/// difference shrinks (docs/VALIDATION.md).
 #[test]
 fn painted_berries_give_fewer_peaks() {
-    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0);
-    let painted = pooled(CameraModel::PhoneTof, true, 350.0);
+    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0, None);
+    let painted = pooled(CameraModel::PhoneTof, true, 350.0, None);
     eprintln!(
         "peaks: unpainted {}, painted {}",
         unpainted.peaks, painted.peaks
