@@ -265,6 +265,7 @@ pub fn depth_peaks(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::Rng;
 
     /// The definition, by brute force: a pixel with no nearer 8-neighbour (by depth,
     /// then index) is a peak; it dies at the first pixel, in sweep order, whose addition
@@ -344,17 +345,6 @@ mod tests {
         }
         peaks.sort_by_key(|p| (p.depth, p.v, p.u));
         peaks
-    }
-
-    /// A small deterministic generator (xorshift), so the test needs no dependency.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            self.0
-        }
     }
 
     #[test]

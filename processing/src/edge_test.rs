@@ -115,6 +115,7 @@ impl EdgeTest {
 mod tests {
     use super::*;
     use crate::berry_sizing::edge_distance;
+    use crate::test_rng::Rng;
 
     /// The definition: morphological closing of `mask` by a square of radius `r`
     /// (separable: rows, then columns), pixels beyond the image outside for both.
@@ -148,17 +149,6 @@ mod tests {
         };
         let dilated = pass(&pass(mask, true, true), true, false);
         pass(&pass(&dilated, false, true), false, false)
-    }
-
-    /// A small deterministic generator (xorshift).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            self.0
-        }
     }
 
     #[test]

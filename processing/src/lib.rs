@@ -53,6 +53,8 @@ pub mod peak_snap;
 pub mod pipeline;
 pub mod quality;
 pub mod registration;
+#[cfg(test)]
+mod test_rng;
 pub mod volume;
 pub mod voxels;
 mod windows;

@@ -15,6 +15,7 @@ pub mod bounds;
 pub mod devices;
 pub mod driver;
 mod error;
+pub mod file;
 pub mod foxglove;
 pub mod processing;
 pub mod recording;
