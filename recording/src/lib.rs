@@ -14,6 +14,9 @@
 //! names the file and what is wrong: not an MCAP file, truncated, no summary, not a
 //! vinescan recording, or the topic and log time of a message that does not decode.
 //!
+//! [`recover()`] turns what a crash left (a `.mcap.part` without summary or footer) into a
+//! valid, indexed recording of every complete chunk (see [`mod@recover`]).
+//!
 //! ```no_run
 //! let scan = vinescan_recording::ScanFile::open("scans/sim-2026-12-14T16:55:17.123Z.mcap")?;
 //! println!("scan {}: {:?}", scan.scan_id(), scan.scan_outcome());
@@ -25,10 +28,12 @@
 
 mod error;
 pub mod index;
+pub mod recover;
 pub mod stream;
 
 pub use error::ReadError;
 pub use index::PointRecord;
+pub use recover::{recover, CompletePoint, RecoverError, Recovery};
 pub use stream::{ScanStream, StreamedPoint};
 
 use std::collections::{BTreeMap, HashMap};
