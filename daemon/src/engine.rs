@@ -304,9 +304,20 @@ impl State<'_, '_> {
         self.status.send_replace(self.snapshot(String::new()));
     }
 
+    /// Sets and publishes the state; a pause or a suspension is also a checkpoint of the
+    /// recording (the scan may wait there for long, or never resume).
     async fn set_state(&mut self, state: ScanState, message: String) -> Result<(), Stop> {
         self.state = state;
-        self.publish_status(message).await
+        self.publish_status(message).await?;
+        if matches!(state, ScanState::Paused | ScanState::Suspended) {
+            self.checkpoint().await?;
+        }
+        Ok(())
+    }
+
+    /// Makes everything recorded so far durable in complete chunks.
+    async fn checkpoint(&self) -> Result<(), Stop> {
+        self.out.checkpoint().await.map_err(Stop::Recorder)
     }
 
     /// Answers a request that arrived while the scan is running (moving, settling,
@@ -689,7 +700,17 @@ impl Engine<'_, '_> {
                 self.pause_point().await?;
                 self.visit(point, phase_index, &waveform_msg).await?;
                 self.s.points_done += 1;
+                // The status with the new `points_done` marks the point complete in the
+                // recording (`vinescan recover` counts on it); the checkpoint puts the
+                // point and its mark on disk before the next point starts.
                 self.s.publish_status(String::new()).await?;
+                self.s.checkpoint().await?;
+                tracing::info!(
+                    points_done = self.s.points_done,
+                    "point complete and on disk: phase {} point {}",
+                    phase_index,
+                    point.index
+                );
             }
         }
         self.set_fan(false).await?;

@@ -9,6 +9,13 @@
 //! `.mcap` file is always complete and valid; a `.part` left behind is the honest trace of
 //! a crash.
 //!
+//! Crash safety: the writer closes the open chunk, flushes and `sync_data`s the file at
+//! every [`Recorder::checkpoint`] (the engine sends one after each completed point and
+//! when the scan pauses or suspends) and at least every [`FLUSH_EVERY`] while messages
+//! flow. After a kill at any moment, the `.part` file holds every message up to the last
+//! checkpoint in complete chunks, which `vinescan recover` turns back into a valid
+//! `.mcap` ([`vinescan_recording::recover`]).
+//!
 //! A stream's schema and channel records are written just before its first message, in
 //! the same chunk: no chunk holds only schemas (viewers such as Foxglove refuse a chunk
 //! without message indexes, and take the file's start time from the chunk indexes).
@@ -19,6 +26,7 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
 use vinescan_protocol::config::{Compression, RecordingConfig};
 use vinescan_protocol::schema::{descriptor_set_for, MESSAGE_ENCODING, SCHEMA_ENCODING};
@@ -79,10 +87,22 @@ enum Item {
         log_time: u64,
         data: Vec<u8>,
     },
+    /// Close the open chunk, flush and sync; reply once it is on disk.
+    Checkpoint {
+        reply: oneshot::Sender<Result<(), RecorderError>>,
+    },
     Finish {
         reply: oneshot::Sender<Result<RecordingSummary, RecorderError>>,
     },
 }
+
+/// The longest time written messages stay in an open chunk (or in the write buffer)
+/// while messages flow: after a crash, at most this much before the last checkpoint is
+/// lost.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+/// Makes the bytes handed to the OS durable (`sync_data` of the file).
+type SyncFn = Box<dyn FnMut() -> std::io::Result<()> + Send>;
 
 /// What a finished recording holds.
 #[derive(Debug, Clone, PartialEq)]
@@ -130,6 +150,8 @@ impl Recorder {
             .create_new(true)
             .open(&part_path)
             .map_err(|e| create_err(&e))?;
+        let sync_file = file.try_clone().map_err(|e| create_err(&e))?;
+        let sync: SyncFn = Box::new(move || sync_file.sync_data());
         let compression = match opts.compression {
             Compression::Zstd => Some(mcap::Compression::Zstd),
             Compression::None => None,
@@ -154,6 +176,7 @@ impl Recorder {
         }
         Self::start(
             writer,
+            sync,
             channels,
             specs,
             part_path,
@@ -164,6 +187,7 @@ impl Recorder {
 
     fn start<W: Durable>(
         writer: mcap::Writer<W>,
+        sync: SyncFn,
         channels: HashMap<&'static str, u16>,
         specs: Vec<ChannelSpec>,
         part_path: PathBuf,
@@ -177,7 +201,10 @@ impl Recorder {
             let part = part_path.clone();
             std::thread::Builder::new()
                 .name("mcap-writer".into())
-                .spawn(move || write_loop(writer, specs, rx, part, final_path, failure))
+                .spawn(move || {
+                    let sink = Sink { writer, sync };
+                    write_loop(sink, specs, rx, part, final_path, failure)
+                })
                 .map_err(|e| RecorderError::Create {
                     path: part_path.clone(),
                     message: e.to_string(),
@@ -261,6 +288,15 @@ impl Recorder {
         .await
     }
 
+    /// Writes everything queued, closes the open chunk and syncs the file; returns once
+    /// it is on disk. After it, a kill loses nothing queued before it. Cancelling the
+    /// call once it is queued does not cancel the checkpoint: it still happens, unobserved.
+    pub async fn checkpoint(&self) -> Result<(), RecorderError> {
+        let (reply, rx) = oneshot::channel();
+        self.send(Item::Checkpoint { reply }).await?;
+        rx.await.map_err(|_| self.failed())?
+    }
+
     /// Writes everything queued, the summary and index, syncs, and renames the file to
     /// its final `.mcap` name.
     pub async fn finish(mut self) -> Result<RecordingSummary, RecorderError> {
@@ -342,8 +378,22 @@ fn channel_id<W: Write + Seek>(
     Ok(id)
 }
 
+/// The MCAP writer and how to make what it wrote durable.
+struct Sink<W: Durable> {
+    writer: mcap::Writer<W>,
+    sync: SyncFn,
+}
+
+impl<W: Durable> Sink<W> {
+    /// Closes the open chunk (if any), flushes the buffers to the OS and syncs the data.
+    fn checkpoint(&mut self) -> Result<(), String> {
+        self.writer.flush().map_err(|e| error_chain(&e))?;
+        (self.sync)().map_err(|e| format!("syncing: {e}"))
+    }
+}
+
 fn write_loop<W: Durable>(
-    mut writer: mcap::Writer<W>,
+    mut sink: Sink<W>,
     mut specs: Vec<ChannelSpec>,
     mut rx: mpsc::Receiver<Item>,
     part: PathBuf,
@@ -360,10 +410,46 @@ fn write_loop<W: Durable>(
         }
         e
     };
+    // A timer for the periodic flush while the queue is idle.
+    let timer = match tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            fail(format!("starting the flush timer: {e}"));
+            return;
+        }
+    };
     let mut sequence: u32 = 0;
     let mut messages: u64 = 0;
     let mut schema_ids = HashMap::new();
-    while let Some(item) = rx.blocking_recv() {
+    // When the oldest record not yet checkpointed was written.
+    let mut dirty_since: Option<Instant> = None;
+    loop {
+        let item = match dirty_since {
+            None => rx.blocking_recv(),
+            Some(since) => {
+                let left = FLUSH_EVERY.saturating_sub(since.elapsed());
+                // The timeout is made inside the runtime: its timer needs one.
+                match timer.block_on(async { tokio::time::timeout(left, rx.recv()).await }) {
+                    Ok(item) => item,
+                    Err(_) => {
+                        // Idle for the rest of the second: flush what is written.
+                        if let Err(e) = sink.checkpoint() {
+                            fail(e);
+                            return;
+                        }
+                        dirty_since = None;
+                        continue;
+                    }
+                }
+            }
+        };
+        let Some(item) = item else {
+            return;
+        };
+        let writer = &mut sink.writer;
         let r = match item {
             Item::Message {
                 channel,
@@ -372,7 +458,7 @@ fn write_loop<W: Durable>(
             } => {
                 sequence = sequence.wrapping_add(1);
                 messages += 1;
-                channel_id(&mut writer, &mut specs, &mut schema_ids, channel).and_then(|id| {
+                channel_id(writer, &mut specs, &mut schema_ids, channel).and_then(|id| {
                     writer.write_to_known_channel(
                         &mcap::records::MessageHeader {
                             channel_id: id,
@@ -400,8 +486,18 @@ fn write_loop<W: Durable>(
                 media_type,
                 data: std::borrow::Cow::Owned(data),
             }),
+            Item::Checkpoint { reply } => {
+                let result = sink.checkpoint().map_err(fail);
+                let failed = result.is_err();
+                let _ = reply.send(result);
+                if failed {
+                    return; // fail closed
+                }
+                dirty_since = None;
+                continue;
+            }
             Item::Finish { reply } => {
-                let result = finish_file(writer, &part, &final_path, messages).map_err(fail);
+                let result = finish_file(sink.writer, &part, &final_path, messages).map_err(fail);
                 let _ = reply.send(result);
                 return;
             }
@@ -409,6 +505,14 @@ fn write_loop<W: Durable>(
         if let Err(e) = r {
             fail(error_chain(&e));
             return; // dropping rx makes every later write fail: fail closed
+        }
+        let since = *dirty_since.get_or_insert_with(Instant::now);
+        if since.elapsed() >= FLUSH_EVERY {
+            if let Err(e) = sink.checkpoint() {
+                fail(e);
+                return;
+            }
+            dirty_since = None;
         }
     }
 }
@@ -506,6 +610,72 @@ mod tests {
         assert_eq!(summary.stats.as_ref().unwrap().message_start_time, 1000);
     }
 
+    /// What `recover` gets back from the `.part` as it is on disk now (the writer still
+    /// running, as at a kill).
+    fn recovered_now(dir: &Path, part: &Path, name: &str) -> vinescan_recording::Recovery {
+        let copy = dir.join(format!("{name}.mcap.part"));
+        std::fs::copy(part, &copy).unwrap();
+        vinescan_recording::recover(&copy, &dir.join(format!("{name}.mcap"))).unwrap()
+    }
+
+    #[tokio::test]
+    async fn a_checkpoint_puts_everything_before_it_on_disk_in_complete_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        // Chunks far larger than what is written: only the checkpoint closes them.
+        let opts = RecordingConfig {
+            chunk_size_bytes: 64 << 20,
+            ..opts()
+        };
+        let r = Recorder::create(dir.path(), "s", &opts).unwrap();
+        let part = r.part_path().to_owned();
+        for i in 0..10u64 {
+            r.write(&ACOUSTIC, Timestamp(1000 + i), Bytes::from(vec![1u8; 1000]))
+                .await
+                .unwrap();
+        }
+        assert_eq!(recovered_now(dir.path(), &part, "before").messages, 0);
+        r.checkpoint().await.unwrap();
+        let got = recovered_now(dir.path(), &part, "after");
+        assert_eq!(got.messages, 10);
+        assert_eq!(got.tail_bytes_dropped, 0, "{got:?}");
+        r.write(&EVENTS, Timestamp(2000), Bytes::from_static(b"x"))
+            .await
+            .unwrap();
+        r.checkpoint().await.unwrap();
+        assert_eq!(recovered_now(dir.path(), &part, "again").messages, 11);
+        let s = r.finish().await.unwrap();
+        assert_eq!(s.messages, 11);
+    }
+
+    #[tokio::test]
+    async fn written_messages_reach_the_disk_within_a_second_without_checkpoints() {
+        let dir = tempfile::tempdir().unwrap();
+        let opts = RecordingConfig {
+            chunk_size_bytes: 64 << 20,
+            ..opts()
+        };
+        let r = Recorder::create(dir.path(), "s", &opts).unwrap();
+        let part = r.part_path().to_owned();
+        r.write(&ACOUSTIC, Timestamp(1000), Bytes::from(vec![1u8; 1000]))
+            .await
+            .unwrap();
+        // The queue is idle: the timer flushes.
+        tokio::time::sleep(FLUSH_EVERY + Duration::from_millis(500)).await;
+        assert_eq!(recovered_now(dir.path(), &part, "idle").messages, 1);
+        // Messages that keep flowing are flushed too.
+        let started = Instant::now();
+        let mut i = 0;
+        while started.elapsed() < FLUSH_EVERY + Duration::from_millis(500) {
+            i += 1;
+            r.write(&ACOUSTIC, Timestamp(1000 + i), Bytes::from(vec![1u8; 100]))
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(recovered_now(dir.path(), &part, "flowing").messages > 1);
+        r.finish().await.unwrap();
+    }
+
     #[tokio::test]
     async fn refuses_to_overwrite_an_existing_recording() {
         let dir = tempfile::tempdir().unwrap();
@@ -567,6 +737,7 @@ mod tests {
         std::fs::write(&part, b"").unwrap();
         let r = Recorder::start(
             w,
+            Box::new(|| Ok(())),
             HashMap::from([("acoustic", 0)]),
             vec![ChannelSpec::Added(ch)],
             part.clone(),

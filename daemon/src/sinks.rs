@@ -380,6 +380,12 @@ impl Sinks<'_> {
         Ok(())
     }
 
+    /// Closes the recording's open chunk and syncs it (see [`Recorder::checkpoint`]): what
+    /// was emitted before survives a crash.
+    pub async fn checkpoint(&self) -> Result<(), RecorderError> {
+        self.recorder.checkpoint().await
+    }
+
     /// The live processing's progress, if the scan is processed live.
     pub fn processing_progress(&self) -> Option<crate::processing_sink::ProcessingProgress> {
         self.processing.map(|p| p.progress())
