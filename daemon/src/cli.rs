@@ -1,5 +1,5 @@
 //! Command-line interface: `vinescan scan | daemon | ctl | plan | bench | gantry | daq | camera |
-//! berries | labels | beam-pattern | sim`.
+//! process | recover | berries | labels | beam-pattern | sim`.
 
 use crate::config_file::{self, ConfigFileError, LoadedConfig};
 use crate::engine::FaultPolicy;
@@ -49,6 +49,10 @@ pub enum CliCommand {
     /// Process a recorded scan offline into acoustic volumes (thesis ch. 5 §4): per
     /// phase and region, the mean and the variance-filtered volume in mL.
     Process(ProcessArgs),
+    /// Turn the `.mcap.part` a crash left into a valid `.mcap` with every complete chunk,
+    /// and report what it holds: messages per topic, bytes and chunks dropped, the last
+    /// complete scan point.
+    Recover(RecoverArgs),
     /// Count and size the berries in every depth frame of an MCAP recording, or in a
     /// simulated bunch scored against its true berries (`--sim-bunch SEED`).
     Berries(crate::berries_ops::BerriesArgs),
@@ -119,6 +123,21 @@ pub struct ProcessArgs {
     /// (created if needed).
     #[arg(long, value_name = "DIR")]
     pub png: Option<PathBuf>,
+}
+
+/// `vinescan recover`.
+#[derive(Debug, Args, Clone)]
+pub struct RecoverArgs {
+    /// The partial recording a crash left (`<scan>.mcap.part`).
+    #[arg(value_name = "IN.mcap.part")]
+    pub input: PathBuf,
+    /// The recovered file (default: IN without `.part`, or `<stem>.recovered.mcap` if
+    /// that exists). Never overwritten: an existing file is an error.
+    #[arg(value_name = "OUT.mcap")]
+    pub output: Option<PathBuf>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `vinescan daq`.

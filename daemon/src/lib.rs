@@ -49,6 +49,7 @@ pub mod processing_sink;
 pub mod progress;
 pub mod quality_gate;
 pub mod recorder;
+pub mod recover_ops;
 pub mod rig;
 pub mod scan_run;
 pub mod sim_bunch_ops;
