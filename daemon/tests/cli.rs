@@ -1222,3 +1222,145 @@ fn process_reports_missing_points_one_by_one() {
         .all(|p| p["phase"] == "static" && p["reason"].as_str().is_some_and(|r| !r.is_empty())));
     assert!(v["volumes_ml"]["static"]["all"]["mean"].is_number(), "{v}");
 }
+
+/// `kill -9` in the middle of the default scan, then `vinescan recover` on the `.part`:
+/// the recovered file reads back in full with the Python `mcap` reader, holds every point
+/// the scan reported complete at least a second before the kill, and marks no point
+/// complete that is not (all its recordings and its depth frame are in the file).
+#[test]
+fn a_scan_killed_with_sigkill_is_recovered_to_its_last_complete_point() {
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let mut child = bin()
+        .args([
+            "scan",
+            "--config",
+            "configs/sim.toml",
+            "--no-zenoh",
+            "--out",
+        ])
+        .arg(&out)
+        // The engine logs each point once it is complete and on disk.
+        .env("VINESCAN_LOG", "warn,vinescan::engine=info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(lines).lines().map_while(Result::ok) {
+            if let Some(rest) = line.split("points_done=").nth(1) {
+                let n: String = rest.chars().take_while(char::is_ascii_digit).collect();
+                if let Ok(n) = n.parse::<u64>() {
+                    let _ = tx.send((Instant::now(), n));
+                }
+            }
+        }
+    });
+    let started = Instant::now();
+    let mut done: Vec<(Instant, u64)> = Vec::new();
+    // At least 5 points, the first of them 2 s before the kill.
+    while done.len() < 5 || done[0].0.elapsed() < Duration::from_secs(2) {
+        assert!(
+            started.elapsed() < Duration::from_secs(300),
+            "the scan did not complete 5 points in 300 s"
+        );
+        if let Ok(p) = rx.recv_timeout(Duration::from_millis(20)) {
+            done.push(p);
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the scan ended before the kill: make it longer"
+        );
+    }
+    child.kill().unwrap(); // SIGKILL
+    let killed = Instant::now();
+    child.wait().unwrap();
+    // Lines still in the pipe were written before the kill.
+    done.extend(rx.try_iter());
+    let before = |d: Duration| {
+        done.iter()
+            .filter(|(t, _)| *t + d <= killed)
+            .map(|&(_, n)| n)
+            .max()
+            .unwrap_or(0)
+    };
+    let settled = before(Duration::from_secs(1));
+    let reported = before(Duration::ZERO);
+    assert!(settled >= 1, "{done:?}");
+    let part = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(".mcap.part"))
+        .expect("a .part left by the kill");
+    let o = run(
+        {
+            let mut c = bin();
+            c.arg("recover").arg(&part).arg("--json");
+            c
+        },
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let recovered = v["points_complete"].as_u64().unwrap();
+    let file = PathBuf::from(v["output"].as_str().unwrap());
+    assert_eq!(file, part.with_extension(""), "{v}");
+    assert!(
+        recovered >= settled,
+        "{recovered} points recovered, {settled} were complete 1 s before the kill: {v}"
+    );
+    // The end mark of the next point may be on disk before its log line was written.
+    assert!(
+        recovered <= reported + 1,
+        "{recovered} > {reported} + 1: {v}"
+    );
+    assert_eq!(v["chunks_dropped"], 0, "{v}");
+    assert_eq!(v["closed"], false, "{v}");
+    let py = Command::new("python3")
+        .arg(repo().join("tests/python/check_recovered.py"))
+        .arg(&file)
+        .args(["--recordings", "20", "--depth-frames", "1"])
+        .output()
+        .unwrap();
+    let p: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap_or_default();
+    assert!(
+        py.status.success(),
+        "{p} {}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    assert_eq!(p["points_done"].as_u64(), Some(recovered), "{p} {v}");
+    assert!(p["points_complete"].as_u64().unwrap() >= recovered, "{p}");
+    assert_eq!(
+        p["topics"]["/acoustic"].as_u64(),
+        v["topics"]["/acoustic"].as_u64(),
+        "{p} {v}"
+    );
+    // Never over an existing file; a missing input is named.
+    let o = run(
+        {
+            let mut c = bin();
+            c.arg("recover").arg(&part).arg(&file);
+            c
+        },
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("already exists"), "{}", stderr(&o));
+    let o = run(
+        {
+            let mut c = bin();
+            c.arg("recover").arg(dir.path().join("nothing.mcap.part"));
+            c
+        },
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("nothing.mcap.part: cannot open"),
+        "{}",
+        stderr(&o)
+    );
+}
