@@ -7,7 +7,7 @@
 use prost::Message;
 use std::collections::BTreeMap;
 use std::io::Cursor;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use vinescan_protocol::proto::v1;
 use vinescan_protocol::schema::descriptor_set_for;
 use vinescan_protocol::topics::{ACOUSTIC, SCAN_STATUS};
@@ -302,7 +302,7 @@ fn not_an_mcap_file_and_an_existing_output_are_refused() {
     assert_eq!(std::fs::read(&output).unwrap(), b"old");
     assert_eq!(
         vinescan_recording::recover::default_output(&input),
-        PathBuf::from(dir.path().join("x.recovered.mcap"))
+        dir.path().join("x.recovered.mcap")
     );
     assert_eq!(
         vinescan_recording::recover::default_output(&dir.path().join("y.mcap.part")),
