@@ -233,6 +233,23 @@ fn publish(tmp: &Path, output: &Path) -> Result<(), RecoverError> {
     }
 }
 
+/// Whether `body` starts with `n` length-prefixed strings (u32 little-endian length,
+/// then the bytes) that all lie within it.
+fn strings_fit(body: &[u8], n: usize) -> bool {
+    let mut at = 0usize;
+    for _ in 0..n {
+        let Some(len) = body.get(at..at + 4) else {
+            return false;
+        };
+        let len = u32::from_le_bytes([len[0], len[1], len[2], len[3]]) as usize;
+        at = match at.checked_add(4 + len) {
+            Some(end) if end <= body.len() => end,
+            _ => return false,
+        };
+    }
+    true
+}
+
 /// Reads until `buf` is full or the input ends; the bytes read.
 fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;
@@ -442,7 +459,15 @@ fn copy(
         Next::Record(op, body) => {
             pos += RECORD_PREFIX + body.len() as u64;
             if op == mcap::records::op::HEADER {
-                match mcap::parse_record(op, &body) {
+                // The mcap crate reserves a string's claimed length before reading it:
+                // check both against the body first (found by fuzzing: a corrupt
+                // length asked for 3.9 GB).
+                let parsed = if strings_fit(&body, 2) {
+                    mcap::parse_record(op, &body)
+                } else {
+                    Err(mcap::McapError::UnexpectedEof)
+                };
+                match parsed {
                     Ok(Record::Header(h)) => header = Some(h),
                     _ => {
                         tail_reason = Some("the header record does not parse".to_string());
@@ -647,4 +672,27 @@ fn next_record(reader: &mut impl Read, pos: u64, len: u64) -> std::io::Result<Ne
         )));
     }
     Ok(Next::Record(op, body))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::strings_fit;
+
+    #[test]
+    fn string_lengths_are_checked_against_the_record() {
+        let mut body = Vec::new();
+        for s in ["", "vinescan"] {
+            body.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            body.extend_from_slice(s.as_bytes());
+        }
+        assert!(strings_fit(&body, 2));
+        assert!(!strings_fit(&body[..body.len() - 1], 2));
+        assert!(!strings_fit(&body, 3));
+        // A length of 3.9 GB in a 12-byte record.
+        let mut huge = body.clone();
+        huge[4..8].copy_from_slice(&3_892_314_112u32.to_le_bytes());
+        assert!(!strings_fit(&huge, 2));
+        huge[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(!strings_fit(&huge, 2));
+    }
 }

@@ -18,13 +18,14 @@ use vinescan_temper::report as hid;
 pub type Check = fn(&[u8]);
 
 /// The names of the targets, as `fuzz/fuzz_targets/<name>.rs` and the corpus folders.
-pub const TARGETS: [(&str, Check); 6] = [
+pub const TARGETS: [(&str, Check); 7] = [
     ("config", config),
     ("plan", plan),
     ("control_request", control_request),
     ("grbl_line", grbl_line),
     ("dt9836", dt9836),
     ("hid_report", hid_report),
+    ("recover", recover),
 ];
 
 /// The simulator's configuration, the base that plan overrides apply to.
@@ -162,4 +163,39 @@ pub fn hid_report(data: &[u8]) {
     }
     let _ = hid::parse_firmware(data);
     let _ = hid::Query::from_report(data);
+}
+
+/// A crash's `.mcap.part` (any bytes): `vinescan recover` either refuses it with words
+/// or writes a file that the `mcap` crate reads back whole, with the messages it
+/// counted.
+pub fn recover(data: &[u8]) {
+    let Ok(dir) = tempfile::tempdir() else {
+        return;
+    };
+    let (input, output) = (dir.path().join("in.mcap.part"), dir.path().join("out.mcap"));
+    if std::fs::write(&input, data).is_err() {
+        return;
+    }
+    match vinescan_recording::recover::recover(&input, &output) {
+        Ok(r) => {
+            let Ok(bytes) = std::fs::read(&output) else {
+                panic!("the recovered file cannot be read back");
+            };
+            assert_eq!(r.output_bytes, bytes.len() as u64);
+            let messages = mcap::MessageStream::new(&bytes)
+                .map(|s| s.map(|m| m.map(|_| ())).collect::<Result<Vec<()>, _>>());
+            let Ok(Ok(messages)) = messages else {
+                panic!("the recovered file does not read back: {r:?}");
+            };
+            assert_eq!(messages.len() as u64, r.messages, "{r:?}");
+            assert!(
+                mcap::Summary::read(&bytes).is_ok_and(|s| s.is_some()),
+                "{r:?}"
+            );
+        }
+        Err(e) => {
+            assert!(!e.to_string().is_empty());
+            assert!(!output.exists(), "{e}: an output was left behind");
+        }
+    }
 }
