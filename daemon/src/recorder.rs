@@ -618,16 +618,22 @@ mod tests {
         vinescan_recording::recover(&copy, &dir.join(format!("{name}.mcap"))).unwrap()
     }
 
-    #[tokio::test]
-    async fn a_checkpoint_puts_everything_before_it_on_disk_in_complete_chunks() {
-        let dir = tempfile::tempdir().unwrap();
-        // Chunks far larger than what is written: only the checkpoint closes them.
+    /// A recorder whose chunks are far larger than what the tests write, so that only a
+    /// checkpoint or the timer closes them; and its `.part` path.
+    fn big_chunk_recorder(dir: &Path) -> (Recorder, PathBuf) {
         let opts = RecordingConfig {
             chunk_size_bytes: 64 << 20,
             ..opts()
         };
-        let r = Recorder::create(dir.path(), "s", &opts).unwrap();
+        let r = Recorder::create(dir, "s", &opts).unwrap();
         let part = r.part_path().to_owned();
+        (r, part)
+    }
+
+    #[tokio::test]
+    async fn a_checkpoint_puts_everything_before_it_on_disk_in_complete_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        let (r, part) = big_chunk_recorder(dir.path());
         for i in 0..10u64 {
             r.write(&ACOUSTIC, Timestamp(1000 + i), Bytes::from(vec![1u8; 1000]))
                 .await
@@ -650,12 +656,7 @@ mod tests {
     #[tokio::test]
     async fn written_messages_reach_the_disk_within_a_second_without_checkpoints() {
         let dir = tempfile::tempdir().unwrap();
-        let opts = RecordingConfig {
-            chunk_size_bytes: 64 << 20,
-            ..opts()
-        };
-        let r = Recorder::create(dir.path(), "s", &opts).unwrap();
-        let part = r.part_path().to_owned();
+        let (r, part) = big_chunk_recorder(dir.path());
         r.write(&ACOUSTIC, Timestamp(1000), Bytes::from(vec![1u8; 1000]))
             .await
             .unwrap();

@@ -175,11 +175,7 @@ fn a_recording_cut_anywhere_recovers_every_complete_chunk() {
     let full = recording();
     let dir = tempfile::tempdir().unwrap();
     let recs = records(&full);
-    let chunks: Vec<usize> = recs
-        .iter()
-        .filter(|(op, _)| *op == mcap::records::op::CHUNK)
-        .map(|&(_, at)| at)
-        .collect();
+    let chunks = chunk_offsets(&recs);
     let data_end = recs.last().unwrap().1;
     // The last chunk with recordings (a point's status may end up alone in a small one).
     let chunk_len = |at: usize| u64::from_le_bytes(full[at + 1..at + 9].try_into().unwrap());
@@ -228,15 +224,19 @@ fn a_recording_cut_anywhere_recovers_every_complete_chunk() {
     );
 }
 
+/// Where the chunk records of `recs` start.
+fn chunk_offsets(recs: &[(u8, usize)]) -> Vec<usize> {
+    recs.iter()
+        .filter(|(op, _)| *op == mcap::records::op::CHUNK)
+        .map(|&(_, at)| at)
+        .collect()
+}
+
 #[test]
 fn a_chunk_length_of_all_ones_ends_the_recovery_there() {
     let full = recording();
     let recs = records(&full);
-    let chunks: Vec<usize> = recs
-        .iter()
-        .filter(|(op, _)| *op == mcap::records::op::CHUNK)
-        .map(|&(_, at)| at)
-        .collect();
+    let chunks = chunk_offsets(&recs);
     let dir = tempfile::tempdir().unwrap();
     let victim = chunks[chunks.len() / 2];
     let mut bytes = full[..recs.last().unwrap().1].to_vec();
@@ -259,11 +259,7 @@ fn a_chunk_length_of_all_ones_ends_the_recovery_there() {
 fn a_corrupt_chunk_is_dropped_and_counted_and_the_next_ones_kept() {
     let full = recording();
     let recs = records(&full);
-    let chunks: Vec<usize> = recs
-        .iter()
-        .filter(|(op, _)| *op == mcap::records::op::CHUNK)
-        .map(|&(_, at)| at)
-        .collect();
+    let chunks = chunk_offsets(&recs);
     let dir = tempfile::tempdir().unwrap();
     let (whole, _) = recover_bytes(dir.path(), "whole", &full).unwrap();
     let victim = chunks[chunks.len() / 2];
