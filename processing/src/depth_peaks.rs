@@ -182,11 +182,7 @@ impl PeakFinder {
                     cut = true;
                     continue;
                 }
-                let r = if n.parent == ni as u32 {
-                    n.parent
-                } else {
-                    self.find(ni as u32)
-                };
+                let r = self.find(ni as u32);
                 if !roots[..count].contains(&r) {
                     roots[count] = r;
                     count += 1;
