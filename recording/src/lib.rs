@@ -28,6 +28,7 @@
 
 mod error;
 pub mod index;
+pub mod record_layout;
 pub mod recover;
 pub mod stream;
 

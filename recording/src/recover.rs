@@ -22,6 +22,7 @@
 //! after the last mark belong to a point that is not (they are kept in the file, and
 //! counted in [`Recovery::recordings_after_last_point`]).
 
+use crate::record_layout;
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::{BTreeMap, HashMap};
@@ -33,7 +34,7 @@ use vinescan_protocol::proto::v1;
 use vinescan_protocol::topics;
 
 /// The largest decompressed chunk accepted (vinescan writes chunks of a few MB).
-const MAX_CHUNK_BYTES: usize = 1 << 30;
+const MAX_CHUNK_BYTES: usize = record_layout::MAX_UNCOMPRESSED_CHUNK as usize;
 /// The largest record outside a chunk accepted (attachments, metadata).
 const MAX_RECORD_BYTES: u64 = 1 << 32;
 /// Opcode (1 byte) and length (8 bytes) of a record.
@@ -233,21 +234,18 @@ fn publish(tmp: &Path, output: &Path) -> Result<(), RecoverError> {
     }
 }
 
-/// Whether `body` starts with `n` length-prefixed strings (u32 little-endian length,
-/// then the bytes) that all lie within it.
-fn strings_fit(body: &[u8], n: usize) -> bool {
-    let mut at = 0usize;
-    for _ in 0..n {
-        let Some(len) = body.get(at..at + 4) else {
-            return false;
-        };
-        let len = u32::from_le_bytes([len[0], len[1], len[2], len[3]]) as usize;
-        at = match at.checked_add(4 + len) {
-            Some(end) if end <= body.len() => end,
-            _ => return false,
-        };
+/// Parses a record once [`record_layout::fits`] says its fields lie within its body:
+/// the `mcap` crate reserves a field's claimed length before reading it (found by
+/// fuzzing: one corrupt length asked for 4 GB).
+fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
+    if record_layout::fits(opcode, body) {
+        mcap::parse_record(opcode, body).map_err(|e| e.to_string())
+    } else {
+        Err(format!(
+            "a field of the record (opcode {opcode:#04x}) runs past its {} bytes",
+            body.len()
+        ))
     }
-    true
 }
 
 /// Reads until `buf` is full or the input ends; the bytes read.
@@ -282,6 +280,9 @@ enum Inner {
 /// The records of one complete chunk record (`opcode`, `length`, `body`), decompressed
 /// and CRC-checked before any is returned.
 fn chunk_records(body: &[u8]) -> Result<Vec<Inner>, String> {
+    if !record_layout::fits(mcap::records::op::CHUNK, body) {
+        return Err("the chunk's fields run past it, or it claims over 1 GiB".into());
+    }
     let options = LinearReaderOptions::default()
         .with_skip_start_magic(true)
         .with_skip_end_magic(true)
@@ -302,22 +303,20 @@ fn chunk_records(body: &[u8]) -> Result<Vec<Inner>, String> {
                 reader.notify_read(n);
                 at += n;
             }
-            LinearReadEvent::Record { opcode, data } => {
-                match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
-                    Record::Schema { header, data } => out.push(Inner::Schema {
-                        id: header.id,
-                        name: header.name,
-                        encoding: header.encoding,
-                        data: data.into_owned(),
-                    }),
-                    Record::Channel(c) => out.push(Inner::Channel(c)),
-                    Record::Message { header, data } => out.push(Inner::Message {
-                        header,
-                        data: data.into_owned(),
-                    }),
-                    _ => {}
-                }
-            }
+            LinearReadEvent::Record { opcode, data } => match parse(opcode, data)? {
+                Record::Schema { header, data } => out.push(Inner::Schema {
+                    id: header.id,
+                    name: header.name,
+                    encoding: header.encoding,
+                    data: data.into_owned(),
+                }),
+                Record::Channel(c) => out.push(Inner::Channel(c)),
+                Record::Message { header, data } => out.push(Inner::Message {
+                    header,
+                    data: data.into_owned(),
+                }),
+                _ => {}
+            },
         }
     }
     Ok(out)
@@ -459,15 +458,7 @@ fn copy(
         Next::Record(op, body) => {
             pos += RECORD_PREFIX + body.len() as u64;
             if op == mcap::records::op::HEADER {
-                // The mcap crate reserves a string's claimed length before reading it:
-                // check both against the body first (found by fuzzing: a corrupt
-                // length asked for 3.9 GB).
-                let parsed = if strings_fit(&body, 2) {
-                    mcap::parse_record(op, &body)
-                } else {
-                    Err(mcap::McapError::UnexpectedEof)
-                };
-                match parsed {
+                match parse(op, &body) {
                     Ok(Record::Header(h)) => header = Some(h),
                     _ => {
                         tail_reason = Some("the header record does not parse".to_string());
@@ -548,7 +539,7 @@ fn copy(
                 }
                 continue;
             }
-            let record = match mcap::parse_record(op, &body) {
+            let record = match parse(op, &body) {
                 Ok(r) => r,
                 Err(e) => {
                     tail_reason = Some(format!("the record at byte {at} does not parse: {e}"));
@@ -672,27 +663,4 @@ fn next_record(reader: &mut impl Read, pos: u64, len: u64) -> std::io::Result<Ne
         )));
     }
     Ok(Next::Record(op, body))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::strings_fit;
-
-    #[test]
-    fn string_lengths_are_checked_against_the_record() {
-        let mut body = Vec::new();
-        for s in ["", "vinescan"] {
-            body.extend_from_slice(&(s.len() as u32).to_le_bytes());
-            body.extend_from_slice(s.as_bytes());
-        }
-        assert!(strings_fit(&body, 2));
-        assert!(!strings_fit(&body[..body.len() - 1], 2));
-        assert!(!strings_fit(&body, 3));
-        // A length of 3.9 GB in a 12-byte record.
-        let mut huge = body.clone();
-        huge[4..8].copy_from_slice(&3_892_314_112u32.to_le_bytes());
-        assert!(!strings_fit(&huge, 2));
-        huge[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
-        assert!(!strings_fit(&huge, 2));
-    }
 }

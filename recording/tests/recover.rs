@@ -256,6 +256,30 @@ fn a_chunk_length_of_all_ones_ends_the_recovery_there() {
 }
 
 #[test]
+fn a_metadata_string_longer_than_its_record_ends_the_recovery_there_in_words() {
+    let full = recording();
+    let recs = records(&full);
+    let dir = tempfile::tempdir().unwrap();
+    let (_, at) = *recs
+        .iter()
+        .find(|(op, _)| *op == mcap::records::op::METADATA)
+        .unwrap();
+    let mut bytes = full[..recs.last().unwrap().1].to_vec();
+    // The name's length claims 4.1 GB (the fuzz finding: the mcap crate reserved it).
+    bytes[at + 9..at + 13].copy_from_slice(&0xF400_0000u32.to_le_bytes());
+    let (r, out) = recover_bytes(dir.path(), "metadata", &bytes).unwrap();
+    check_output(&r, &out);
+    assert_eq!(r.messages, 0);
+    assert!(r.metadata.is_empty());
+    assert_eq!(r.tail_bytes_dropped, (bytes.len() - at) as u64);
+    let why = r.tail_reason.as_deref().unwrap();
+    assert!(
+        why.contains(&format!("byte {at}")) && why.contains("runs past"),
+        "{why}"
+    );
+}
+
+#[test]
 fn a_corrupt_chunk_is_dropped_and_counted_and_the_next_ones_kept() {
     let full = recording();
     let recs = records(&full);
