@@ -26,6 +26,7 @@
 //! # Ok::<(), vinescan_recording::ReadError>(())
 //! ```
 
+pub mod chunk;
 mod error;
 pub mod index;
 pub mod record_layout;

@@ -22,9 +22,8 @@
 //! after the last mark belong to a point that is not (they are kept in the file, and
 //! counted in [`Recovery::recordings_after_last_point`]).
 
-use crate::record_layout;
+use crate::{chunk, record_layout};
 use mcap::records::Record;
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
@@ -33,8 +32,6 @@ use vinescan_protocol::decode;
 use vinescan_protocol::proto::v1;
 use vinescan_protocol::topics;
 
-/// The largest decompressed chunk accepted (vinescan writes chunks of a few MB).
-const MAX_CHUNK_BYTES: usize = record_layout::MAX_UNCOMPRESSED_CHUNK as usize;
 /// The largest record outside a chunk accepted (attachments, metadata).
 const MAX_RECORD_BYTES: u64 = 1 << 32;
 /// Opcode (1 byte) and length (8 bytes) of a record.
@@ -277,46 +274,25 @@ enum Inner {
     },
 }
 
-/// The records of one complete chunk record (`opcode`, `length`, `body`), decompressed
-/// and CRC-checked before any is returned.
+/// The records of one complete chunk record's `body`, decompressed and CRC-checked
+/// before any is returned ([`chunk`]).
 fn chunk_records(body: &[u8]) -> Result<Vec<Inner>, String> {
-    if !record_layout::fits(mcap::records::op::CHUNK, body) {
-        return Err("the chunk's fields run past it, or it claims over 1 GiB".into());
-    }
-    let options = LinearReaderOptions::default()
-        .with_skip_start_magic(true)
-        .with_skip_end_magic(true)
-        .with_prevalidate_chunk_crcs(true)
-        .with_record_length_limit(MAX_CHUNK_BYTES);
-    let mut reader = LinearReader::new_with_options(options);
-    let mut input = Vec::with_capacity(body.len() + RECORD_PREFIX as usize);
-    input.push(mcap::records::op::CHUNK);
-    input.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    input.extend_from_slice(body);
-    let mut at = 0;
+    let records = chunk::decompress(body)?;
     let mut out = Vec::new();
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| e.to_string())? {
-            LinearReadEvent::ReadRequest(need) => {
-                let n = need.min(input.len() - at);
-                reader.insert(n).copy_from_slice(&input[at..at + n]);
-                reader.notify_read(n);
-                at += n;
-            }
-            LinearReadEvent::Record { opcode, data } => match parse(opcode, data)? {
-                Record::Schema { header, data } => out.push(Inner::Schema {
-                    id: header.id,
-                    name: header.name,
-                    encoding: header.encoding,
-                    data: data.into_owned(),
-                }),
-                Record::Channel(c) => out.push(Inner::Channel(c)),
-                Record::Message { header, data } => out.push(Inner::Message {
-                    header,
-                    data: data.into_owned(),
-                }),
-                _ => {}
-            },
+    for (opcode, data) in chunk::split(&records)? {
+        match parse(opcode, data)? {
+            Record::Schema { header, data } => out.push(Inner::Schema {
+                id: header.id,
+                name: header.name,
+                encoding: header.encoding,
+                data: data.into_owned(),
+            }),
+            Record::Channel(c) => out.push(Inner::Channel(c)),
+            Record::Message { header, data } => out.push(Inner::Message {
+                header,
+                data: data.into_owned(),
+            }),
+            _ => {}
         }
     }
     Ok(out)
