@@ -135,7 +135,7 @@ pub async fn bench(mut args: ScanArgs) -> Result<ExitCode, CliError> {
     .await?;
     let s = summary_json(&outcome);
     let mb = outcome.bytes as f64 / 1e6;
-    let rss = crate::progress::peak_rss_mib().map_or("unknown".into(), |m| format!("{m:.0} MiB"));
+    let rss = crate::health::peak_rss_mib().map_or("unknown".into(), |m| format!("{m:.0} MiB"));
     eprintln!(
         "bench: {} points, {} recordings, {} depth frames in {:.2} s; MCAP {mb:.1} MB at {:.1} MB/s; {:.0} recordings/s; peak RSS {rss}; live dropped {}",
         s.points,

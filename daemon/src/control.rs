@@ -149,7 +149,11 @@ pub async fn handle(rig: &Arc<Rig>, verb: ControlVerb, body: &[u8]) -> Value {
         ControlVerb::Abort => answer(rig.abort("abort requested over the control plane")),
         ControlVerb::Status => {
             let s = rig.status().borrow().clone();
-            json!({"ok": true, "status": crate::status_json::status(&s)})
+            json!({
+                "ok": true,
+                "status": crate::status_json::status(&s),
+                "daemon": crate::health::snapshot(),
+            })
         }
     }
 }

@@ -38,6 +38,7 @@ pub mod fault_policy;
 pub mod figures;
 pub mod foxglove_ws;
 pub mod gantry_ops;
+pub mod health;
 pub mod labels_ops;
 pub mod live;
 pub mod live_berries;
