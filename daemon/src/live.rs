@@ -1,13 +1,22 @@
 //! The live path: an embedded Zenoh session that publishes every stream on
 //! `vinescan/<rig>/<stream>` and serves the schemas and the stream catalog.
 //!
-//! Each stream has a bounded drop-oldest queue drained by its own task, so a slow or
-//! absent subscriber never stalls acquisition; drops are counted and reported. Each
-//! queue is drained by a thread of its own that puts with Zenoh's blocking congestion
-//! control: when a subscriber cannot keep up, the wait happens in that thread (Zenoh's
-//! blocking put blocks the calling thread, so it must never run on the runtime that
-//! drives acquisition) and the loss happens, and is counted, in our queue rather than
-//! silently inside the transport. Payloads
+//! Each stream has a bounded drop-oldest queue drained by a thread of its own, so a slow
+//! or absent subscriber never stalls acquisition; what the queue drops is counted and
+//! reported (`live_dropped`).
+//!
+//! Bulk streams (recordings, images, clouds: `LivePolicy::DropOldest`) are put with
+//! Zenoh's `Drop` congestion control: a subscriber that cannot keep up loses samples in
+//! its own transport queue, and the others do not wait for it. Zenoh does not count
+//! those losses; a subscriber sees its own against `recordings_done` in the status. The
+//! load test (8 subscribers, one slow) showed why: with `Block`, Zenoh dispatches a put
+//! to each subscriber in turn and waits up to 5 s for a full queue before closing that
+//! transport, so one slow subscriber stalled every other one and a `control/status`
+//! query went unanswered for 10 s (zenoh issues #2584, #2585). Status, events and
+//! transforms (`LivePolicy::Reliable`: small, rare) are put with `Block` at a higher
+//! priority, so every subscriber that keeps reading gets all of them; one that stops
+//! reading altogether is disconnected by Zenoh after 5 s. A blocking put blocks the
+//! calling thread, so it never runs on the runtime that drives acquisition. Payloads
 //! are the same protobuf bytes as in the MCAP file, with the Zenoh encoding
 //! `application/protobuf;<full.Message.Name>`.
 
@@ -116,14 +125,20 @@ impl LivePublisher {
             let key = stream.key_expr(rig);
             // Status and events are small and rare: they go ahead of bulk data on a
             // congested link, so a slow subscriber still sees progress promptly.
-            let (depth, priority) = match stream.live {
-                topics::LivePolicy::DropOldest => (queue_depth, Priority::Data),
-                topics::LivePolicy::Reliable => (queue_depth.max(256), Priority::DataHigh),
+            let (depth, priority, congestion) = match stream.live {
+                topics::LivePolicy::DropOldest => {
+                    (queue_depth, Priority::Data, CongestionControl::Drop)
+                }
+                topics::LivePolicy::Reliable => (
+                    queue_depth.max(256),
+                    Priority::DataHigh,
+                    CongestionControl::Block,
+                ),
             };
             let publisher = session
                 .declare_publisher(key.clone())
                 .encoding(encoding_of(&stream))
-                .congestion_control(CongestionControl::Block)
+                .congestion_control(congestion)
                 .priority(priority)
                 .await
                 .map_err(zerr)

@@ -8,7 +8,10 @@ recordings and the scan status, starts a scan through `vinescan/<rig>/control/st
 and decodes what arrives until the status says the scan ended. Prints one JSON object of
 findings; exit 0 when the checks hold.
 
-usage: zenoh_client.py ENDPOINT RIG [--start JSON] [--timeout S] [--slow-ms MS]
+With `--watch FILE` it starts nothing: it subscribes, creates FILE to say so, and
+decodes until the status says a scan (started by someone else) ended.
+
+usage: zenoh_client.py ENDPOINT RIG [--start JSON] [--timeout S] [--slow-ms MS] [--watch FILE]
 """
 
 import argparse
@@ -42,6 +45,8 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=120.0)
     ap.add_argument("--slow-ms", type=float, default=0.0,
                     help="sleep this long in every recording callback (a slow subscriber)")
+    ap.add_argument("--watch", metavar="FILE", default=None,
+                    help="start nothing; create FILE once subscribed, follow the scan someone else starts")
     a = ap.parse_args()
 
     conf = zenoh.Config()
@@ -127,8 +132,12 @@ def main() -> int:
     subs = [acoustic_sub, session.declare_subscriber(keys["scan/status"], on_status)]
     time.sleep(0.5)  # let the subscriptions propagate before the scan starts
 
-    start = query(session, f"{prefix}/control/start", payload=a.start)
-    reply = json.loads(start[0].payload.to_bytes())
+    if a.watch:
+        open(a.watch, "w").close()
+        reply = {"ok": True}
+    else:
+        start = query(session, f"{prefix}/control/start", payload=a.start)
+        reply = json.loads(start[0].payload.to_bytes())
     if not reply.get("ok"):
         failures.append(f"control/start refused: {reply}")
     elif not ended.wait(a.timeout):

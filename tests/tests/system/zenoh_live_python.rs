@@ -123,13 +123,38 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
         .unwrap();
 }
 
-/// A subscriber that takes 100 ms per recording cannot keep up with the scan: live
-/// messages are dropped and counted, the scan is not slowed to its pace, and the MCAP
-/// file still holds every recording.
+/// A subscriber that takes 100 ms per recording cannot keep up with the scan: it loses
+/// live messages, the scan is not slowed to its pace, a subscriber that keeps up is not
+/// held back by it (bulk streams are put with Zenoh's `Drop` congestion control), and the
+/// MCAP file still holds every recording.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
+async fn slow_subscriber_loses_live_messages_never_recorded_ones_nor_a_fast_ones() {
     let out = tempfile::tempdir().unwrap();
     let (rig, endpoint) = serving_rig(out.path()).await;
+    // A second client that only watches, subscribed before the scan starts.
+    let marks = tempfile::tempdir().unwrap();
+    let ready = marks.path().join("watcher.ready");
+    let watch_args = vec![
+        endpoint.clone(),
+        "sim".into(),
+        "--watch".into(),
+        ready.display().to_string(),
+        "--timeout".into(),
+        "150".into(),
+    ];
+    let watcher = tokio::task::spawn_blocking(move || {
+        run_python("zenoh_client.py", &watch_args, Duration::from_secs(180))
+    });
+    for _ in 0..600 {
+        if ready.exists() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(
+        ready.exists(),
+        "the watching client did not subscribe within 30 s"
+    );
     // 6 × 3 points × 20 recordings = 360 recordings.
     let (json, log) = python_client(
         endpoint,
@@ -137,14 +162,26 @@ async fn slow_subscriber_loses_live_messages_counted_never_recorded_ones() {
         &["--slow-ms", "100"],
     )
     .await;
+    let (ok, fast, fast_log) = watcher.await.unwrap();
+    assert!(ok, "the watching client failed: {fast_log}");
     let received = json["recordings_received"].as_u64().unwrap();
-    let dropped = json["last_status"]["live_dropped"].as_u64().unwrap();
     assert_eq!(json["last_status"]["recordings_done"], 360, "{log}");
     assert!(
         received < 360,
         "a 100 ms/message subscriber cannot see all 360: {log}"
     );
-    assert!(dropped > 0, "drops are counted: {log}");
+    let fast_received = fast["recordings_received"].as_u64().unwrap();
+    let dropped = fast["last_status"]["live_dropped"].as_u64().unwrap();
+    eprintln!("live: fast {fast_received}, slow {received}, daemon dropped {dropped}");
+    // The watcher loses at most what the daemon's own queues dropped (counted), plus a
+    // margin for a loaded machine, and is not held to the slow one's pace. Measured on a
+    // loaded 2-core machine: fast 356, slow 134, dropped 0; with `Block` congestion for
+    // the bulk streams it was fast 132, slow 138, dropped 220 (shared fate).
+    assert!(
+        fast_received + dropped >= 330 && fast_received >= 270 && fast_received > received,
+        "the fast subscriber got {fast_received} (daemon dropped {dropped}), the slow one \
+         {received}: {fast_log}"
+    );
     assert_eq!(acoustic_messages(&closed_recording(out.path()).await), 360);
     tokio::time::timeout(Duration::from_secs(10), rig.close())
         .await
