@@ -22,6 +22,7 @@ pub mod recording;
 pub mod scan;
 pub mod sim;
 pub mod zenoh;
+pub mod zenoh_security;
 
 pub use acquisition::AcquisitionConfig;
 pub use berries::BerriesConfig;
@@ -34,6 +35,7 @@ pub use recording::{Compression, RecordingConfig};
 pub use scan::{PlanOverrides, ScanConfig};
 pub use sim::{EchoModelKind, ShadowMotion, SimConfig, SimFault, WorldConfig};
 pub use zenoh::{ZenohConfig, ZenohMode};
+pub use zenoh_security::{ControlAccess, ZenohAuth, ZenohRoles, ZenohTls};
 
 use crate::plan::ScanPlan;
 use crate::topics::validate_rig_name;

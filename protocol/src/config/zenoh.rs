@@ -1,6 +1,7 @@
 //! `[zenoh]`: live publishing and the control plane.
 
 use super::bounds;
+use super::zenoh_security::{self, ControlAccess, ZenohAuth, ZenohRoles, ZenohTls};
 use super::ConfigError;
 use serde::{Deserialize, Serialize};
 
@@ -30,10 +31,10 @@ pub struct ZenohConfig {
     /// Session mode.
     #[serde(default)]
     pub mode: ZenohMode,
-    /// Endpoints to listen on, `tcp/HOST:PORT` (at most 16), e.g. `tcp/127.0.0.1:7447`.
+    /// Endpoints to listen on, `tcp/HOST:PORT` (`tls/HOST:PORT` with `[zenoh.tls]`; at most 16), e.g. `tcp/127.0.0.1:7447`.
     #[serde(default = "default_listen")]
     pub listen: Vec<String>,
-    /// Endpoints to connect to, `tcp/HOST:PORT` (at most 16).
+    /// Endpoints to connect to, `tcp/HOST:PORT` or `tls/HOST:PORT` (at most 16).
     #[serde(default)]
     pub connect: Vec<String>,
     /// Multicast scouting (off by default: clients connect to `listen`).
@@ -42,6 +43,26 @@ pub struct ZenohConfig {
     /// Live messages queued per stream before the oldest is dropped (1 to 4096).
     #[serde(default = "default_live_queue")]
     pub live_queue_depth: usize,
+    /// Who may use the control plane: `open` (anyone reaching the session; loopback or
+    /// authenticating peers only) or `authorised` (`roles.operators` only).
+    #[serde(default)]
+    pub control: ControlAccess,
+    /// `[zenoh.auth]`: user/password authentication.
+    #[serde(default)]
+    pub auth: ZenohAuth,
+    /// `[zenoh.tls]`: TLS links with certificates.
+    #[serde(default)]
+    pub tls: Option<ZenohTls>,
+    /// `[zenoh.roles]`: operators and viewers.
+    #[serde(default)]
+    pub roles: ZenohRoles,
+    /// Control requests per second per verb once its burst is spent (0.1 to 1000; hold,
+    /// e-stop and abort are never limited).
+    #[serde(default = "zenoh_security::default_rate")]
+    pub control_rate_per_s: f64,
+    /// Control requests each verb takes at once before the rate applies (1 to 1000).
+    #[serde(default = "zenoh_security::default_burst")]
+    pub control_burst: u32,
 }
 
 fn default_true() -> bool {
@@ -63,6 +84,12 @@ impl Default for ZenohConfig {
             connect: Vec::new(),
             multicast_scouting: false,
             live_queue_depth: default_live_queue(),
+            control: ControlAccess::Open,
+            auth: ZenohAuth::default(),
+            tls: None,
+            roles: ZenohRoles::default(),
+            control_rate_per_s: zenoh_security::default_rate(),
+            control_burst: zenoh_security::default_burst(),
         }
     }
 }
@@ -85,6 +112,26 @@ impl ZenohConfig {
                 check_endpoint(e).map_err(|r| ConfigError::new(format!("{key}[{i}]"), r))?;
             }
         }
+        self.validate_security()?;
+        let want = if self.tls.is_some() { "tls" } else { "tcp" };
+        for (key, list) in [
+            ("zenoh.listen", &self.listen),
+            ("zenoh.connect", &self.connect),
+        ] {
+            for (i, e) in list.iter().enumerate() {
+                if !e.starts_with(&format!("{want}/")) {
+                    let why = if want == "tls" {
+                        "[zenoh.tls] is set, so endpoints are tls/HOST:PORT"
+                    } else {
+                        "tls/ endpoints need [zenoh.tls] (ca, cert, key)"
+                    };
+                    return Err(ConfigError::new(
+                        format!("{key}[{i}]"),
+                        format!("`{}`: {why}", e.escape_debug()),
+                    ));
+                }
+            }
+        }
         if self.enabled && self.mode == ZenohMode::Client && self.connect.is_empty() {
             return Err(ConfigError::new(
                 "zenoh.connect",
@@ -95,7 +142,7 @@ impl ZenohConfig {
     }
 
     /// The `listen` endpoints that are reachable from other machines (not loopback):
-    /// the control plane is not authenticated, so the daemon warns about these.
+    /// with `control = "open"` and no authentication, control is refused on these.
     pub fn non_loopback_listen(&self) -> Vec<&str> {
         self.listen
             .iter()
@@ -113,9 +160,9 @@ fn split_tcp(endpoint: &str) -> Result<(&str, u16), String> {
             "`{shown}` is not an endpoint; write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447"
         ));
     };
-    if proto != "tcp" {
+    if proto != "tcp" && proto != "tls" {
         return Err(format!(
-            "`{shown}`: only tcp endpoints are supported (tcp/HOST:PORT), not `{}`",
+            "`{shown}`: only tcp/HOST:PORT and tls/HOST:PORT endpoints are supported, not `{}`",
             proto.escape_debug()
         ));
     }
@@ -147,7 +194,7 @@ fn split_tcp(endpoint: &str) -> Result<(&str, u16), String> {
     Ok((host, port))
 }
 
-/// Checks that `endpoint` is `tcp/HOST:PORT` with a host name or IP address and a port.
+/// Checks that `endpoint` is `tcp/HOST:PORT` or `tls/HOST:PORT` with a host name or IP address and a port.
 pub fn check_endpoint(endpoint: &str) -> Result<(), String> {
     split_tcp(endpoint).map(|_| ())
 }
