@@ -53,6 +53,9 @@ pub enum CliCommand {
     /// and report what it holds: messages per topic, bytes and chunks dropped, the last
     /// complete scan point.
     Recover(RecoverArgs),
+    /// Generate a test CA and certificates for a lab: the daemon's, one per operator and
+    /// viewer, and a `[zenoh]` snippet using them (keys 0600; never overwrites).
+    Certs(crate::certs_ops::CertsArgs),
     /// Count and size the berries in every depth frame of an MCAP recording, or in a
     /// simulated bunch scored against its true berries (`--sim-bunch SEED`).
     Berries(crate::berries_ops::BerriesArgs),
@@ -459,6 +462,21 @@ pub struct CtlArgs {
     /// Seconds to wait for the reply (0.1 to 300).
     #[arg(long, global = true, default_value_t = 10.0, value_parser = parse_reply_timeout)]
     pub timeout_s: f64,
+    /// User name for a daemon that asks for a user and password (`[zenoh.auth]`).
+    #[arg(long, global = true, requires = "password_file")]
+    pub user: Option<String>,
+    /// File whose first line is the password of `--user`.
+    #[arg(long, global = true, requires = "user")]
+    pub password_file: Option<PathBuf>,
+    /// CA certificate (PEM) for a `tls/` endpoint (`vinescan certs` writes `ca.pem`).
+    #[arg(long, global = true, requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// This client's certificate (PEM), e.g. `NAME.pem` from `vinescan certs`.
+    #[arg(long, global = true, requires = "tls_ca")]
+    pub tls_cert: Option<PathBuf>,
+    /// This client's private key (PEM), e.g. `NAME-key.pem`.
+    #[arg(long, global = true, requires = "tls_ca")]
+    pub tls_key: Option<PathBuf>,
     /// The verb.
     #[command(subcommand)]
     pub verb: CtlVerb,

@@ -175,13 +175,18 @@ pub async fn daemon(args: DaemonArgs) -> Result<ExitCode, CliError> {
     let rig = Rig::open(loaded, args.out.clone(), FaultPolicy::Suspend).await?;
     crate::control::serve(rig.clone())?;
     let listen = rig.loaded().config.zenoh.listen.clone();
-    eprintln!("vinescan daemon: rig `{rig_name}` listening on {listen:?}; control on vinescan/{rig_name}/control/*");
+    let control = if crate::control::refusal(&rig.loaded().config.zenoh).is_none() {
+        format!("control on vinescan/{rig_name}/control/*")
+    } else {
+        "no control (see above)".into()
+    };
+    eprintln!("vinescan daemon: rig `{rig_name}` listening on {listen:?}; {control}");
     if let Some(addr) = rig.foxglove_addr() {
         eprintln!("vinescan daemon: Foxglove live view on ws://{addr}");
     }
-    if !open.is_empty() {
+    if !open.is_empty() && crate::control::refusal(&rig.loaded().config.zenoh).is_none() {
         eprintln!(
-            "vinescan daemon: WARNING: listening beyond this machine ({open}); the control plane is not authenticated, so anyone who can reach it can start, pause and abort scans and move the gantry"
+            "vinescan daemon: listening beyond this machine ({open}); only authenticated peers connect"
         );
     }
     let signal = crate::cli::shutdown_signal().await;
@@ -365,7 +370,25 @@ pub async fn ctl(args: CtlArgs) -> Result<ExitCode, CliError> {
         connect: vec![endpoint.clone()],
         multicast_scouting: false,
         live_queue_depth: 1,
+        auth: vinescan_protocol::config::ZenohAuth {
+            user: args.user.clone(),
+            password_file: args.password_file.clone(),
+            ..Default::default()
+        },
+        tls: match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
+            (Some(ca), Some(cert), Some(key)) => Some(vinescan_protocol::config::ZenohTls {
+                ca: ca.clone(),
+                cert: cert.clone(),
+                key: key.clone(),
+                require_client_certs: true,
+            }),
+            _ => None,
+        },
+        ..Default::default()
     };
+    client
+        .validate()
+        .map_err(|e| CliError::Input(format!("vinescan ctl: {e}")))?;
     let (key, body) = match &args.verb {
         CtlVerb::Start(p) => (
             ControlVerb::Start.key_expr(&rig),
@@ -380,9 +403,11 @@ pub async fn ctl(args: CtlArgs) -> Result<ExitCode, CliError> {
             (op.verb().key_expr(&rig), op.body())
         }
     };
-    let session = crate::live::open_session(&client).await.with_context(|| {
-        format!("no vinescan daemon or scan reachable at {endpoint} for rig `{rig}`")
-    })?;
+    let session = crate::live::open_session(&client, &rig)
+        .await
+        .with_context(|| {
+            format!("no vinescan daemon or scan reachable at {endpoint} for rig `{rig}`")
+        })?;
     query(&args, &rig, &endpoint, session, key, body).await
 }
 

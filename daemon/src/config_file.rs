@@ -15,7 +15,31 @@ pub struct LoadedConfig {
     pub config: Config,
 }
 
+/// What a recorded config shows in place of a password.
+pub const REDACTED: &str = "<redacted>";
+
 impl LoadedConfig {
+    /// The file's text as it may be recorded (the MCAP's `config.toml`): with
+    /// `zenoh.auth.password` replaced by [`REDACTED`] (the text re-written without its
+    /// comments when it had one). Paths are kept; the files they name are never read.
+    pub fn recorded_text(&self) -> String {
+        let Ok(mut table) = self.text.parse::<toml::Table>() else {
+            return self.text.clone();
+        };
+        let password = table
+            .get_mut("zenoh")
+            .and_then(|z| z.get_mut("auth"))
+            .and_then(|a| a.as_table_mut())
+            .and_then(|a| a.get_mut("password"));
+        match password {
+            Some(p) => {
+                *p = toml::Value::String(REDACTED.into());
+                toml::to_string(&table).unwrap_or_else(|_| String::new())
+            }
+            None => self.text.clone(),
+        }
+    }
+
     /// The config's `[scan]` with `overrides` applied, validated against the devices.
     /// An error names the file, marked `(with overrides)` when any were given.
     pub fn plan_with(

@@ -10,11 +10,18 @@
 //!
 //! Each verb is served by an OS thread of its own, which blocks on Zenoh (a congested
 //! client can slow its reply, never acquisition, and an abort never waits behind a
-//! `start`). The control plane is not authenticated: it listens where the config's
-//! `zenoh.listen` says (loopback by default; the daemon warns otherwise).
+//! `start`).
+//!
+//! Who may query these keys is Zenoh's business (`session_security`: authentication and
+//! the access-control rules of `zenoh.control = "authorised"`); control is not served at
+//! all when [`refusal`] says so (open control beyond loopback without authentication, or
+//! authorised control without credentials and operators). Each verb has a token bucket
+//! (`zenoh.control_rate_per_s`, `zenoh.control_burst`); a request over it is refused with
+//! a JSON error and changes nothing. Hold, e-stop and abort are never limited.
 
 use crate::engine::Command;
 use crate::live::zerr;
+use crate::rate_limit::TokenBucket;
 use crate::rig::Rig;
 use anyhow::Context;
 use serde_json::{json, Value};
@@ -26,12 +33,25 @@ use vinescan_protocol::topics::ControlVerb;
 use zenoh::bytes::Encoding;
 use zenoh::Wait;
 
+/// Why control must not be served with `cfg`, in one line (`None`: serve it).
+pub fn refusal(cfg: &vinescan_protocol::config::ZenohConfig) -> Option<String> {
+    cfg.control_refusal(&cfg.non_loopback_listen())
+}
+
 /// Declares one queryable per verb and serves each on a thread of its own until the
-/// session closes.
+/// session closes. When [`refusal`] gives a reason, says it in one line and serves
+/// nothing (live data goes on).
 pub fn serve(rig: Arc<Rig>) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> {
     let Some(session) = rig.session() else {
         anyhow::bail!("the control plane needs zenoh (zenoh.enabled = false)");
     };
+    let zcfg = &rig.loaded().config.zenoh;
+    if let Some(why) = refusal(zcfg) {
+        tracing::warn!("{why}");
+        eprintln!("vinescan: {why}");
+        return Ok(Vec::new());
+    }
+    let limit = (zcfg.control_rate_per_s, zcfg.control_burst);
     let name = rig.loaded().config.rig.name.clone();
     let runtime = tokio::runtime::Handle::current();
     let mut threads = Vec::new();
@@ -42,7 +62,15 @@ pub fn serve(rig: Arc<Rig>) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> 
             let body = body.to_vec();
             async move { handle(&rig, verb, &body).await }
         };
-        threads.push(serve_one(session, verb.key_expr(&name), &runtime, handler)?);
+        // Abort stops the rig: never limited.
+        let limit = (verb != ControlVerb::Abort).then_some(limit);
+        threads.push(serve_one(
+            session,
+            verb.key_expr(&name),
+            &runtime,
+            limit,
+            handler,
+        )?);
     }
     for verb in GantryVerb::ALL {
         let key = verb.key_expr(&name);
@@ -52,16 +80,20 @@ pub fn serve(rig: Arc<Rig>) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> 
             let body = body.to_vec();
             async move { handle_gantry(&rig, verb, &body).await }
         };
-        threads.push(serve_one(session, key, &runtime, handler)?);
+        // Hold and e-stop stop the gantry: never limited.
+        let limit = (!matches!(verb, GantryVerb::Hold | GantryVerb::EStop)).then_some(limit);
+        threads.push(serve_one(session, key, &runtime, limit, handler)?);
     }
     Ok(threads)
 }
 
-/// Declares a queryable on `key` and answers it on a thread of its own with `handler`.
+/// Declares a queryable on `key` and answers it on a thread of its own with `handler`,
+/// at most `limit` = (rate per second, burst) when given.
 fn serve_one<F, Fut>(
     session: &zenoh::Session,
     key: String,
     runtime: &tokio::runtime::Handle,
+    limit: Option<(f64, u32)>,
     handler: F,
 ) -> anyhow::Result<std::thread::JoinHandle<()>>
 where
@@ -74,15 +106,24 @@ where
         .map_err(zerr)
         .with_context(|| format!("declaring zenoh queryable {key}"))?;
     let runtime = runtime.clone();
+    let name = key.clone();
+    let mut bucket = limit.map(|(rate, burst)| (TokenBucket::new(rate, burst), rate, burst));
     std::thread::Builder::new()
         .name(format!("control {key}"))
         .spawn(move || {
             while let Ok(query) = queryable.recv() {
-                let body = query
-                    .payload()
-                    .map(|p| p.to_bytes().into_owned())
-                    .unwrap_or_default();
-                let reply = runtime.block_on(handler(&body));
+                let limited = bucket
+                    .as_mut()
+                    .and_then(|(b, rate, burst)| b.take().err().map(|w| (w, *rate, *burst)));
+                let reply = if let Some((wait, rate, burst)) = limited {
+                    rate_limited(&name, (rate, burst), wait)
+                } else {
+                    let body = query
+                        .payload()
+                        .map(|p| p.to_bytes().into_owned())
+                        .unwrap_or_default();
+                    runtime.block_on(handler(&body))
+                };
                 let bytes = serde_json::to_vec(&reply).unwrap_or_default();
                 if let Err(e) = query
                     .reply(query.key_expr().clone(), bytes)
@@ -94,6 +135,18 @@ where
             }
         })
         .with_context(|| format!("starting the thread serving {key}"))
+}
+
+/// The reply to a request over the rate limit.
+fn rate_limited(key: &str, (rate, burst): (f64, u32), wait: std::time::Duration) -> Value {
+    json!({
+        "ok": false,
+        "error": format!(
+            "{key}: too many requests (at most {burst} at once, then {rate} per second); refused, nothing changed; try again in {:.2} s",
+            wait.as_secs_f64()
+        ),
+        "rate_limited": true,
+    })
 }
 
 /// Handles one gantry request.
@@ -125,9 +178,19 @@ pub async fn handle(rig: &Arc<Rig>, verb: ControlVerb, body: &[u8]) -> Value {
             let overrides: PlanOverrides = if body.iter().all(u8::is_ascii_whitespace) {
                 PlanOverrides::default()
             } else {
-                match serde_json::from_slice(body) {
+                // The error names the key that was wrong (`width_mm: invalid type …`).
+                let mut de = serde_json::Deserializer::from_slice(body);
+                match serde_path_to_error::deserialize(&mut de) {
                     Ok(o) => o,
-                    Err(e) => return json!({"ok": false, "error": format!("start request: {e}")}),
+                    Err(e) => {
+                        let at = e.path().to_string();
+                        let at = if at == "." {
+                            String::new()
+                        } else {
+                            format!("{at}: ")
+                        };
+                        return json!({"ok": false, "error": format!("start request: {at}{}", e.inner())});
+                    }
                 }
             };
             match rig.start_scan(&overrides).await {

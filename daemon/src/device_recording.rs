@@ -83,7 +83,7 @@ impl DeviceRecording {
                     "config.toml",
                     "application/toml",
                     started,
-                    loaded.text.clone().into_bytes(),
+                    loaded.recorded_text().into_bytes(),
                 )
                 .await
         };

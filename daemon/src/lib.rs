@@ -17,12 +17,15 @@
 //! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
 //! | [`live`], [`drop_queue`] | Zenoh publishers behind drop-oldest queues; schema queryables |
 //! | [`foxglove_ws`] | the live view in Foxglove: a Foxglove WebSocket server |
-//! | [`control`] | `control/{start,pause,resume,abort,status}` |
+//! | [`control`] | `control/{start,pause,resume,abort,status}`, rate-limited per verb ([`rate_limit`]) |
+//! | [`session_security`] | `[zenoh]` auth, TLS and roles as Zenoh's usrpwd, TLS and access-control settings |
+//! | [`certs_ops`] | `vinescan certs`: a lab's test CA and certificates |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
 
 pub mod beam_pattern_ops;
 pub mod berries_ops;
 pub mod camera_ops;
+pub mod certs_ops;
 pub mod cli;
 pub mod commands;
 pub mod config_file;
@@ -48,10 +51,12 @@ pub mod process_ops;
 pub mod processing_sink;
 pub mod progress;
 pub mod quality_gate;
+pub mod rate_limit;
 pub mod recorder;
 pub mod recover_ops;
 pub mod rig;
 pub mod scan_run;
+pub mod session_security;
 pub mod sim_bunch_ops;
 pub mod sinks;
 pub mod status_json;

@@ -24,8 +24,9 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 
 /// Opens the Zenoh session the config describes (embedded peer by default, listening on
-/// the configured endpoints, multicast scouting off unless enabled).
-pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
+/// the configured endpoints, multicast scouting off unless enabled), with its
+/// authentication, TLS and access control for rig `rig` ([`crate::session_security`]).
+pub async fn open_session(cfg: &ZenohConfig, rig: &str) -> anyhow::Result<zenoh::Session> {
     let mut zc = zenoh::Config::default();
     let mode = match cfg.mode {
         ZenohMode::Peer => "peer",
@@ -43,6 +44,7 @@ pub async fn open_session(cfg: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
     zc.insert_json5("scouting/multicast/enabled", &json(&cfg.multicast_scouting))
         .map_err(zerr)
         .context("zenoh config: multicast scouting")?;
+    crate::session_security::apply(&mut zc, cfg, rig)?;
     zenoh::open(zc).await.map_err(zerr).with_context(|| {
         format!(
             "opening the zenoh {mode} session (listen {:?}, connect {:?})",

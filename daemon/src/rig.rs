@@ -91,7 +91,7 @@ impl Rig {
         let devices = Devices::open(cfg).await?;
         let emergency = devices.gantry.emergency();
         let (session, live) = if cfg.zenoh.enabled {
-            let session = live::open_session(&cfg.zenoh).await?;
+            let session = live::open_session(&cfg.zenoh, &cfg.rig.name).await?;
             let publisher =
                 LivePublisher::start(&session, &cfg.rig.name, cfg.zenoh.live_queue_depth).await?;
             live::serve_schemas(&session, &cfg.rig.name)?;

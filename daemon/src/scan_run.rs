@@ -312,7 +312,7 @@ async fn write_header(
             "config.toml",
             "application/toml",
             started,
-            loaded.text.clone().into_bytes(),
+            loaded.recorded_text().into_bytes(),
         )
         .await?;
     recorder
