@@ -492,10 +492,10 @@ fn daemon_is_steered_by_ctl_through_a_fault() {
     drop(dir);
 }
 
-/// A daemon listening beyond loopback says, before anything else, that its
-/// unauthenticated control plane can be reached from elsewhere.
+/// A daemon told to listen beyond loopback with open control and no authentication
+/// refuses control in one line naming the endpoint, and serves live data only.
 #[test]
-fn a_daemon_listening_beyond_loopback_warns() {
+fn a_daemon_listening_beyond_loopback_without_auth_refuses_control() {
     let port = free_endpoint().rsplit(':').next().unwrap().to_owned();
     let out = tempfile::tempdir().unwrap();
     let mut d = bin();
@@ -524,7 +524,7 @@ fn a_daemon_listening_beyond_loopback_warns() {
     });
     let warned = loop {
         match rx.recv_timeout(Duration::from_secs(30)) {
-            Ok(line) if line.contains("WARNING") => break line,
+            Ok(line) if line.contains("control refused") => break line,
             Ok(_) => {}
             Err(_) => break String::new(),
         }
@@ -534,10 +534,10 @@ fn a_daemon_listening_beyond_loopback_warns() {
         .status();
     let _ = daemon.wait();
     assert!(
-        warned.contains(&format!("tcp/0.0.0.0:{port}")) && warned.contains("not authenticated"),
+        warned.contains(&format!("tcp/0.0.0.0:{port}")) && warned.contains("live data only"),
         "{warned:?}"
     );
-    assert!(warned.contains("move the gantry"), "{warned}");
+    assert!(warned.contains("[zenoh.auth]"), "{warned}");
 }
 
 /// `vinescan gantry`: a target outside the limits or out of range exits 2 naming them
@@ -1406,4 +1406,73 @@ fn a_scan_killed_with_sigkill_is_recovered_to_its_last_complete_point() {
         "{}",
         stderr(&o)
     );
+}
+
+/// Secrets stay secret: a scan with a users file and an inline password, logging at
+/// debug level, prints neither password, records `<redacted>` in the MCAP's
+/// `config.toml`, and no byte sequence of either password is anywhere in the file.
+#[test]
+fn passwords_never_reach_the_log_the_status_or_the_recording() {
+    let users_pw = "users-file-pw-3e8a1f";
+    let own_pw = "own-inline-pw-c0ffee";
+    let endpoint = free_endpoint();
+    let dir = tempfile::tempdir().unwrap();
+    let users = dir.path().join("users.txt");
+    std::fs::write(&users, format!("op:{users_pw}\n")).unwrap();
+    let text = format!(
+        "{}\n[zenoh.auth]\nusers_file = \"{}\"\nuser = \"rig\"\npassword = \"{own_pw}\"\n\n[zenoh.roles]\noperators = [\"op\"]\n",
+        sim_toml()
+            .replace(
+                "listen = [\"tcp/127.0.0.1:7447\"]",
+                &format!("listen = [\"{endpoint}\"]")
+            )
+            .replace("control = \"open\"", "control = \"authorised\""),
+        users.display()
+    );
+    let path = dir.path().join("secured.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = dir.path().join("out");
+    let mut c = bin();
+    c.env("RUST_LOG", "debug")
+        .args(["scan", "--json", "--config"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&out)
+        .args(["--width-mm", "40", "--height-mm", "50", "--recordings", "2"]);
+    let o = run(c, Duration::from_secs(120));
+    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    assert!(o.status.success(), "{log}");
+    assert!(!log.contains("control refused"), "{log}");
+    for pw in [users_pw, own_pw] {
+        assert!(!log.contains(pw), "the log shows a password");
+    }
+    let file = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap();
+    let bytes = std::fs::read(&file).unwrap();
+    for pw in [users_pw, own_pw] {
+        assert!(
+            !bytes.windows(pw.len()).any(|w| w == pw.as_bytes()),
+            "{} holds a password",
+            file.display()
+        );
+    }
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let config = summary
+        .attachment_indexes
+        .iter()
+        .find(|a| a.name == "config.toml")
+        .unwrap();
+    let config = mcap::read::attachment(&bytes, config).unwrap();
+    let recorded = String::from_utf8(config.data.into_owned()).unwrap();
+    assert!(recorded.contains("<redacted>"), "{recorded}");
+    assert!(recorded.contains("users.txt"), "paths are kept: {recorded}");
+    for m in &summary.metadata_indexes {
+        let m = mcap::read::metadata(&bytes, m).unwrap();
+        for v in m.metadata.values() {
+            assert!(!v.contains(own_pw) && !v.contains(users_pw), "{}", m.name);
+        }
+    }
 }

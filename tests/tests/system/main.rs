@@ -9,6 +9,7 @@
 
 mod acoustic_validation;
 mod berries_sim;
+mod control_security;
 mod dt9836_emulated;
 mod fault_policy;
 mod foxglove_live;

@@ -99,8 +99,9 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
         connect: vec![endpoint.clone()],
         multicast_scouting: false,
         live_queue_depth: 1,
+        ..Default::default()
     };
-    let session = vinescan::live::open_session(&client).await.unwrap();
+    let session = vinescan::live::open_session(&client, "sim").await.unwrap();
     let replies = session
         .get("vinescan/sim/tf_static/**")
         .timeout(Duration::from_secs(5))
