@@ -487,3 +487,61 @@ async fn lab_defaults_refuse_control_and_serve_live_data() {
     report();
     assert_eq!(SUCCEEDED.load(Ordering::Relaxed), 0);
 }
+
+/// The same rules seen by an independent client: Python's `eclipse-zenoh` with
+/// user/password. A viewer reads the catalog but no control key answers it; without
+/// credentials the session is refused or answered nothing; the operator moves the gantry.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_python_client_is_held_to_the_same_rules() {
+    let dir = tempfile::tempdir().unwrap();
+    let users = users_file(dir.path());
+    let rig = secured_rig(dir.path(), |z| z.auth.users_file = Some(users.clone())).await;
+    rig.gantry(GantryOp::Home).await.unwrap();
+    let ep = endpoint(&rig);
+    let py = |extra: Vec<String>| {
+        let mut args = vec![ep.clone(), "sim".to_string()];
+        args.extend(extra);
+        tokio::task::spawn_blocking(move || {
+            vinescan_system_tests::run_python(
+                "zenoh_auth_client.py",
+                &args,
+                Duration::from_secs(60),
+            )
+        })
+    };
+    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+    for (who, extra) in [
+        ("python viewer", s(&["--user", "viewer", "--password", VIEWER_PASSWORD])),
+        ("python without credentials", vec![]),
+        ("python wrong password", s(&["--user", "op", "--password", "wrong"])),
+    ] {
+        let (passed, json, log) = py(extra).await.unwrap();
+        assert!(passed, "{who}: {log}");
+        let tried = json["control_tried"].as_u64().unwrap_or(1) as usize;
+        ATTEMPTS.fetch_add(tried.max(1), Ordering::Relaxed);
+        let answered = json["control_answered"].as_u64().unwrap() as usize;
+        SUCCEEDED.fetch_add(answered, Ordering::Relaxed);
+        assert_eq!(answered, 0, "{who}: {log}");
+        if who == "python viewer" {
+            assert_eq!(json["catalog"], true, "{log}");
+        }
+    }
+    let before = gantry_position(&rig).await;
+    assert!(before.0.abs() < 0.1 && before.1.abs() < 0.1, "{before:?}");
+    let (passed, json, log) = py(s(&[
+        "--user",
+        "op",
+        "--password",
+        OP_PASSWORD,
+        "--expect-control",
+    ]))
+    .await
+    .unwrap();
+    assert!(passed, "{log}");
+    assert_eq!(json["replies"]["vinescan/sim/control/gantry/move"]["ok"], true, "{log}");
+    let (x, y, _) = gantry_position(&rig).await;
+    assert!((x - 200.0).abs() < 0.1 && (y - 100.0).abs() < 0.1, "{x} {y}");
+    rig.close().await;
+    report();
+    assert_eq!(SUCCEEDED.load(Ordering::Relaxed), 0);
+}
