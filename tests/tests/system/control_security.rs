@@ -511,9 +511,15 @@ async fn a_python_client_is_held_to_the_same_rules() {
     };
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
     for (who, extra) in [
-        ("python viewer", s(&["--user", "viewer", "--password", VIEWER_PASSWORD])),
+        (
+            "python viewer",
+            s(&["--user", "viewer", "--password", VIEWER_PASSWORD]),
+        ),
         ("python without credentials", vec![]),
-        ("python wrong password", s(&["--user", "op", "--password", "wrong"])),
+        (
+            "python wrong password",
+            s(&["--user", "op", "--password", "wrong"]),
+        ),
     ] {
         let (passed, json, log) = py(extra).await.unwrap();
         assert!(passed, "{who}: {log}");
@@ -538,10 +544,103 @@ async fn a_python_client_is_held_to_the_same_rules() {
     .await
     .unwrap();
     assert!(passed, "{log}");
-    assert_eq!(json["replies"]["vinescan/sim/control/gantry/move"]["ok"], true, "{log}");
+    assert_eq!(
+        json["replies"]["vinescan/sim/control/gantry/move"]["ok"], true,
+        "{log}"
+    );
     let (x, y, _) = gantry_position(&rig).await;
-    assert!((x - 200.0).abs() < 0.1 && (y - 100.0).abs() < 0.1, "{x} {y}");
+    assert!(
+        (x - 200.0).abs() < 0.1 && (y - 100.0).abs() < 0.1,
+        "{x} {y}"
+    );
     rig.close().await;
     report();
+    assert_eq!(SUCCEEDED.load(Ordering::Relaxed), 0);
+}
+
+/// Two daemons with different rig names, each with its own operators: one peer
+/// session connected to both sees both rigs' `/scan/status` through
+/// `vinescan/*/scan/status`, and controls only the rig whose operator it is.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_rigs_one_client_controls_only_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let users = dir.path().join("users.txt");
+    std::fs::write(
+        &users,
+        format!("alice:{OP_PASSWORD}\nbob:{VIEWER_PASSWORD}\n"),
+    )
+    .unwrap();
+    let rig_on = |name: &'static str, operator: &'static str, viewer: &'static str| {
+        let users = users.clone();
+        let out = dir.path().join(name);
+        std::fs::create_dir(&out).unwrap();
+        async move {
+            let mut loaded = sim_config(Some(free_endpoint()));
+            loaded.config.rig.name = name.into();
+            loaded.config.sim.time_scale = 0.02;
+            let z = &mut loaded.config.zenoh;
+            z.control = ControlAccess::Authorised;
+            z.auth.users_file = Some(users);
+            z.roles = ZenohRoles {
+                operators: vec![operator.into()],
+                viewers: vec![viewer.into()],
+            };
+            let rig = Rig::open(loaded, Some(out), FaultPolicy::Suspend)
+                .await
+                .unwrap();
+            assert!(!vinescan::control::serve(rig.clone()).unwrap().is_empty());
+            rig
+        }
+    };
+    let a = rig_on("rig-a", "alice", "bob").await;
+    let b = rig_on("rig-b", "bob", "alice").await;
+    // A peer (a client session connects to one endpoint only), listening nowhere.
+    let mut cfg = ZenohConfig {
+        mode: ZenohMode::Peer,
+        listen: vec![],
+        connect: vec![endpoint(&a), endpoint(&b)],
+        ..Default::default()
+    };
+    with_user("alice", OP_PASSWORD)(&mut cfg);
+    let alice = vinescan::live::open_session(&cfg, "rig-a").await.unwrap();
+    let statuses = alice
+        .declare_subscriber("vinescan/*/scan/status")
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Alice is an operator of rig-a only.
+    let started = ask(&alice, &ControlVerb::Start.key_expr("rig-a"), START_BODY).await;
+    assert!(ok(&started), "{started:?}");
+    ATTEMPTS.fetch_add(1, Ordering::Relaxed);
+    let refused = ask(&alice, &ControlVerb::Start.key_expr("rig-b"), START_BODY).await;
+    if refused.is_some() {
+        SUCCEEDED.fetch_add(1, Ordering::Relaxed);
+    }
+    assert!(refused.is_none(), "{refused:?}");
+    assert_eq!(b.status().borrow().state, ScanState::Idle as i32);
+    // Bob, rig-b's operator, starts rig-b; alice sees both rigs' status.
+    let mut cfg_b = cfg.clone();
+    with_user("bob", VIEWER_PASSWORD)(&mut cfg_b);
+    let bob = vinescan::live::open_session(&cfg_b, "rig-b").await.unwrap();
+    let started = ask(&bob, &ControlVerb::Start.key_expr("rig-b"), START_BODY).await;
+    assert!(ok(&started), "{started:?}");
+    let mut seen = std::collections::BTreeSet::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while seen.len() < 2 && Instant::now() < deadline {
+        if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_secs(1), statuses.recv_async()).await
+        {
+            seen.insert(s.key_expr().as_str().to_owned());
+        }
+    }
+    assert_eq!(
+        seen.into_iter().collect::<Vec<_>>(),
+        ["vinescan/rig-a/scan/status", "vinescan/rig-b/scan/status"]
+    );
+    wait_state(&a, ScanState::Finished, Duration::from_secs(60)).await;
+    wait_state(&b, ScanState::Finished, Duration::from_secs(60)).await;
+    alice.close().await.unwrap();
+    bob.close().await.unwrap();
+    a.close().await;
+    b.close().await;
     assert_eq!(SUCCEEDED.load(Ordering::Relaxed), 0);
 }
