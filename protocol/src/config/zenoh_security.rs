@@ -39,7 +39,8 @@ pub const MAX_CONTROL_RATE_PER_S: f64 = 1000.0;
 pub const MAX_CONTROL_BURST: u32 = 1000;
 
 /// `[zenoh.auth]`: user/password authentication (Zenoh's `transport.auth.usrpwd`).
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// Its `Debug` shows `password` as `<redacted>`.
+#[derive(Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZenohAuth {
     /// File of `user:password` lines: the peers this session accepts. Keep it 0600.
@@ -55,6 +56,17 @@ pub struct ZenohAuth {
     /// A file whose first line is this session's own password.
     #[serde(default)]
     pub password_file: Option<PathBuf>,
+}
+
+impl std::fmt::Debug for ZenohAuth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZenohAuth")
+            .field("users_file", &self.users_file)
+            .field("user", &self.user)
+            .field("password", &self.password.as_ref().map(|_| "<redacted>"))
+            .field("password_file", &self.password_file)
+            .finish()
+    }
 }
 
 /// `[zenoh.tls]`: TLS links (Zenoh's `transport.link.tls`); endpoints are `tls/HOST:PORT`.
@@ -316,6 +328,7 @@ mod tests {
         let e = s.validate_security().unwrap_err();
         assert_eq!(e.key, "zenoh.auth.password");
         assert!(!e.to_string().contains("xxxx"), "{e}");
+        assert!(!format!("{s:?}").contains("xxxx"), "Debug redacts the password");
     }
 
     #[test]
