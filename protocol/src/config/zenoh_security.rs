@@ -272,7 +272,8 @@ mod tests {
 
     #[test]
     fn bad_keys_are_named() {
-        let cases: Vec<(Box<dyn Fn(&mut ZenohConfig)>, &str)> = vec![
+        type Change = Box<dyn Fn(&mut ZenohConfig)>;
+        let cases: Vec<(Change, &str)> = vec![
             (
                 Box::new(|s| s.control_rate_per_s = 0.0),
                 "zenoh.control_rate_per_s",
@@ -328,7 +329,10 @@ mod tests {
         let e = s.validate_security().unwrap_err();
         assert_eq!(e.key, "zenoh.auth.password");
         assert!(!e.to_string().contains("xxxx"), "{e}");
-        assert!(!format!("{s:?}").contains("xxxx"), "Debug redacts the password");
+        assert!(
+            !format!("{s:?}").contains("xxxx"),
+            "Debug redacts the password"
+        );
     }
 
     #[test]
