@@ -17,6 +17,13 @@
 //! [`recover()`] turns what a crash left (a `.mcap.part` without summary or footer) into a
 //! valid, indexed recording of every complete chunk (see [`mod@recover`]).
 //!
+//! [`ScanSet`] reads the files of one scan as one: the original and the parts that
+//! `vinescan scan --resume` added (`<scan_id>.part<N>.mcap`). **A point is never taken
+//! twice:** one complete in an earlier part is final; the partial data of a point left
+//! incomplete in an earlier part is ignored in favour of the part that completed it; a
+//! point counts as complete only with its end mark *and* every recording and depth frame
+//! of the plan (see [`mod@set`]).
+//!
 //! ```no_run
 //! let scan = vinescan_recording::ScanFile::open("scans/sim-2026-12-14T16:55:17.123Z.mcap")?;
 //! println!("scan {}: {:?}", scan.scan_id(), scan.scan_outcome());
@@ -29,11 +36,13 @@
 mod error;
 pub mod index;
 pub mod recover;
+pub mod set;
 pub mod stream;
 
 pub use error::ReadError;
 pub use index::PointRecord;
 pub use recover::{recover, CompletePoint, RecoverError, Recovery};
+pub use set::{PointSource, ScanSet, SetError, SetPart};
 pub use stream::{ScanStream, StreamedPoint};
 
 use std::collections::{BTreeMap, HashMap};

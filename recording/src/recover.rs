@@ -332,6 +332,8 @@ struct Output<'a> {
     report: Recovery,
     status_topic: String,
     acoustic_topic: String,
+    /// The highest `points_done` of any status so far (a resumed part starts above 0).
+    status_points_done: u32,
 }
 
 impl Output<'_> {
@@ -406,11 +408,8 @@ impl Output<'_> {
         let Ok(s) = decode::protobuf::<v1::ScanStatus>(topics::SCAN_STATUS.schema, data) else {
             return;
         };
-        let before = self
-            .report
-            .last_complete_point
-            .as_ref()
-            .map_or(0, |p| p.points_done);
+        let before = self.status_points_done;
+        self.status_points_done = before.max(s.points_done);
         if s.points_done <= before {
             return;
         }
@@ -517,6 +516,7 @@ fn copy(
         },
         status_topic: topics::SCAN_STATUS.mcap_topic(),
         acoustic_topic: topics::ACOUSTIC.mcap_topic(),
+        status_points_done: 0,
     };
     if tail_reason.is_none() {
         loop {

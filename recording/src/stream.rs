@@ -140,6 +140,79 @@ impl ScanStream {
         self.plan.as_ref()
     }
 
+    /// The attachment `name` (`config.toml`, `scan_plan.json`), read at its index's
+    /// offset; `None` if the file has none by that name.
+    pub fn attachment(&mut self, name: &str) -> Result<Option<Vec<u8>>, ReadError> {
+        let Some(idx) = self
+            .summary
+            .attachment_indexes
+            .iter()
+            .find(|a| a.name == name)
+            .cloned()
+        else {
+            return Ok(None);
+        };
+        read_attachment(&mut self.file, &idx)
+            .map(Some)
+            .map_err(|reason| ReadError::Corrupt {
+                path: self.path.clone(),
+                what: format!("attachment `{name}`"),
+                reason,
+            })
+    }
+
+    /// Calls `each` with every message of the data section in file order (its stream,
+    /// `None` for a topic vinescan does not write; its log time; its bytes), then checks
+    /// the messages per topic against the summary's statistics. Memory for one chunk.
+    pub(crate) fn each_message(
+        &mut self,
+        mut each: impl FnMut(Option<Stream>, u64, &[u8]) -> Result<(), ReadError>,
+    ) -> Result<(), ReadError> {
+        let path = self.path.clone();
+        self.file
+            .seek(SeekFrom::Start(0))
+            .map_err(|error| ReadError::Io {
+                path: path.clone(),
+                error,
+            })?;
+        let mut reader = LinearReader::new();
+        let mut topic_counts: BTreeMap<String, u64> = BTreeMap::new();
+        let mut count = 0u64;
+        while let Some(event) = reader.next_event() {
+            match event.map_err(|e| corrupt(&path, count, e.to_string()))? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let written =
+                        self.file
+                            .read(reader.insert(need))
+                            .map_err(|error| ReadError::Io {
+                                path: path.clone(),
+                                error,
+                            })?;
+                    reader.notify_read(written);
+                }
+                LinearReadEvent::Record { data, opcode } => {
+                    match mcap::parse_record(opcode, data) {
+                        Ok(mcap::records::Record::Message { header, data }) => {
+                            count += 1;
+                            let topic = self
+                                .summary
+                                .channels
+                                .get(&header.channel_id)
+                                .map(|c| c.topic.clone())
+                                .unwrap_or_else(|| format!("(channel {})", header.channel_id));
+                            *topic_counts.entry(topic).or_default() += 1;
+                            let stream = self.streams.get(&header.channel_id).copied().flatten();
+                            each(stream, header.log_time, &data)?;
+                        }
+                        Ok(_) => {}
+                        Err(e) => return Err(corrupt(&path, count, e.to_string())),
+                    }
+                }
+            }
+        }
+        crate::check_counts(&path, &self.summary, &topic_counts, count)
+    }
+
     /// The acoustic recordings point by point, in file order (see the module docs).
     /// Reads the data section from its start; each call starts over.
     pub fn points(&mut self) -> Points<'_> {
@@ -360,6 +433,31 @@ fn read_summary(file: &mut File, len: u64) -> Result<Option<mcap::Summary>, Stri
         }
     }
     Ok(reader.finish())
+}
+
+/// One attachment's bytes, read at its index's offset.
+fn read_attachment(
+    file: &mut File,
+    idx: &mcap::records::AttachmentIndex,
+) -> Result<Vec<u8>, String> {
+    const MAX_ATTACHMENT: u64 = 64 << 20;
+    if idx.length > MAX_ATTACHMENT {
+        return Err(format!(
+            "{} bytes, more than the {MAX_ATTACHMENT} a vinescan attachment can have",
+            idx.length
+        ));
+    }
+    file.seek(SeekFrom::Start(idx.offset))
+        .map_err(|e| e.to_string())?;
+    let mut buf = vec![0u8; idx.length as usize];
+    file.read_exact(&mut buf).map_err(|e| e.to_string())?;
+    let local = mcap::records::AttachmentIndex {
+        offset: 0,
+        ..idx.clone()
+    };
+    mcap::read::attachment(&buf, &local)
+        .map(|a| a.data.into_owned())
+        .map_err(|e| e.to_string())
 }
 
 /// One metadata record, read at its index's offset.
