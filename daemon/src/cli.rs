@@ -100,9 +100,10 @@ pub struct SimGrblArgs {
 /// `vinescan process`.
 #[derive(Debug, Args, Clone)]
 pub struct ProcessArgs {
-    /// The scan's `.mcap` file.
-    #[arg(value_name = "FILE.mcap")]
-    pub file: PathBuf,
+    /// The scan's `.mcap` file; for a resumed scan, all its parts
+    /// (`<id>.mcap <id>.part2.mcap ...`) or a directory holding them, read as one.
+    #[arg(value_name = "FILE.mcap", required = true, num_args = 1..)]
+    pub files: Vec<PathBuf>,
     /// A config whose `[processing]` table is used (default: the thesis's values).
     #[arg(long, short)]
     pub config: Option<PathBuf>,
@@ -421,6 +422,12 @@ pub struct ScanArgs {
     /// What a device fault does: suspend (wait for `vinescan ctl resume|abort`) or abort.
     #[arg(long, value_enum, default_value = "suspend")]
     pub on_fault: OnFault,
+    /// Continue the interrupted scan recorded in FILE (a closed or recovered `.mcap`,
+    /// or its latest `.part<N>.mcap`) from its first incomplete point, into
+    /// `<scan_id>.part<N+1>.mcap` next to FILE (or in `--out`); the plan comes from the
+    /// file. See `daemon/src/resume_ops.rs`.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub resume: Option<PathBuf>,
 }
 
 /// `--on-fault` values.
@@ -631,11 +638,38 @@ pub async fn run_scan_watching(
     watch: ScanWatch,
     interrupt: impl std::future::Future<Output = String>,
 ) -> Result<ScanOutcome, CliError> {
-    // Validate the plan before opening anything, so bad input creates no file.
-    // (start_scan checks again, against the same config: it also serves `control/start`.)
-    req.loaded
-        .plan_with(&req.overrides)
-        .map_err(CliError::Config)?;
+    run_scan_resuming(req, None, watch, interrupt).await
+}
+
+/// [`run_scan_watching`], or with `resume` the next part of the scan recorded in that
+/// file ([`crate::resume_ops`]), written next to it unless the request names `out`.
+pub async fn run_scan_resuming(
+    mut req: ScanRequest,
+    resume: Option<&std::path::Path>,
+    watch: ScanWatch,
+    interrupt: impl std::future::Future<Output = String>,
+) -> Result<ScanOutcome, CliError> {
+    // Validate the plan (or the resumed scan) before opening anything, so bad input
+    // creates no file. (start_scan checks again, against the same config: it also
+    // serves `control/start`.)
+    let resume = match resume {
+        Some(file) => {
+            let out = req.out.clone().unwrap_or_else(|| {
+                file.parent()
+                    .filter(|p| !p.as_os_str().is_empty())
+                    .map_or(PathBuf::from("."), |p| p.to_owned())
+            });
+            let r = crate::resume_ops::prepare(file, &req.loaded, &req.overrides, &out)?;
+            req.out = Some(out);
+            Some(r)
+        }
+        None => {
+            req.loaded
+                .plan_with(&req.overrides)
+                .map_err(CliError::Config)?;
+            None
+        }
+    };
     let cfg = &req.loaded.config;
     let zenoh = cfg.zenoh.enabled;
     if zenoh {
@@ -645,7 +679,11 @@ pub async fn run_scan_watching(
     if zenoh {
         crate::control::serve(rig.clone())?;
     }
-    let handle = match rig.start_scan(&req.overrides).await {
+    let started = match &resume {
+        Some(r) => rig.resume_scan(r).await,
+        None => rig.start_scan(&req.overrides).await,
+    };
+    let handle = match started {
         Ok(h) => h,
         Err(e) => {
             rig.close().await;

@@ -34,7 +34,7 @@ pub async fn scan(args: ScanArgs) -> Result<ExitCode, CliError> {
     let json = args.json;
     let status: crate::cli::ScanWatch = Default::default();
     let status_slot = status.clone();
-    let outcome = crate::cli::run_scan_watching(req, status_slot, async move {
+    let outcome = crate::cli::run_scan_resuming(req, args.resume.as_deref(), status_slot, async move {
         let signal = crate::cli::shutdown_signal().await;
         if let Ok(mut f) = flag.lock() {
             *f = Some(signal);
@@ -121,6 +121,11 @@ fn exit_code_for(signal: Signal) -> u8 {
 pub async fn bench(mut args: ScanArgs) -> Result<ExitCode, CliError> {
     let json = args.json;
     args.json = false;
+    if args.resume.is_some() {
+        return Err(CliError::Input(
+            "bench runs a whole new scan; --resume is for `vinescan scan`".into(),
+        ));
+    }
     let loaded = crate::cli::load_config(&args.config)?;
     let req = ScanRequest {
         loaded,

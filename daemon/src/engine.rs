@@ -88,6 +88,36 @@ pub struct ScanJob {
     pub camera_mount_mm: [f64; 3],
     /// The recordings' quality gates, if they run.
     pub quality: Option<QualityGates>,
+    /// Where a resumed scan starts: the points earlier parts completed, skipped.
+    pub resume: Option<ResumeFrom>,
+}
+
+/// What a resumed scan (`vinescan scan --resume`) takes over from its earlier parts.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResumeFrom {
+    /// This part's number (2 for the first resume).
+    pub part: u32,
+    /// `(phase_index, point_index)` of every point complete in an earlier part: never
+    /// visited again.
+    pub skip: std::collections::BTreeSet<(u32, u32)>,
+    /// Recordings of those points (for the status's totals).
+    pub recordings_before: u64,
+}
+
+impl ScanJob {
+    fn skips(&self, phase_index: usize, point_index: u32) -> bool {
+        self.resume
+            .as_ref()
+            .is_some_and(|r| r.skip.contains(&(phase_index as u32, point_index)))
+    }
+
+    fn points_before(&self) -> u64 {
+        self.resume.as_ref().map_or(0, |r| r.skip.len() as u64)
+    }
+
+    fn recordings_before(&self) -> u64 {
+        self.resume.as_ref().map_or(0, |r| r.recordings_before)
+    }
 }
 
 /// How a scan ended.
@@ -95,7 +125,8 @@ pub struct ScanJob {
 pub struct ScanReport {
     /// Final state: finished, aborted or failed.
     pub state: ScanState,
-    /// Points completed (every recording and frame of the point recorded).
+    /// Points completed in this file (every recording and frame of the point recorded);
+    /// a resumed part does not count the points of earlier parts.
     pub points_done: u64,
     /// Acoustic recordings recorded.
     pub recordings: u64,
@@ -150,7 +181,8 @@ pub async fn run(
             started: Instant::now(),
             dropped_at_start,
             cursor: Cursor::default(),
-            points_done: 0,
+            // A resumed scan's status counts the points of its earlier parts too.
+            points_done: job.points_before(),
             recordings: 0,
             depth_frames: 0,
             state: ScanState::Starting,
@@ -248,7 +280,8 @@ impl State<'_, '_> {
         } else {
             0.0
         };
-        let left = plan.total_recordings().saturating_sub(self.recordings) as f64;
+        let recordings_done = self.job.recordings_before() + self.recordings;
+        let left = plan.total_recordings().saturating_sub(recordings_done) as f64;
         let eta = if rate > 0.0 { left / rate } else { -1.0 };
         let (fault_kind, fault_device) = self.fault.clone().unwrap_or_default();
         let progress = self.out.processing_progress().unwrap_or_default();
@@ -258,7 +291,7 @@ impl State<'_, '_> {
             state: self.state as i32,
             points_done: u32::try_from(self.points_done).unwrap_or(u32::MAX),
             points_total: u32::try_from(plan.total_points()).unwrap_or(u32::MAX),
-            recordings_done: self.recordings,
+            recordings_done,
             recordings_total: plan.total_recordings(),
             depth_frames_done: self.depth_frames,
             context: self.context_now().map(|c| c.to_proto()),
@@ -671,6 +704,20 @@ impl Engine<'_, '_> {
                 ),
             )
             .await?;
+        if let Some(r) = &job.resume {
+            self.s
+                .event(
+                    LogLevel::Info,
+                    format!(
+                        "resuming scan {} as part {}: {} of {} points complete in earlier parts are skipped",
+                        job.scan_id,
+                        r.part,
+                        r.skip.len(),
+                        plan.total_points()
+                    ),
+                )
+                .await?;
+        }
         let waveform_msg = convert::waveform(&waveform_of(&job.acquisition));
         if job.home_before_scan {
             self.step(Role::Gantry, "homing", |d| Box::pin(d.gantry.home()))
@@ -678,6 +725,9 @@ impl Engine<'_, '_> {
         }
         self.s.set_state(ScanState::Running, String::new()).await?;
         for (phase_index, phase) in plan.phases.iter().enumerate() {
+            if plan.points().all(|p| job.skips(phase_index, p.index)) {
+                continue; // complete in earlier parts: not even the fan
+            }
             self.s.cursor = Cursor {
                 phase_index,
                 point: None,
@@ -695,6 +745,9 @@ impl Engine<'_, '_> {
                 )
                 .await?;
             for point in plan.points() {
+                if job.skips(phase_index, point.index) {
+                    continue;
+                }
                 self.s.cursor.point = Some(point);
                 self.s.cursor.recording = 0;
                 self.pause_point().await?;
@@ -918,6 +971,10 @@ impl Engine<'_, '_> {
                 })
                 .await?;
             self.s.recordings += 1;
+            tracing::debug!(
+                recordings_taken = self.s.recordings,
+                "recording handed to the recorder"
+            );
             self.s.touch_status();
             // Let the live drain tasks run: a simulated DAQ computes without awaiting I/O,
             // and tasks it wakes would otherwise wait for the engine to yield.
@@ -998,7 +1055,7 @@ impl Engine<'_, '_> {
     fn report(&self, state: ScanState, message: String) -> ScanReport {
         ScanReport {
             state,
-            points_done: self.s.points_done,
+            points_done: self.s.points_done - self.s.job.points_before(),
             recordings: self.s.recordings,
             depth_frames: self.s.depth_frames,
             live_dropped: self.s.live_dropped(),

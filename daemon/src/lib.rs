@@ -50,6 +50,7 @@ pub mod progress;
 pub mod quality_gate;
 pub mod recorder;
 pub mod recover_ops;
+pub mod resume_ops;
 pub mod rig;
 pub mod scan_run;
 pub mod sim_bunch_ops;

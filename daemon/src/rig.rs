@@ -194,12 +194,44 @@ impl Rig {
         self: &Arc<Self>,
         overrides: &PlanOverrides,
     ) -> Result<ScanHandle, StartError> {
+        self.start(overrides, None).await
+    }
+
+    /// Starts the next part of an interrupted scan ([`crate::resume_ops`]): its plan,
+    /// scan id and skipped points from `resume`, checked like [`Rig::start_scan`], and
+    /// the devices checked against the ones the scan was recorded with.
+    pub async fn resume_scan(
+        self: &Arc<Self>,
+        resume: &crate::resume_ops::Resume,
+    ) -> Result<ScanHandle, StartError> {
+        self.start(&PlanOverrides::default(), Some(resume)).await
+    }
+
+    async fn start(
+        self: &Arc<Self>,
+        overrides: &PlanOverrides,
+        resume: Option<&crate::resume_ops::Resume>,
+    ) -> Result<ScanHandle, StartError> {
         let cfg = &self.loaded.config;
-        let plan = self.loaded.plan_with(overrides).map_err(StartError::Plan)?;
+        let plan = match resume {
+            Some(r) => r.plan.clone(),
+            None => self.loaded.plan_with(overrides).map_err(StartError::Plan)?,
+        };
         let mut devices = self.take_devices().await?;
         let give_back = |devices| async {
             *self.devices.lock().await = Some(devices);
         };
+        if let Some(r) = resume {
+            let diffs = crate::resume_ops::device_diffs(&r.devices, &devices.infos());
+            if !diffs.is_empty() {
+                give_back(devices).await;
+                return Err(StartError::Output(format!(
+                    "--resume: the devices differ from the ones scan `{}` was recorded with: {}",
+                    r.scan_id,
+                    diffs.join("; ")
+                )));
+            }
+        }
         if let Some(p) = plan.first_outside(&devices.gantry.travel()) {
             let t = devices.gantry.travel();
             let e = ConfigError::new(
@@ -244,8 +276,14 @@ impl Rig {
                 StartError::Device(e)
             });
         }
-        let scan_id = self.new_scan_id(&devices);
-        let recorder = match Recorder::create(&self.out_dir, &scan_id, &cfg.recording) {
+        let (scan_id, stem) = match resume {
+            Some(r) => (r.scan_id.clone(), r.stem.clone()),
+            None => {
+                let id = self.new_scan_id(&devices);
+                (id.clone(), id)
+            }
+        };
+        let recorder = match Recorder::create(&self.out_dir, &stem, &cfg.recording) {
             Ok(r) => r,
             Err(e) => {
                 give_back(devices).await;
@@ -262,7 +300,9 @@ impl Rig {
             fault_policy: self.fault_policy,
             camera_mount_mm: cfg.devices.camera.mount_mm,
             quality: crate::quality_gate::QualityGates::from_config(&cfg.processing),
+            resume: resume.map(|r| r.from.clone()),
         };
+        let resumes = resume.map(|r| r.resumes.clone());
         let (req_tx, req_rx) = mpsc::channel(REQUEST_QUEUE);
         let (abort_tx, abort_rx) = watch::channel(None);
         let (closed_tx, closed_rx) = watch::channel(false);
@@ -285,6 +325,7 @@ impl Rig {
             let outcome = scan_run::record(
                 &mut devices,
                 &job,
+                resumes.as_deref(),
                 &rig.loaded,
                 recorder,
                 live,

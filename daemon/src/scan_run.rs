@@ -46,6 +46,7 @@ impl ScanOutcome {
 pub async fn record(
     devices: &mut Devices,
     job: &ScanJob,
+    resumes: Option<&str>,
     loaded: &LoadedConfig,
     recorder: Recorder,
     live: Option<&LivePublisher>,
@@ -55,7 +56,7 @@ pub async fn record(
 ) -> ScanOutcome {
     let part = recorder.part_path().to_owned();
     let started = devices.clock.now();
-    let header = write_header(devices, job, loaded, &recorder, started).await;
+    let header = write_header(devices, job, resumes, loaded, &recorder, started).await;
     let mut live_paths: Vec<&dyn crate::sinks::LiveSink> = Vec::new();
     if let Some(l) = live {
         live_paths.push(l);
@@ -249,24 +250,32 @@ async fn finish_volumes(
 async fn write_header(
     devices: &Devices,
     job: &ScanJob,
+    resumes: Option<&str>,
     loaded: &LoadedConfig,
     recorder: &Recorder,
     started: vinescan_protocol::time::Timestamp,
 ) -> Result<(), crate::recorder::RecorderError> {
     let plan_json = serde_json::to_string_pretty(&job.plan).unwrap_or_default();
-    recorder
-        .metadata(
-            "vinescan",
-            BTreeMap::from([
-                ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
-                ("scan_id".to_string(), job.scan_id.clone()),
-                ("rig".to_string(), loaded.config.rig.name.clone()),
-                ("started_at".to_string(), started.to_rfc3339()),
-                ("config_path".to_string(), loaded.path.display().to_string()),
-                ("schema_package".to_string(), "vinescan.v1".to_string()),
-            ]),
-        )
-        .await?;
+    let mut vinescan = BTreeMap::from([
+        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("scan_id".to_string(), job.scan_id.clone()),
+        ("rig".to_string(), loaded.config.rig.name.clone()),
+        ("started_at".to_string(), started.to_rfc3339()),
+        ("config_path".to_string(), loaded.path.display().to_string()),
+        ("schema_package".to_string(), "vinescan.v1".to_string()),
+    ]);
+    // A resumed scan's part: its number and the file it continues (recording/src/set.rs).
+    if let (Some(r), Some(prev)) = (&job.resume, resumes) {
+        vinescan.insert(
+            vinescan_recording::set::PART_KEY.to_string(),
+            r.part.to_string(),
+        );
+        vinescan.insert(
+            vinescan_recording::set::RESUMES_KEY.to_string(),
+            prev.to_string(),
+        );
+    }
+    recorder.metadata("vinescan", vinescan).await?;
     recorder
         .metadata(
             "scan_plan",
