@@ -10,6 +10,10 @@
 //! any failed. `--ply DIR` also writes each frame's cloud and spheres
 //! ([`crate::ply`]); `--sim-bunch SEED` scores a simulated bunch instead
 //! ([`crate::sim_bunch_ops`]).
+//!
+//! Several files (or a directory) are the parts of one resumed vinescan scan, read as a
+//! [`vinescan_recording::ScanSet`]: a frame counts only from the part that owns its
+//! point (the rule is in `recording/src/set.rs`).
 
 use crate::cli::CliError;
 use crate::ply;
@@ -28,9 +32,16 @@ use vinescan_protocol::time::Timestamp;
 /// `vinescan berries`.
 #[derive(Debug, Args, Clone)]
 pub struct BerriesArgs {
-    /// The MCAP file (not with `--sim-bunch`).
-    #[arg(required_unless_present = "sim_bunch", conflicts_with = "sim_bunch")]
-    pub file: Option<PathBuf>,
+    /// The MCAP file (not with `--sim-bunch`); for a resumed vinescan scan, all its
+    /// parts or a directory holding them, read as one (each point's frames from the part
+    /// that completed it).
+    #[arg(
+        value_name = "FILE.mcap",
+        required_unless_present = "sim_bunch",
+        conflicts_with = "sim_bunch",
+        num_args = 1..
+    )]
+    pub files: Vec<PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -199,13 +210,47 @@ pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
     if let Some(seed) = args.sim_bunch {
         return crate::sim_bunch_ops::run(&args, seed);
     }
-    let Some(file) = args.file.as_ref() else {
-        return Err(CliError::Input(
-            "give an MCAP file or --sim-bunch SEED".into(),
-        ));
+    // Flags first: a bad number is named before any file is read.
+    settings(&args, None, 0.0)?;
+    bounded("--depth-unit-mm", args.depth_unit_mm, 1e-3, 1.0)?;
+    let [file] = args.files.as_slice() else {
+        return run_set(&args);
     };
-    let settings = settings(&args, None, 0.0)?;
-    let unit = bounded("--depth-unit-mm", args.depth_unit_mm, 1e-3, 1.0)?;
+    if file.is_dir() {
+        return run_set(&args);
+    }
+    let started = Instant::now();
+    let mut by_time: BTreeMap<u64, Parts> = BTreeMap::new();
+    collect(&args, file, None, &mut by_time)?;
+    report(&args, &file.display().to_string(), started, by_time)
+}
+
+/// `berries` over the files of one resumed scan ([`vinescan_recording::ScanSet`]).
+fn run_set(args: &BerriesArgs) -> Result<ExitCode, CliError> {
+    let started = Instant::now();
+    let set = vinescan_recording::ScanSet::open(&args.files)
+        .map_err(|e| CliError::Input(e.to_string()))?;
+    let mut by_time: BTreeMap<u64, Parts> = BTreeMap::new();
+    for (i, part) in set.parts().iter().enumerate() {
+        collect(args, part.path(), Some((&set, i)), &mut by_time)?;
+    }
+    let shown = set
+        .parts()
+        .iter()
+        .map(|p| p.path().display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ");
+    report(args, &shown, started, by_time)
+}
+
+/// Gathers the depth, confidence and calibration messages of `file` by log time; with
+/// `owner`, only the depth frames whose point that part owns.
+fn collect(
+    args: &BerriesArgs,
+    file: &Path,
+    owner: Option<(&vinescan_recording::ScanSet, usize)>,
+    by_time: &mut BTreeMap<u64, Parts>,
+) -> Result<(), CliError> {
     let shown = file.display().to_string();
     let bytes =
         std::fs::read(file).map_err(|e| CliError::Input(format!("{shown}: cannot read: {e}")))?;
@@ -214,8 +259,6 @@ pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
             "{shown}: not an MCAP file (it does not start with MCAP's magic bytes)"
         )));
     }
-    let started = Instant::now();
-    let mut by_time: BTreeMap<u64, Parts> = BTreeMap::new();
     let stream = mcap::MessageStream::new(&bytes)
         .map_err(|e| CliError::Input(format!("{shown}: not an MCAP file: {e}")))?;
     for m in stream {
@@ -230,6 +273,11 @@ pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
         } else {
             continue;
         };
+        if let Some((set, part)) = owner {
+            if slot < 2 && !set.owns_depth(part, m.log_time) {
+                continue; // a frame of a point another part owns
+            }
+        }
         let parts = by_time.entry(m.log_time).or_default();
         let bad = |e: decode::DecodeError| CliError::Input(format!("{shown}: {topic}: {e}"));
         match slot {
@@ -244,6 +292,18 @@ pub fn run(args: BerriesArgs) -> Result<ExitCode, CliError> {
             }
         }
     }
+    Ok(())
+}
+
+/// Detects the berries of every gathered frame and prints the report.
+fn report(
+    args: &BerriesArgs,
+    shown: &str,
+    started: Instant,
+    by_time: BTreeMap<u64, Parts>,
+) -> Result<ExitCode, CliError> {
+    let settings = settings(args, None, 0.0)?;
+    let unit = bounded("--depth-unit-mm", args.depth_unit_mm, 1e-3, 1.0)?;
     let mut detector = BerryDetector::new();
     let mut frames = Vec::new();
     let mut failed = 0usize;

@@ -13,6 +13,11 @@
 //! `--mode` overrides the mode. Points are processed on `--threads` workers, each with
 //! its own planned processor.
 //!
+//! Several files (or a directory of them) are the parts of one resumed scan, read as one
+//! [`vinescan_recording::ScanSet`]: same scan id and plan, every part there, each point
+//! from the part that completed it (the rule is in `recording/src/set.rs`); the JSON's
+//! `file` is the first part and `parts` lists them all.
+//!
 //! The file is streamed ([`vinescan_recording::ScanStream`]): one point's recordings are
 //! read while the workers process the points before it, behind a queue of `--threads`
 //! points, so memory holds about `2 × threads + 2` points (≈ 2.2 MB each for 20
@@ -38,7 +43,7 @@ use vinescan_processing::{
 };
 use vinescan_protocol::config::{ProcessingConfig, ProcessingMode};
 use vinescan_protocol::decode::AcousticRecord;
-use vinescan_recording::{ScanStream, StreamedPoint};
+use vinescan_recording::{PointSource, ScanSet, StreamedPoint};
 
 /// A point that was not processed, and why.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -88,7 +93,7 @@ pub fn run(args: ProcessArgs) -> Result<ExitCode, CliError> {
         }
     }
     let started = Instant::now();
-    let mut file = ScanStream::open(&args.file).map_err(|e| CliError::Input(e.to_string()))?;
+    let mut file = ScanSet::open(&args.files).map_err(|e| CliError::Input(e.to_string()))?;
     let report = process_file(&mut file, &cfg, args.threads)?;
     let mut written = Vec::new();
     if let Some(dir) = &args.ply {
@@ -99,7 +104,13 @@ pub fn run(args: ProcessArgs) -> Result<ExitCode, CliError> {
     }
     let elapsed = started.elapsed().as_secs_f64();
     let complete = report.problems.is_empty();
-    let mut json = report.to_json(file.path(), file.scan_id(), &cfg, elapsed);
+    let paths = file.paths();
+    let mut json = report.to_json(&paths[0], file.scan_id(), &cfg, elapsed);
+    json["parts"] = paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .into();
     json["files"] = written
         .iter()
         .map(|p| p.display().to_string())
@@ -166,7 +177,7 @@ struct Outcome {
 /// Processes every point of `file`'s plan with `cfg` on `threads` workers, streaming the
 /// file (see the module docs).
 pub fn process_file(
-    file: &mut ScanStream,
+    file: &mut impl PointSource,
     cfg: &ProcessingConfig,
     threads: usize,
 ) -> Result<ProcessReport, CliError> {
