@@ -309,6 +309,21 @@ fn an_interrupted_scan_resumes_to_completion_and_every_point_is_taken_once() {
     // `process` over the parts (a directory, or the files) is `process` of the whole
     // scan in what the simulator makes the same: every point processed once, the same
     // grid. (Its noise generator runs on per session, so the volumes may differ.)
+    // A crash's `.part` beside the `.mcap` recovered from it is superseded; alone it is
+    // refused.
+    std::fs::copy(&part1, out.join(format!("{id}.mcap.part"))).unwrap();
+    let lone = dir.path().join("lone");
+    std::fs::create_dir(&lone).unwrap();
+    std::fs::copy(&part1, lone.join("y.mcap.part")).unwrap();
+    let mut c = bin();
+    c.arg("process").arg(&lone);
+    let o = run(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("run `vinescan recover"),
+        "{}",
+        stderr(&o)
+    );
     let over_set = process_json(&[&out]);
     let over_files = process_json(&[&part1, &part2, &part3]);
     let single = process_json(&[&whole]);
@@ -326,6 +341,12 @@ fn an_interrupted_scan_resumes_to_completion_and_every_point_is_taken_once() {
         "volumes over the parts {} vs uninterrupted {}",
         over_set["volumes_ml"], single["volumes_ml"]
     );
+    // Only the noise differs: the occupied voxels agree within 10 %.
+    for kind in ["mean_voxels", "variance_filtered_voxels"] {
+        let n = |v: &serde_json::Value| v["volumes_ml"]["static"]["all"][kind].as_f64().unwrap();
+        let (a, b) = (n(&over_set), n(&single));
+        assert!(b > 0.0 && (a - b).abs() <= 0.1 * b, "{kind}: {a} vs {b}");
+    }
 
     // Mixing scans and a missing part are refused, naming what is wrong.
     let mut c = bin();

@@ -204,7 +204,8 @@ fn is_unfinished(path: &Path) -> bool {
 
 impl ScanSet {
     /// Opens the files of one scan: each argument a `.mcap` file or a directory, whose
-    /// `.mcap` files are all taken (a `.mcap.part` in it is an error: recover it first).
+    /// `.mcap` files are all taken (a `.mcap.part` in it is an error, recover it first,
+    /// unless the `.mcap` that `vinescan recover` makes of it is there too).
     pub fn open(args: &[PathBuf]) -> Result<ScanSet, SetError> {
         let mut files = Vec::new();
         for a in args {
@@ -222,7 +223,11 @@ impl ScanSet {
                         })?
                         .path();
                     let name = file_name(&p);
-                    if name.ends_with(".mcap.part") {
+                    if let Some(stem) = name.strip_suffix(".part") {
+                        // Superseded once `vinescan recover` has written its `.mcap`.
+                        if stem.ends_with(".mcap") && a.join(stem).is_file() {
+                            continue;
+                        }
                         return Err(SetError::Unfinished { path: p });
                     }
                     if name.ends_with(".mcap") && p.is_file() {
