@@ -251,7 +251,7 @@ fn an_interrupted_scan_resumes_to_completion_and_every_point_is_taken_once() {
 
     // Every point of the plan complete exactly once over the parts, each with all its
     // recordings and its frame; the skipped ones are not in the later parts at all.
-    let set = ScanSet::open(&[out.clone()]).unwrap();
+    let set = ScanSet::open(std::slice::from_ref(&out)).unwrap();
     assert_eq!(set.parts().len(), 3);
     assert!(set.is_scan_complete());
     let plan = set.plan().clone();
