@@ -55,6 +55,7 @@ pub mod quality_gate;
 pub mod rate_limit;
 pub mod recorder;
 pub mod recover_ops;
+pub mod resume_ops;
 pub mod rig;
 pub mod scan_run;
 pub mod session_security;
