@@ -216,9 +216,13 @@ impl DepthCamera for SimCamera {
         if !self.connected {
             return Err(wrap(SimError::Disconnected));
         }
-        if let Err(e) = self.faults.check() {
-            self.connected = e.kind() != ErrorKind::Disconnected;
-            return Err(wrap(e));
+        match self.faults.check_call() {
+            Ok(false) => {}
+            Ok(true) => return crate::faults::hang().await,
+            Err(e) => {
+                self.connected = e.kind() != ErrorKind::Disconnected;
+                return Err(wrap(e));
+            }
         }
         let acquired_at = self.clock.now();
         let snapshot = world::lock(&self.world).snapshot(acquired_at);

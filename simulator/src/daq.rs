@@ -26,7 +26,7 @@
 
 use crate::clock::SimClock;
 use crate::echo::Echo;
-use crate::faults::FaultInjector;
+use crate::faults::{FaultInjector, Injection};
 use crate::world::{self, SharedWorld};
 use crate::SimError;
 use async_trait::async_trait;
@@ -217,12 +217,17 @@ impl Daq for SimDaq {
         let action = "acquiring recording";
         let wrap = |e: SimError| DeviceError::from_driver(DEVICE, action, e);
         self.check_connected().map_err(wrap)?;
-        if let Err(e) = self.faults.check() {
-            if e.kind() == ErrorKind::Disconnected {
-                self.sim_disconnect();
+        let short = match self.faults.check() {
+            Injection::None => false,
+            Injection::ShortRead => true,
+            Injection::Hang => return crate::faults::hang().await,
+            Injection::Fail(e) => {
+                if e.kind() == ErrorKind::Disconnected {
+                    self.sim_disconnect();
+                }
+                return Err(wrap(e));
             }
-            return Err(wrap(e));
-        }
+        };
         let (Some(setup), Some(model), Some(waveform)) = (
             self.setup.as_ref(),
             self.model.as_mut(),
@@ -232,7 +237,12 @@ impl Daq for SimDaq {
         };
         let acquired_at = self.clock.now();
         let snapshot = world::lock(&self.world).snapshot(acquired_at);
-        let samples = model.synthesize(&snapshot, waveform);
+        let mut samples = model.synthesize(&snapshot, waveform);
+        if short {
+            // An injected short read: the stream ended halfway, as a lost packet would
+            // leave it; the frame still claims its full shape.
+            samples.truncate(samples.len() / 2);
+        }
         let frame = AcousticFrame {
             acquired_at,
             sample_rate_hz: setup.adc_sample_rate_hz,

@@ -89,9 +89,13 @@ impl EnvSensor for SimEnv {
         if !self.connected {
             return Err(wrap(SimError::Disconnected));
         }
-        if let Err(e) = self.faults.check() {
-            self.connected = e.kind() != ErrorKind::Disconnected;
-            return Err(wrap(e));
+        match self.faults.check_call() {
+            Ok(false) => {}
+            Ok(true) => return crate::faults::hang().await,
+            Err(e) => {
+                self.connected = e.kind() != ErrorKind::Disconnected;
+                return Err(wrap(e));
+            }
         }
         let acquired_at = self.clock.now();
         let t = world::lock(&self.world).true_temperature_c(acquired_at);

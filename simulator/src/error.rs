@@ -16,7 +16,7 @@ pub enum SimError {
         reason: String,
     },
     /// A fault injected by `sim.faults` or a `sim_fail_next` call.
-    #[error("injected fault on {device} call #{call}: {kind}")]
+    #[error("injected fault on {device} call #{call}: {what}")]
     Injected {
         /// Device role.
         device: &'static str,
@@ -24,6 +24,8 @@ pub enum SimError {
         call: u64,
         /// The kind asked for.
         kind: ErrorKind,
+        /// The fault, in words (`timeout`, `short read`, ...).
+        what: &'static str,
     },
     /// A sample rate the DT9836 cannot make: its 36 MHz clock over an integer, up to the
     /// converter's maximum.

@@ -81,9 +81,13 @@ impl Fan for SimFan {
         if !self.connected {
             return Err(wrap(SimError::Disconnected));
         }
-        if let Err(e) = self.faults.check() {
-            self.connected = e.kind() != ErrorKind::Disconnected;
-            return Err(wrap(e));
+        match self.faults.check_call() {
+            Ok(false) => {}
+            Ok(true) => return crate::faults::hang().await,
+            Err(e) => {
+                self.connected = e.kind() != ErrorKind::Disconnected;
+                return Err(wrap(e));
+            }
         }
         // The state is set first so a cancelled switch leaves the fan in its new state.
         world::lock(&self.world).set_fan_running(on);

@@ -251,6 +251,8 @@ enum Started {
     Done(Position),
     /// Under way; the receiver hears how it ended (none for a jog).
     Pending(Option<oneshot::Receiver<Result<Position, SimError>>>),
+    /// An injected hang: the controller never answers; the carriage stays where it is.
+    Hang,
 }
 
 fn wrap(action: impl Into<String>) -> impl Fn(SimError) -> DeviceError {
@@ -364,11 +366,15 @@ impl SimGantry {
         let mut core = lock(&inner.core);
         check_connected(&core)?;
         if kind == Kind::Move {
-            if let Err(e) = core.faults.check() {
-                if e.kind() == ErrorKind::Disconnected {
-                    inner.disconnect(&mut core);
+            match core.faults.check_call() {
+                Ok(false) => {}
+                Ok(true) => return Ok(Started::Hang),
+                Err(e) => {
+                    if e.kind() == ErrorKind::Disconnected {
+                        inner.disconnect(&mut core);
+                    }
+                    return Err(e);
                 }
-                return Err(e);
             }
         }
         if let GantryState::Alarm { message, .. } = &core.state {
@@ -431,6 +437,7 @@ impl SimGantry {
     ) -> Result<Position, SimError> {
         match self.start(kind, target, feed_mm_min)? {
             Started::Done(p) => Ok(p),
+            Started::Hang => crate::faults::hang().await,
             Started::Pending(None) => Ok(target),
             Started::Pending(Some(rx)) => rx.await.unwrap_or_else(|_| {
                 Err(SimError::MotionTask(

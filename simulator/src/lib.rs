@@ -22,7 +22,9 @@
 //! Each module lists its device's differences from the real one and the assumptions of
 //! the model. Sim-only controls carry a `sim_` prefix (`sim_fail_next`, `sim_alarm`, …);
 //! `sim.faults` in the config fails the `nth` call (from 0) of a device's main operation
-//! once.
+//! once, or each call at random from a seed, with one vocabulary of faults for every
+//! device ([`faults`]: transfer error, timeout, short read, frame drop, alarm,
+//! disconnect, sensor missing, hang).
 //!
 //! ```
 //! use vinescan_drivers::{AcquisitionSetup, Daq, Gantry};
@@ -57,7 +59,7 @@ pub mod echo;
 mod env;
 mod error;
 mod fan;
-mod faults;
+pub mod faults;
 mod fft;
 mod gantry;
 mod geometry;

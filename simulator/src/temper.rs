@@ -35,7 +35,9 @@ const KEY: &str = "emulators.temper";
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TemperFault {
-    /// The query is swallowed: reads see no report (the driver's `timeout`).
+    /// The query is swallowed: reads see no report (the driver's `timeout`). Also
+    /// `timeout`, its name in the shared vocabulary.
+    #[serde(alias = "timeout")]
     NoReply,
     /// The next read never returns by itself (only the caller's deadline ends it).
     Hang,
@@ -46,7 +48,9 @@ pub enum TemperFault {
     Garbage,
     /// The reply carries 100.00 °C, beyond the stick's range (`device_fault`).
     OutOfRange,
-    /// The reply marks the temperature sensor absent (`device_fault`).
+    /// The reply marks the temperature sensor absent (`device_fault`). Also
+    /// `sensor_missing`.
+    #[serde(alias = "sensor_missing")]
     SensorAbsent,
     /// The stick is unplugged at this query: writes and reads fail, opening finds
     /// nothing until [`TemperEmulatorHandle::sim_plug`] (`disconnected`).

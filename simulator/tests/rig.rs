@@ -362,6 +362,7 @@ async fn injected_faults_fire_exactly_once_at_the_nth_call() {
         device: device.into(),
         nth,
         kind: kind.into(),
+        ..SimFault::default()
     };
     cfg.sim.faults = vec![
         fault("daq", 2, "device_fault"),
@@ -442,6 +443,7 @@ fn unknown_fault_kind_is_a_config_error() {
         device: "daq".into(),
         nth: 0,
         kind: "gremlins".into(),
+        ..SimFault::default()
     }];
     let e = SimRig::from_config(&cfg).expect_err("must fail");
     assert!(
@@ -558,6 +560,7 @@ async fn a_reopened_gantry_wants_homing() {
         device: "gantry".into(),
         nth: 1,
         kind: "disconnected".into(),
+        ..SimFault::default()
     }];
     let rig = ready_rig(&cfg).await;
     let e = bounded(rig.gantry.move_to(CENTRE, 3000.0))

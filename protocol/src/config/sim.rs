@@ -67,6 +67,14 @@ impl SimConfig {
                     ),
                 ));
             }
+            bounds::int(&format!("sim.faults[{i}].nth"), f.nth, 0, MAX_FAULT_NTH)?;
+            if let Some(p) = f.probability {
+                let key = format!("sim.faults[{i}].probability");
+                bounds::float(&key, p, FloatRange::closed(0.0, 1.0, ""))?;
+                if p <= 0.0 {
+                    return Err(ConfigError::new(key, "must be above 0 (got 0)"));
+                }
+            }
         }
         Ok(())
     }
@@ -297,14 +305,28 @@ impl WorldConfig {
     }
 }
 
-/// A fault the simulator injects: the `nth` call (from 0) of `device`'s operation fails.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+/// A fault the simulator injects: the `nth` call (from 0) of `device`'s operation fails,
+/// or with `probability` each call at random (the vocabulary of `kind` is in the
+/// simulator's `faults` module).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimFault {
     /// Device role: `daq`, `gantry`, `camera`, `env` or `fan`.
     pub device: String,
-    /// Which call fails, counting that device's acquisitions (or moves, captures, reads).
+    /// Which call fails, counting that device's acquisitions (or moves, captures, reads);
+    /// 0 to 10¹². Ignored with `probability`.
+    #[serde(default)]
     pub nth: u64,
-    /// Shared error kind to report: `timeout`, `disconnected`, `protocol`, `device_fault`, ...
+    /// What goes wrong: `transfer_error`, `timeout`, `short_read`, `frame_drop`, `alarm`,
+    /// `disconnect`, `sensor_missing`, `hang`, or any shared error kind name.
     pub kind: String,
+    /// Instead of `nth`: every call fails with this probability (above 0, at most 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probability: Option<f64>,
+    /// Seed of the random draws of `probability` (the same seed, the same calls fail).
+    #[serde(default)]
+    pub seed: u64,
 }
+
+/// The largest `sim.faults[].nth`.
+pub const MAX_FAULT_NTH: u64 = 1_000_000_000_000;

@@ -12,7 +12,9 @@ use vinescan_dt9836::transport::Endpoint;
 pub enum Dt9836Fault {
     /// The next transfer on `endpoint` (its address: 0x01, 0x81, 0x82, 0x06, 0x88)
     /// fails with [`TransportError::Stall`](vinescan_dt9836::transport::TransportError),
-    /// and so does every later one until the host clears the halt.
+    /// and so does every later one until the host clears the halt. Also
+    /// `transfer_error`, its name in the shared vocabulary.
+    #[serde(alias = "transfer_error")]
     Stall {
         /// Endpoint address.
         endpoint: u8,
@@ -22,6 +24,8 @@ pub enum Dt9836Fault {
     },
     /// The next acquisition's A/D stream ends after half its scans: no further data,
     /// reads of 0x82 time out. No status bit says so (as a lost USB packet would not).
+    /// Also `short_read`.
+    #[serde(alias = "short_read")]
     ShortTransfer {
         /// Transfers to wait for.
         #[serde(default)]

@@ -22,7 +22,8 @@ pub enum GrblFault {
         after_lines: u64,
     },
     /// `?` gets no answer for `duration_ms` of simulated time, or until a reset when
-    /// absent.
+    /// absent. Also `hang`, its name in the shared vocabulary.
+    #[serde(alias = "hang")]
     StallStatus {
         /// Lines to wait for.
         #[serde(default)]
@@ -44,7 +45,8 @@ pub enum GrblFault {
     /// The master side is closed: the client reads EOF/EIO. With `reopen` (the
     /// default) a fresh pty is symlinked at the same path at once and the firmware
     /// restarts as from power-up, as a USB adapter re-enumerating would; without, the
-    /// port stays dead until the emulator stops.
+    /// port stays dead until the emulator stops. Also `disconnect`.
+    #[serde(alias = "disconnect")]
     HangUp {
         /// Lines to wait for.
         #[serde(default)]

@@ -32,6 +32,7 @@ fn with_fault(device: &str, nth: u64, kind: &str) -> vinescan::config_file::Load
         device: device.into(),
         nth,
         kind: kind.into(),
+        ..SimFault::default()
     }];
     loaded
 }
