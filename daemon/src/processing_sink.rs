@@ -494,6 +494,7 @@ mod scan_tests {
             fault_policy: FaultPolicy::Abort,
             camera_mount_mm: cfg.devices.camera.mount_mm,
             quality: None,
+            retries: cfg.faults.retries,
         };
         let (_requests, requests_rx) = tokio::sync::mpsc::channel(4);
         let (_abort, abort_rx) = watch::channel(None);

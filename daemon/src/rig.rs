@@ -262,6 +262,7 @@ impl Rig {
             fault_policy: self.fault_policy,
             camera_mount_mm: cfg.devices.camera.mount_mm,
             quality: crate::quality_gate::QualityGates::from_config(&cfg.processing),
+            retries: cfg.faults.retries,
         };
         let (req_tx, req_rx) = mpsc::channel(REQUEST_QUEUE);
         let (abort_tx, abort_rx) = watch::channel(None);

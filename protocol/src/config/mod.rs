@@ -15,6 +15,7 @@ pub mod bounds;
 pub mod devices;
 pub mod driver;
 mod error;
+pub mod faults;
 pub mod file;
 pub mod foxglove;
 pub mod processing;
@@ -28,6 +29,7 @@ pub use berries::BerriesConfig;
 pub use devices::{CameraConfig, DaqConfig, DevicesConfig, EnvConfig, FanConfig, GantryConfig};
 pub use driver::{DriverKind, DriverSettings};
 pub use error::ConfigError;
+pub use faults::FaultsConfig;
 pub use foxglove::FoxgloveConfig;
 pub use processing::{ProcessingConfig, ProcessingMode, QualityConfig, Region, VarianceMethod};
 pub use recording::{Compression, RecordingConfig};
@@ -57,6 +59,9 @@ pub struct Config {
     /// Simulator settings, used by devices of kind `sim`.
     #[serde(default)]
     pub sim: SimConfig,
+    /// Automatic retries after device faults.
+    #[serde(default)]
+    pub faults: FaultsConfig,
     /// MCAP recording.
     #[serde(default)]
     pub recording: RecordingConfig,
@@ -98,6 +103,7 @@ impl Config {
             acquisition: AcquisitionConfig::default(),
             scan: ScanConfig::default(),
             sim: SimConfig::default(),
+            faults: FaultsConfig::default(),
             recording: RecordingConfig::default(),
             zenoh: ZenohConfig::default(),
             foxglove: FoxgloveConfig::default(),
@@ -114,6 +120,7 @@ impl Config {
         self.devices.validate()?;
         self.acquisition.validate()?;
         self.sim.validate()?;
+        self.faults.validate()?;
         self.recording.validate()?;
         self.zenoh.validate()?;
         self.foxglove.validate()?;

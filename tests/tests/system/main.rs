@@ -10,6 +10,7 @@
 mod acoustic_validation;
 mod berries_sim;
 mod dt9836_emulated;
+mod fault_matrix;
 mod fault_policy;
 mod foxglove_live;
 mod foxglove_viewer;
@@ -21,4 +22,5 @@ mod mcap_independent_reader;
 mod openni2_dummy;
 mod process_exports;
 mod temper_emulated;
+mod write_errors;
 mod zenoh_live_python;
