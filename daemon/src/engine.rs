@@ -88,6 +88,8 @@ pub struct ScanJob {
     pub camera_mount_mm: [f64; 3],
     /// The recordings' quality gates, if they run.
     pub quality: Option<QualityGates>,
+    /// Automatic retries of an idempotent step (`faults.retries`; [`fault_policy`]).
+    pub retries: u32,
 }
 
 /// How a scan ended.
@@ -153,6 +155,7 @@ pub async fn run(
             points_done: 0,
             recordings: 0,
             depth_frames: 0,
+            durable: (0, 0, 0),
             state: ScanState::Starting,
             fault: None,
             pause_requested: false,
@@ -181,6 +184,9 @@ struct State<'a, 'o> {
     points_done: u64,
     recordings: u64,
     depth_frames: u64,
+    /// Points, recordings and depth frames on disk at the last point checkpoint: what
+    /// the file keeps after a write error.
+    durable: (u64, u64, u64),
     state: ScanState,
     fault: Option<(String, String)>,
     pause_requested: bool,
@@ -437,7 +443,10 @@ impl Engine<'_, '_> {
             let fut = call(&mut *self.devices);
             match self.s.wait(&device, what, limit, fut).await? {
                 Ok(v) => return Ok(v),
-                Err(err) if automatic < fault_policy::automatic_retries(err.kind) => {
+                Err(err)
+                    if automatic
+                        < fault_policy::automatic_retries(role, err.kind, self.s.job.retries) =>
+                {
                     automatic += 1;
                     self.s
                         .event(LogLevel::Warning, format!("{err}; retrying ({automatic})"))
@@ -535,7 +544,7 @@ impl Engine<'_, '_> {
     /// retried: re-open after a disconnect (and re-configure a DAQ, which forgets its
     /// setup), re-home a gantry whose position was lost.
     async fn recover(&mut self, role: Role, kind: ErrorKind) -> Result<(), DeviceError> {
-        if fault_policy::reopen_before_retry(kind) {
+        if fault_policy::reopen_before_retry(role, kind) {
             self.devices.reopen(role).await?;
             if role == Role::Daq {
                 let a = &self.s.job.acquisition;
@@ -704,7 +713,12 @@ impl Engine<'_, '_> {
                 // recording (`vinescan recover` counts on it); the checkpoint puts the
                 // point and its mark on disk before the next point starts.
                 self.s.publish_status(String::new()).await?;
-                self.s.checkpoint().await?;
+                self.s
+                    .out
+                    .checkpoint_point()
+                    .await
+                    .map_err(Stop::Recorder)?;
+                self.s.durable = (self.s.points_done, self.s.recordings, self.s.depth_frames);
                 tracing::info!(
                     points_done = self.s.points_done,
                     "point complete and on disk: phase {} point {}",
@@ -974,7 +988,16 @@ impl Engine<'_, '_> {
             Err(Stop::Recorder(err)) => {
                 let held = self.hold().await;
                 self.s.state = ScanState::Failed;
-                let message = format!("recording failed at {}: {err}; {held}", self.s.where_());
+                // What the file holds: everything up to the last point checkpoint (the
+                // recorder cut it back there), not what was acquired since.
+                let at = self.s.where_();
+                (self.s.points_done, self.s.recordings, self.s.depth_frames) = self.s.durable;
+                self.s.fault = Some(("write_error".into(), "recorder".into()));
+                let message = format!(
+                    "recording failed at {at}: {err}; {held}; the file holds {} complete \
+                     points, {} recordings, {} depth frames",
+                    self.s.points_done, self.s.recordings, self.s.depth_frames
+                );
                 self.s.status.send_replace(self.s.snapshot(message.clone()));
                 return self.report(ScanState::Failed, message);
             }

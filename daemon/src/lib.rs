@@ -15,6 +15,7 @@
 //! | [`rig`] | the running rig: devices, session, one scan at a time |
 //! | [`sinks`] | captures in domain terms, encoded once for the recorder and the live paths |
 //! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
+//! | [`recorder_seal`] | after a write error, the file cut back to its last complete point and closed in place |
 //! | [`live`], [`drop_queue`] | Zenoh publishers behind drop-oldest queues; schema queryables |
 //! | [`foxglove_ws`] | the live view in Foxglove: a Foxglove WebSocket server |
 //! | [`control`] | `control/{start,pause,resume,abort,status}` |
@@ -49,6 +50,7 @@ pub mod processing_sink;
 pub mod progress;
 pub mod quality_gate;
 pub mod recorder;
+pub mod recorder_seal;
 pub mod recover_ops;
 pub mod rig;
 pub mod scan_run;

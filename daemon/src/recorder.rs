@@ -20,11 +20,13 @@
 //! the same chunk: no chunk holds only schemas (viewers such as Foxglove refuse a chunk
 //! without message indexes, and take the file's start time from the chunk indexes).
 
+use crate::recorder_seal::{self, Fault, Guarded, Kept};
 use bytes::Bytes;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
@@ -44,13 +46,17 @@ pub enum RecorderError {
         /// Why.
         message: String,
     },
-    /// Writing failed; the recorder refuses further messages.
-    #[error("writing {path}: {message} (the partial recording is kept as {path})")]
+    /// Writing failed; the recorder refuses further messages. The message says what
+    /// the OS said and where the recording is now.
+    #[error("writing {path}: {message}")]
     Write {
         /// The `.part` file.
         path: PathBuf,
-        /// Why.
+        /// Why, and what became of the file.
         message: String,
+        /// The valid file the recording was closed as, up to its last complete point,
+        /// if closing it worked.
+        closed: Option<PathBuf>,
     },
     /// A stream was written that has no channel.
     #[error("no MCAP channel for stream `{0}`")]
@@ -87,9 +93,11 @@ enum Item {
         log_time: u64,
         data: Vec<u8>,
     },
-    /// Close the open chunk, flush and sync; reply once it is on disk.
+    /// Close the open chunk, flush and sync; reply once it is on disk. With `point`,
+    /// the end of a point: a later write error cuts the file back to here.
     Checkpoint {
         reply: oneshot::Sender<Result<(), RecorderError>>,
+        point: bool,
     },
     Finish {
         reply: oneshot::Sender<Result<RecordingSummary, RecorderError>>,
@@ -145,12 +153,24 @@ impl Recorder {
                 final_path.display()
             )));
         }
+        let reserve = dir.join(format!(".{scan_id}.mcap.reserve"));
+        recorder_seal::create_reserve(&reserve).map_err(|e| {
+            let _ = std::fs::remove_file(&reserve);
+            create_err(&format!(
+                "keeping {} KiB free in {} for closing the file after a full disk: {e}",
+                recorder_seal::RESERVE_BYTES / 1024,
+                reserve.display()
+            ))
+        })?;
         let file = File::options()
+            .read(true)
             .write(true)
             .create_new(true)
             .open(&part_path)
             .map_err(|e| create_err(&e))?;
         let sync_file = file.try_clone().map_err(|e| create_err(&e))?;
+        let seal_file = file.try_clone().map_err(|e| create_err(&e))?;
+        let closing = Closing::new(Some(seal_file), Some(reserve));
         let sync: SyncFn = Box::new(move || sync_file.sync_data());
         let compression = match opts.compression {
             Compression::Zstd => Some(mcap::Compression::Zstd),
@@ -161,7 +181,11 @@ impl Recorder {
             .chunk_size(Some(opts.chunk_size_bytes))
             .profile("")
             .library(concat!("vinescan ", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::with_capacity(1 << 20, file))
+            .create(Guarded::new(
+                BufWriter::with_capacity(1 << 20, file),
+                closing.fault.clone(),
+                closing.end.clone(),
+            ))
             .map_err(|e| create_err(&e))?;
         let mut channels = HashMap::new();
         let mut specs = Vec::new();
@@ -182,9 +206,11 @@ impl Recorder {
             part_path,
             final_path,
             opts.queue_depth,
+            closing,
         )
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn start<W: Durable>(
         writer: mcap::Writer<W>,
         sync: SyncFn,
@@ -193,6 +219,7 @@ impl Recorder {
         part_path: PathBuf,
         final_path: PathBuf,
         queue_depth: usize,
+        closing: Closing,
     ) -> Result<Self, RecorderError> {
         let (tx, rx) = mpsc::channel(queue_depth.max(1));
         let failure = Arc::new(Mutex::new(None));
@@ -203,7 +230,7 @@ impl Recorder {
                 .name("mcap-writer".into())
                 .spawn(move || {
                     let sink = Sink { writer, sync };
-                    write_loop(sink, specs, rx, part, final_path, failure)
+                    write_loop(sink, specs, rx, part, final_path, failure, closing)
                 })
                 .map_err(|e| RecorderError::Create {
                     path: part_path.clone(),
@@ -232,6 +259,7 @@ impl Recorder {
             .unwrap_or_else(|| RecorderError::Write {
                 path: self.part_path.clone(),
                 message: "the writer thread stopped".into(),
+                closed: None,
             })
     }
 
@@ -292,8 +320,18 @@ impl Recorder {
     /// it is on disk. After it, a kill loses nothing queued before it. Cancelling the
     /// call once it is queued does not cancel the checkpoint: it still happens, unobserved.
     pub async fn checkpoint(&self) -> Result<(), RecorderError> {
+        self.checkpoint_as(false).await
+    }
+
+    /// A [`Recorder::checkpoint`] at the end of a point (or of the header): after a
+    /// write error the file is cut back to the last one and closed validly there.
+    pub async fn checkpoint_point(&self) -> Result<(), RecorderError> {
+        self.checkpoint_as(true).await
+    }
+
+    async fn checkpoint_as(&self, point: bool) -> Result<(), RecorderError> {
         let (reply, rx) = oneshot::channel();
-        self.send(Item::Checkpoint { reply }).await?;
+        self.send(Item::Checkpoint { reply, point }).await?;
         rx.await.map_err(|_| self.failed())?
     }
 
@@ -336,12 +374,80 @@ fn error_chain(e: &dyn std::error::Error) -> String {
 trait Durable: Write + Seek + Send + 'static {
     /// Flushes and syncs to stable storage.
     fn sync(&mut self) -> std::io::Result<()>;
+
+    /// Drops the writer without writing what it still buffers (the file is about to be
+    /// cut back and closed in place).
+    fn discard(self)
+    where
+        Self: Sized,
+    {
+        drop(self);
+    }
 }
 
-impl Durable for BufWriter<File> {
+impl Durable for Guarded<BufWriter<File>> {
     fn sync(&mut self) -> std::io::Result<()> {
-        self.flush()?;
-        self.get_ref().sync_all()
+        if let Some(why) = recorder_seal::fault_text(self.fault()) {
+            return Err(std::io::Error::other(why));
+        }
+        self.get_mut().flush()?;
+        self.get_mut().get_ref().sync_all()
+    }
+
+    fn discard(self) {
+        let (_file, _unwritten) = self.into_inner().into_parts();
+    }
+}
+
+/// What closing a recording after a write error needs: the shared error, the file's
+/// length, a second handle on the file, and the reserve to free.
+struct Closing {
+    fault: Fault,
+    end: Arc<AtomicU64>,
+    file: Option<File>,
+    reserve: Option<PathBuf>,
+}
+
+impl Closing {
+    fn new(file: Option<File>, reserve: Option<PathBuf>) -> Self {
+        Self {
+            fault: Arc::new(Mutex::new(None)),
+            end: Arc::new(AtomicU64::new(0)),
+            file,
+            reserve,
+        }
+    }
+}
+
+/// What the writer has written: counts for the summary, and what the file held at the
+/// last point checkpoint.
+#[derive(Default)]
+struct Tally {
+    messages: u64,
+    counts: BTreeMap<u16, u64>,
+    bounds: Option<(u64, u64)>,
+    channels: BTreeSet<u16>,
+    kept: Option<Kept>,
+}
+
+impl Tally {
+    fn message(&mut self, channel: u16, log_time: u64) {
+        self.messages += 1;
+        *self.counts.entry(channel).or_default() += 1;
+        self.channels.insert(channel);
+        self.bounds = Some(match self.bounds {
+            None => (log_time, log_time),
+            Some((a, b)) => (a.min(log_time), b.max(log_time)),
+        });
+    }
+
+    fn keep(&mut self, offset: u64) {
+        self.kept = Some(Kept {
+            offset,
+            counts: self.counts.clone(),
+            bounds: self.bounds,
+            channels: self.channels.clone(),
+        });
     }
 }
 
@@ -392,6 +498,17 @@ impl<W: Durable> Sink<W> {
     }
 }
 
+/// How the loop over the queue ended.
+enum End {
+    /// The recorder went away (dropped without finish).
+    Dropped,
+    /// A write, flush or sync failed (or the file was removed), with the checkpoint
+    /// waiting for its answer, if one was.
+    Failed(String, Option<oneshot::Sender<Result<(), RecorderError>>>),
+    /// `finish` was asked for.
+    Finish(oneshot::Sender<Result<RecordingSummary, RecorderError>>),
+}
+
 fn write_loop<W: Durable>(
     mut sink: Sink<W>,
     mut specs: Vec<ChannelSpec>,
@@ -399,33 +516,72 @@ fn write_loop<W: Durable>(
     part: PathBuf,
     final_path: PathBuf,
     failure: Arc<Mutex<Option<RecorderError>>>,
+    closing: Closing,
 ) {
-    let fail = |message: String| {
+    let fail = |message: String, closed: Option<PathBuf>| {
         let e = RecorderError::Write {
             path: part.clone(),
             message,
+            closed,
         };
         if let Ok(mut f) = failure.lock() {
             *f = Some(e.clone());
         }
         e
     };
+    let mut tally = Tally::default();
+    let end = run_items(&mut sink, &mut specs, &mut rx, &mut tally, &closing, &part);
+    match end {
+        End::Dropped => {}
+        End::Failed(why, reply) => {
+            tracing::error!(path = %part.display(), "recording failed: {why}");
+            recorder_seal::set_fault(&closing.fault, why.clone());
+            let (message, closed) = match sink.writer.finish() {
+                Ok(summary) => {
+                    sink.writer.into_inner().discard();
+                    close_in_place(&summary, &tally, &closing, &part, &final_path, why)
+                }
+                Err(e) => (cannot_close(&why, &error_chain(&e), &part), None),
+            };
+            let e = fail(message, closed);
+            if let Some(reply) = reply {
+                let _ = reply.send(Err(e));
+            }
+        }
+        End::Finish(reply) => {
+            let result = finish_file(sink.writer, &tally, &closing, &part, &final_path)
+                .map_err(|(message, closed)| fail(message, closed));
+            let _ = reply.send(result);
+        }
+    }
+    if let Some(r) = &closing.reserve {
+        let _ = std::fs::remove_file(r);
+    }
+    // Dropping rx here makes every later write fail: fail closed.
+}
+
+/// The queue's items into the file until it ends (see [`End`]).
+fn run_items<W: Durable>(
+    sink: &mut Sink<W>,
+    specs: &mut [ChannelSpec],
+    rx: &mut mpsc::Receiver<Item>,
+    tally: &mut Tally,
+    closing: &Closing,
+    part: &Path,
+) -> End {
     // A timer for the periodic flush while the queue is idle.
     let timer = match tokio::runtime::Builder::new_current_thread()
         .enable_time()
         .build()
     {
         Ok(rt) => rt,
-        Err(e) => {
-            fail(format!("starting the flush timer: {e}"));
-            return;
-        }
+        Err(e) => return End::Failed(format!("starting the flush timer: {e}"), None),
     };
     let mut sequence: u32 = 0;
-    let mut messages: u64 = 0;
     let mut schema_ids = HashMap::new();
     // When the oldest record not yet checkpointed was written.
     let mut dirty_since: Option<Instant> = None;
+    let fault = || recorder_seal::fault_text(&closing.fault);
     loop {
         let item = match dirty_since {
             None => rx.blocking_recv(),
@@ -437,8 +593,10 @@ fn write_loop<W: Durable>(
                     Err(_) => {
                         // Idle for the rest of the second: flush what is written.
                         if let Err(e) = sink.checkpoint() {
-                            fail(e);
-                            return;
+                            return End::Failed(fault().unwrap_or(e), None);
+                        }
+                        if let Some(why) = fault() {
+                            return End::Failed(why, None);
                         }
                         dirty_since = None;
                         continue;
@@ -447,7 +605,7 @@ fn write_loop<W: Durable>(
             }
         };
         let Some(item) = item else {
-            return;
+            return End::Dropped;
         };
         let writer = &mut sink.writer;
         let r = match item {
@@ -457,8 +615,8 @@ fn write_loop<W: Durable>(
                 data,
             } => {
                 sequence = sequence.wrapping_add(1);
-                messages += 1;
-                channel_id(writer, &mut specs, &mut schema_ids, channel).and_then(|id| {
+                channel_id(writer, specs, &mut schema_ids, channel).and_then(|id| {
+                    tally.message(id, log_time);
                     writer.write_to_known_channel(
                         &mcap::records::MessageHeader {
                             channel_id: id,
@@ -486,52 +644,134 @@ fn write_loop<W: Durable>(
                 media_type,
                 data: std::borrow::Cow::Owned(data),
             }),
-            Item::Checkpoint { reply } => {
-                let result = sink.checkpoint().map_err(fail);
-                let failed = result.is_err();
-                let _ = reply.send(result);
-                if failed {
-                    return; // fail closed
+            Item::Checkpoint { reply, point } => {
+                if let Err(e) = sink.checkpoint() {
+                    return End::Failed(fault().unwrap_or(e), Some(reply));
                 }
+                if let Some(why) = fault() {
+                    return End::Failed(why, Some(reply));
+                }
+                if let Some(f) = &closing.file {
+                    if let Err(why) = recorder_seal::still_there(part, f) {
+                        return End::Failed(why, Some(reply));
+                    }
+                }
+                if point {
+                    tally.keep(closing.end.load(Ordering::Relaxed));
+                }
+                let _ = reply.send(Ok(()));
                 dirty_since = None;
                 continue;
             }
-            Item::Finish { reply } => {
-                let result = finish_file(sink.writer, &part, &final_path, messages).map_err(fail);
-                let _ = reply.send(result);
-                return;
-            }
+            Item::Finish { reply } => return End::Finish(reply),
         };
         if let Err(e) = r {
-            fail(error_chain(&e));
-            return; // dropping rx makes every later write fail: fail closed
+            return End::Failed(fault().unwrap_or_else(|| error_chain(&e)), None);
+        }
+        if let Some(why) = fault() {
+            return End::Failed(why, None);
         }
         let since = *dirty_since.get_or_insert_with(Instant::now);
         if since.elapsed() >= FLUSH_EVERY {
             if let Err(e) = sink.checkpoint() {
-                fail(e);
-                return;
+                return End::Failed(fault().unwrap_or(e), None);
+            }
+            if let Some(why) = fault() {
+                return End::Failed(why, None);
             }
             dirty_since = None;
         }
     }
 }
 
-fn finish_file<W: Durable>(
-    mut writer: mcap::Writer<W>,
+/// The message of a write error whose file could not be closed validly.
+fn cannot_close(why: &str, how: &str, part: &Path) -> String {
+    format!(
+        "{why}; closing it validly failed too ({how}): the partial recording stays as {}, \
+         `vinescan recover` rebuilds what it holds",
+        part.display()
+    )
+}
+
+/// After a write error: cuts the file back to the last point checkpoint and closes it
+/// validly there ([`recorder_seal::seal`]); the message for people and the valid file.
+fn close_in_place(
+    summary: &mcap::Summary,
+    tally: &Tally,
+    closing: &Closing,
     part: &Path,
     final_path: &Path,
-    messages: u64,
-) -> Result<RecordingSummary, String> {
-    writer.finish().map_err(|e| error_chain(&e))?;
-    writer.into_inner().sync().map_err(|e| error_chain(&e))?;
-    let bytes = std::fs::metadata(part).map_err(|e| e.to_string())?.len();
+    why: String,
+) -> (String, Option<PathBuf>) {
+    let (Some(kept), Some(file)) = (tally.kept.as_ref(), closing.file.as_ref()) else {
+        return (
+            format!(
+                "{why}; no point was complete, nothing to keep: the partial recording stays as {}",
+                part.display()
+            ),
+            None,
+        );
+    };
+    match recorder_seal::seal(
+        file,
+        part,
+        final_path,
+        closing.reserve.as_deref(),
+        summary,
+        kept,
+    ) {
+        Ok(sealed) => (
+            format!(
+                "{why}; the recording is closed valid up to its last complete point as {} \
+                 ({} messages, {} bytes)",
+                sealed.path.display(),
+                sealed.messages,
+                sealed.bytes
+            ),
+            Some(sealed.path),
+        ),
+        Err(how) => (cannot_close(&why, &how, part), None),
+    }
+}
+
+fn finish_file<W: Durable>(
+    mut writer: mcap::Writer<W>,
+    tally: &Tally,
+    closing: &Closing,
+    part: &Path,
+    final_path: &Path,
+) -> Result<RecordingSummary, (String, Option<PathBuf>)> {
+    let summary = writer
+        .finish()
+        .map_err(|e| (cannot_close("finishing", &error_chain(&e), part), None))?;
+    let mut inner = writer.into_inner();
+    let removed = closing
+        .file
+        .as_ref()
+        .and_then(|f| recorder_seal::still_there(part, f).err());
+    if let Some(why) = recorder_seal::fault_text(&closing.fault).or(removed) {
+        inner.discard();
+        return Err(close_in_place(
+            &summary, tally, closing, part, final_path, why,
+        ));
+    }
+    if let Err(e) = inner.sync() {
+        inner.discard();
+        let why = recorder_seal::fault_text(&closing.fault).unwrap_or_else(|| e.to_string());
+        return Err(close_in_place(
+            &summary, tally, closing, part, final_path, why,
+        ));
+    }
+    drop(inner);
+    let bytes = std::fs::metadata(part)
+        .map_err(|e| (e.to_string(), None))?
+        .len();
     std::fs::rename(part, final_path)
-        .map_err(|e| format!("renaming to {}: {e}", final_path.display()))?;
+        .map_err(|e| (format!("renaming to {}: {e}", final_path.display()), None))?;
     Ok(RecordingSummary {
         path: final_path.to_owned(),
         bytes,
-        messages,
+        messages: tally.messages,
     })
 }
 
@@ -639,7 +879,11 @@ mod tests {
                 .await
                 .unwrap();
         }
-        assert_eq!(recovered_now(dir.path(), &part, "before").messages, 0);
+        // Nothing recoverable yet: the header may still be in the write buffer too.
+        let copy = dir.path().join("before.mcap.part");
+        std::fs::copy(&part, &copy).unwrap();
+        let before = vinescan_recording::recover(&copy, &dir.path().join("before.mcap"));
+        assert!(before.map_or(true, |r| r.messages == 0));
         r.checkpoint().await.unwrap();
         let got = recovered_now(dir.path(), &part, "after");
         assert_eq!(got.messages, 10);
@@ -744,6 +988,7 @@ mod tests {
             part.clone(),
             dir.path().join("s.mcap"),
             1,
+            Closing::new(None, None),
         )
         .unwrap();
         let mut first_err = None;
@@ -770,5 +1015,189 @@ mod tests {
             .is_err());
         assert!(r.finish().await.is_err());
         assert!(!dir.path().join("s.mcap").exists());
+    }
+
+    /// A file that takes `budget` bytes, then fails every write with `error`, like a
+    /// full disk or a read-only remount; behind the recorder's real [`Guarded`].
+    struct FailingFile {
+        file: File,
+        budget: u64,
+        /// The OS error number (ENOSPC, EROFS).
+        error: i32,
+    }
+
+    impl Write for FailingFile {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            let at = self.file.stream_position()?;
+            if at + buf.len() as u64 > self.budget {
+                return Err(std::io::Error::from_raw_os_error(self.error));
+            }
+            self.file.write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for FailingFile {
+        fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.file.seek(pos)
+        }
+    }
+
+    impl Durable for Guarded<FailingFile> {
+        fn sync(&mut self) -> std::io::Result<()> {
+            if let Some(why) = recorder_seal::fault_text(self.fault()) {
+                return Err(std::io::Error::other(why));
+            }
+            self.get_mut().file.sync_all()
+        }
+    }
+
+    /// Writes 8-message "points" with a point checkpoint after each into a recorder whose
+    /// file fails after `budget` bytes with `error`; returns the error, the messages
+    /// acknowledged at the last point checkpoint, and the final path.
+    async fn fill_until_error(
+        dir: &Path,
+        budget: u64,
+        error: i32,
+    ) -> (RecorderError, u64, PathBuf) {
+        let part = dir.join("s.mcap.part");
+        let final_path = dir.join("s.mcap");
+        let file = File::options()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .open(&part)
+            .unwrap();
+        let closing = Closing::new(Some(file.try_clone().unwrap()), None);
+        let failing = FailingFile {
+            file,
+            budget,
+            error,
+        };
+        let w = mcap::WriteOptions::new()
+            .chunk_size(Some(4096))
+            .create(Guarded::new(
+                failing,
+                closing.fault.clone(),
+                closing.end.clone(),
+            ))
+            .unwrap();
+        let specs = vec![ChannelSpec::Lazy {
+            topic: "/acoustic".into(),
+            schema: "x",
+            schema_data: vec![1, 2, 3],
+        }];
+        let r = Recorder::start(
+            w,
+            Box::new(|| Ok(())),
+            HashMap::from([("acoustic", 0)]),
+            specs,
+            part.clone(),
+            final_path.clone(),
+            1,
+            closing,
+        )
+        .unwrap();
+        let mut x: u32 = 7;
+        let mut acknowledged = 0;
+        for point in 0..1000u64 {
+            for i in 0..8u64 {
+                let payload: Vec<u8> = (0..700)
+                    .map(|_| {
+                        x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                        (x >> 24) as u8
+                    })
+                    .collect();
+                if let Err(e) = r
+                    .write(&ACOUSTIC, Timestamp(point * 100 + i), Bytes::from(payload))
+                    .await
+                {
+                    return (e, acknowledged, final_path);
+                }
+            }
+            match r.checkpoint_point().await {
+                Ok(()) => acknowledged = (point + 1) * 8,
+                Err(e) => return (e, acknowledged, final_path),
+            }
+        }
+        panic!("the budget of {budget} bytes was never reached");
+    }
+
+    /// Messages in a closed MCAP, read by the `mcap` crate through its summary and
+    /// through every message (both fail on an invalid file).
+    fn messages_in(path: &Path) -> (u64, u64) {
+        let bytes = std::fs::read(path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        let streamed = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.map(|_| ()))
+            .collect::<Result<Vec<_>, _>>()
+            .unwrap()
+            .len() as u64;
+        (summary.stats.unwrap().message_count, streamed)
+    }
+
+    #[tokio::test]
+    async fn a_write_error_closes_the_file_validly_at_its_last_point() {
+        for (error, words) in [
+            (28, "No space left on device"),
+            (30, "Read-only file system"),
+        ] {
+            let dir = tempfile::tempdir().unwrap();
+            let (e, kept, final_path) = fill_until_error(dir.path(), 60_000, error).await;
+            let text = e.to_string();
+            assert!(text.contains("s.mcap.part"), "names the file: {text}");
+            assert!(text.contains(words), "the OS reason: {text}");
+            let RecorderError::Write { closed, .. } = &e else {
+                panic!("{e:?}");
+            };
+            assert_eq!(closed.as_deref(), Some(final_path.as_path()), "{text}");
+            assert!(kept > 0, "some points were complete before the error");
+            assert_eq!(
+                messages_in(&final_path),
+                (kept, kept),
+                "the file holds exactly the points acknowledged: {text}"
+            );
+            assert!(text.contains(&format!("{kept} messages")), "{text}");
+            assert!(!dir.path().join("s.mcap.part").exists());
+        }
+    }
+
+    #[tokio::test]
+    async fn a_removed_file_is_noticed_at_the_next_point_and_put_back_valid() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = Recorder::create(dir.path(), "s", &opts()).unwrap();
+        let part = r.part_path().to_owned();
+        for i in 0..20u64 {
+            r.write(
+                &ACOUSTIC,
+                Timestamp(1000 + i),
+                Bytes::from(vec![i as u8; 5000]),
+            )
+            .await
+            .unwrap();
+        }
+        r.checkpoint_point().await.unwrap();
+        std::fs::remove_file(&part).unwrap();
+        // Writes still succeed on Linux; the next checkpoint notices.
+        r.write(&ACOUSTIC, Timestamp(5000), Bytes::from(vec![9u8; 5000]))
+            .await
+            .unwrap();
+        let e = r
+            .checkpoint_point()
+            .await
+            .expect_err("the file was removed");
+        let text = e.to_string();
+        assert!(text.contains("removed"), "{text}");
+        assert!(text.contains("s.mcap.part"), "{text}");
+        let final_path = dir.path().join("s.mcap");
+        assert!(
+            matches!(&e, RecorderError::Write { closed: Some(p), .. } if *p == final_path),
+            "{e:?}"
+        );
+        assert_eq!(messages_in(&final_path), (20, 20));
+        assert!(r.finish().await.is_err(), "fail closed");
     }
 }

@@ -55,7 +55,11 @@ pub async fn record(
 ) -> ScanOutcome {
     let part = recorder.part_path().to_owned();
     let started = devices.clock.now();
-    let header = write_header(devices, job, loaded, &recorder, started).await;
+    let header = match write_header(devices, job, loaded, &recorder, started).await {
+        // The header is the first thing a write error keeps.
+        Ok(()) => recorder.checkpoint_point().await,
+        Err(e) => Err(e),
+    };
     let mut live_paths: Vec<&dyn crate::sinks::LiveSink> = Vec::new();
     if let Some(l) = live {
         live_paths.push(l);
@@ -181,6 +185,23 @@ pub async fn record(
             volumes,
             berries,
         },
+        Err(crate::recorder::RecorderError::Write {
+            closed: Some(path), ..
+        }) => {
+            // A write error closed the file validly at its last complete point; the
+            // report already says so and counts what it holds.
+            report.state = ScanState::Failed;
+            let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            ScanOutcome {
+                scan_id: job.scan_id.clone(),
+                mcap: path,
+                file_complete: true,
+                bytes,
+                report,
+                volumes,
+                berries,
+            }
+        }
         Err(e) => {
             report.state = ScanState::Failed;
             report.message = format!("{}; closing the recording failed: {e}", report.message);

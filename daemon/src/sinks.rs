@@ -386,6 +386,12 @@ impl Sinks<'_> {
         self.recorder.checkpoint().await
     }
 
+    /// A checkpoint at a point's end ([`Recorder::checkpoint_point`]): after a write
+    /// error the file is closed validly here.
+    pub async fn checkpoint_point(&self) -> Result<(), RecorderError> {
+        self.recorder.checkpoint_point().await
+    }
+
     /// The live processing's progress, if the scan is processed live.
     pub fn processing_progress(&self) -> Option<crate::processing_sink::ProcessingProgress> {
         self.processing.map(|p| p.progress())
