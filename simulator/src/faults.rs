@@ -346,7 +346,10 @@ mod tests {
         let mut f = FaultInjector::from_config("env", &[fault("env", 0, "short_read")]).unwrap();
         assert!(matches!(
             f.check_call(),
-            Err(SimError::Injected { kind: ErrorKind::Protocol, .. })
+            Err(SimError::Injected {
+                kind: ErrorKind::Protocol,
+                ..
+            })
         ));
     }
 

@@ -46,7 +46,9 @@ mod tests {
     #[test]
     fn retries_are_bounded_and_named() {
         assert!(FaultsConfig::default().validate().is_ok());
-        let e = FaultsConfig { retries: 11 }.validate().expect_err("11 > 10");
+        let e = FaultsConfig { retries: 11 }
+            .validate()
+            .expect_err("11 > 10");
         assert!(e.to_string().contains("faults.retries"), "{e}");
     }
 }

@@ -248,8 +248,7 @@ async fn every_fault_kind_at_the_start_middle_and_end_of_a_scan_is_safe() {
         .collect()
         .await;
     assert_eq!(results.len(), ROWS.len() * 3);
-    let mut table =
-        String::from("| fault | device | point | outcome |\n|---|---|---|---|\n");
+    let mut table = String::from("| fault | device | point | outcome |\n|---|---|---|---|\n");
     for o in results.values() {
         table.push_str(&o.line);
         table.push('\n');
@@ -269,10 +268,11 @@ async fn every_fault_kind_at_the_start_middle_and_end_of_a_scan_is_safe() {
         "--recordings".into(),
         RECORDINGS.to_string(),
     ];
-    let (ok, json, log) =
-        tokio::task::spawn_blocking(move || run_python("read_mcap.py", &args, Duration::from_secs(120)))
-            .await
-            .unwrap();
+    let (ok, json, log) = tokio::task::spawn_blocking(move || {
+        run_python("read_mcap.py", &args, Duration::from_secs(120))
+    })
+    .await
+    .unwrap();
     assert!(ok, "Python mcap rejected {}: {log}", one.display());
     assert!(json.is_object(), "{log}");
 }
