@@ -43,6 +43,8 @@ fn with_daq_fault(dir: &Path, fault: &str) -> LoadedConfig {
     let emu = loaded.config.emulators.get_mut("dt9836").unwrap();
     emu.insert("faults".into(), faults);
     emu.insert("reenumerate_ms".into(), serde_json::json!(200));
+    // One fault, no automatic retry: these tests check the suspension.
+    loaded.config.faults.retries = 0;
     let (loader, firmware) = write_firmware(dir);
     let daq = &mut loaded.config.devices.daq.driver;
     // Short deadlines so that a lost answer or a stopped stream is found quickly.

@@ -34,6 +34,9 @@ fn with_fault(device: &str, nth: u64, kind: &str) -> vinescan::config_file::Load
         kind: kind.into(),
         ..SimFault::default()
     }];
+    // One fault, no automatic retry: these tests check the suspension (the fault
+    // matrix checks the retries).
+    loaded.config.faults.retries = 0;
     loaded
 }
 

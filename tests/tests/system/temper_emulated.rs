@@ -31,6 +31,8 @@ fn with_garbled_reading(dir: &std::path::Path) -> LoadedConfig {
         "faults".into(),
         serde_json::json!([{"kind": "garbage", "after_queries": 3}]),
     );
+    // One fault, no automatic retry: the tests check the suspension and the fallback.
+    loaded.config.faults.retries = 0;
     loaded
 }
 
