@@ -15,6 +15,7 @@
 //! | [`rig`] | the running rig: devices, session, one scan at a time |
 //! | [`sinks`] | captures in domain terms, encoded once for the recorder and the live paths |
 //! | [`recorder`] | MCAP writer thread, back-pressured, fail-closed |
+//! | [`recorder_seal`] | after a write error, the file cut back to its last complete point and closed in place |
 //! | [`live`], [`drop_queue`] | Zenoh publishers behind drop-oldest queues; schema queryables |
 //! | [`foxglove_ws`] | the live view in Foxglove: a Foxglove WebSocket server |
 //! | [`control`] | `control/{start,pause,resume,abort,status}`, rate-limited per verb ([`rate_limit`]) |
@@ -54,6 +55,7 @@ pub mod progress;
 pub mod quality_gate;
 pub mod rate_limit;
 pub mod recorder;
+pub mod recorder_seal;
 pub mod recover_ops;
 pub mod resume_ops;
 pub mod rig;

@@ -495,6 +495,7 @@ mod scan_tests {
             camera_mount_mm: cfg.devices.camera.mount_mm,
             quality: None,
             resume: None,
+            retries: cfg.faults.retries,
         };
         let (_requests, requests_rx) = tokio::sync::mpsc::channel(4);
         let (_abort, abort_rx) = watch::channel(None);

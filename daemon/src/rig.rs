@@ -301,6 +301,7 @@ impl Rig {
             camera_mount_mm: cfg.devices.camera.mount_mm,
             quality: crate::quality_gate::QualityGates::from_config(&cfg.processing),
             resume: resume.map(|r| r.from.clone()),
+            retries: cfg.faults.retries,
         };
         let resumes = resume.map(|r| r.resumes.clone());
         let (req_tx, req_rx) = mpsc::channel(REQUEST_QUEUE);
