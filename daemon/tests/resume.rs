@@ -4,25 +4,14 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::{bin, repo, run, stderr};
+
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use vinescan_recording::ScanSet;
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vinescan"));
-    c.current_dir(repo());
-    c
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// The small plan: 4 × 2 points, 5 recordings each, one depth frame.
 const SMALL: [&str; 8] = [
@@ -36,27 +25,6 @@ const SMALL: [&str; 8] = [
     "0.1",
 ];
 const POINTS: u64 = 8;
-
-/// Runs to completion with a time limit.
-fn run(mut cmd: Command, limit: Duration) -> Output {
-    let child = cmd
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(out) => out.unwrap(),
-        Err(_) => {
-            let _ = Command::new("kill").arg("-9").arg(pid.to_string()).status();
-            panic!("vinescan did not finish within {limit:?}");
-        }
-    }
-}
 
 /// Runs `scan` and sends it SIGINT once the engine logs `points_done >= n` (within
 /// 120 s); returns its exit code and stderr.

@@ -31,7 +31,7 @@ use rand::rngs::SmallRng;
 use rand::SeedableRng;
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo, DriverError, ErrorKind};
+use vinescan_drivers::{Clock, DepthCamera, DeviceError, DeviceInfo, ErrorKind};
 use vinescan_protocol::capture::{
     CameraCalibration, CameraMode, ColorImage, DepthFormat, DepthFrame, Distortion, Extrinsics,
     Intrinsics, IrImage, StreamCalibration,
@@ -213,17 +213,7 @@ impl DepthCamera for SimCamera {
 
     async fn capture(&mut self) -> Result<DepthFrame, DeviceError> {
         let wrap = |e: SimError| DeviceError::from_driver(DEVICE, "capturing depth frame", e);
-        if !self.connected {
-            return Err(wrap(SimError::Disconnected));
-        }
-        match self.faults.check_call() {
-            Ok(false) => {}
-            Ok(true) => return crate::faults::hang().await,
-            Err(e) => {
-                self.connected = e.kind() != ErrorKind::Disconnected;
-                return Err(wrap(e));
-            }
-        }
+        self.faults.gate(&mut self.connected).await.map_err(wrap)?;
         let acquired_at = self.clock.now();
         let snapshot = world::lock(&self.world).snapshot(acquired_at);
         let raster = render::raster(&snapshot, &self.intrinsics, self.position_mm);

@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{Clock, DeviceError, DeviceInfo, DriverError, EnvSensor, ErrorKind};
+use vinescan_drivers::{Clock, DeviceError, DeviceInfo, EnvSensor, ErrorKind};
 use vinescan_protocol::capture::EnvReading;
 
 /// Simulated time one reading takes.
@@ -86,17 +86,7 @@ impl EnvSensor for SimEnv {
 
     async fn read(&mut self) -> Result<EnvReading, DeviceError> {
         let wrap = |e: SimError| DeviceError::from_driver("env (sim)", "reading temperature", e);
-        if !self.connected {
-            return Err(wrap(SimError::Disconnected));
-        }
-        match self.faults.check_call() {
-            Ok(false) => {}
-            Ok(true) => return crate::faults::hang().await,
-            Err(e) => {
-                self.connected = e.kind() != ErrorKind::Disconnected;
-                return Err(wrap(e));
-            }
-        }
+        self.faults.gate(&mut self.connected).await.map_err(wrap)?;
         let acquired_at = self.clock.now();
         let t = world::lock(&self.world).true_temperature_c(acquired_at);
         let nt: f64 = StandardNormal.sample(&mut self.rng);

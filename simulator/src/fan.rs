@@ -12,7 +12,7 @@ use crate::SimError;
 use async_trait::async_trait;
 use std::sync::Arc;
 use std::time::Duration;
-use vinescan_drivers::{DeviceError, DeviceInfo, DriverError, ErrorKind, Fan};
+use vinescan_drivers::{DeviceError, DeviceInfo, ErrorKind, Fan};
 
 /// Simulated time for the airflow to establish or stop.
 pub const SPIN_TIME: Duration = Duration::from_secs(2);
@@ -78,17 +78,7 @@ impl Fan for SimFan {
     async fn set_running(&mut self, on: bool) -> Result<(), DeviceError> {
         let action = if on { "starting fan" } else { "stopping fan" };
         let wrap = |e: SimError| DeviceError::from_driver("fan (sim)", action, e);
-        if !self.connected {
-            return Err(wrap(SimError::Disconnected));
-        }
-        match self.faults.check_call() {
-            Ok(false) => {}
-            Ok(true) => return crate::faults::hang().await,
-            Err(e) => {
-                self.connected = e.kind() != ErrorKind::Disconnected;
-                return Err(wrap(e));
-            }
-        }
+        self.faults.gate(&mut self.connected).await.map_err(wrap)?;
         // The state is set first so a cancelled switch leaves the fan in its new state.
         world::lock(&self.world).set_fan_running(on);
         self.clock.advance(SPIN_TIME).await;

@@ -32,7 +32,7 @@
 use crate::SimError;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
-use vinescan_drivers::ErrorKind;
+use vinescan_drivers::{DriverError, ErrorKind};
 use vinescan_protocol::config::{ConfigError, SimFault};
 
 /// Most faults an emulator's `faults` list may hold.
@@ -239,6 +239,23 @@ impl FaultInjector {
     pub(crate) fn check_call(&mut self) -> Result<bool, SimError> {
         let call = self.calls;
         self.check().into_result(self.device, call)
+    }
+
+    /// The check every simple device makes before its operation: a disconnected device
+    /// fails; a scheduled fault fails the call (a `disconnect` leaves `connected` false
+    /// until the device is opened again) or hangs it until the caller's deadline.
+    pub(crate) async fn gate(&mut self, connected: &mut bool) -> Result<(), SimError> {
+        if !*connected {
+            return Err(SimError::Disconnected);
+        }
+        match self.check_call() {
+            Ok(false) => Ok(()),
+            Ok(true) => hang().await,
+            Err(e) => {
+                *connected = e.kind() != ErrorKind::Disconnected;
+                Err(e)
+            }
+        }
     }
 
     /// The fault scheduled for `call`, if any (a fixed one is used up).
