@@ -34,7 +34,8 @@ pub fn snapshot() -> Health {
 
 /// Peak resident set size of this process, MiB, if known.
 pub fn peak_rss_mib() -> Option<f64> {
-    snapshot().peak_rss_mib
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status_mib(&status, "VmHWM:")
 }
 
 /// A `/proc/<pid>/status` field given in kB, as MiB.

@@ -33,9 +33,12 @@ impl TokenBucket {
             self.tokens -= 1.0;
             Ok(())
         } else {
-            Err(Duration::from_secs_f64(
-                (1.0 - self.tokens) / self.rate_per_s,
-            ))
+            // At most 1 / 1e-3 s with the rate clamped above; `MAX` if arithmetic ever
+            // gave NaN or infinity.
+            Err(
+                Duration::try_from_secs_f64((1.0 - self.tokens) / self.rate_per_s)
+                    .unwrap_or(Duration::MAX),
+            )
         }
     }
 

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{bin, repo, run, stderr};
+use common::{bin, points_done, repo, run, spawn_with_engine_log, stderr};
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -1240,36 +1240,19 @@ fn process_reports_missing_points_one_by_one() {
 /// complete that is not (all its recordings and its depth frame are in the file).
 #[test]
 fn a_scan_killed_with_sigkill_is_recovered_to_its_last_complete_point() {
-    use std::io::BufRead;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let mut child = bin()
-        .args([
-            "scan",
-            "--config",
-            "configs/sim.toml",
-            "--no-zenoh",
-            "--out",
-        ])
-        .arg(&out)
-        // The engine logs each point once it is complete and on disk.
-        .env("VINESCAN_LOG", "warn,vinescan::engine=info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let lines = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(lines).lines().map_while(Result::ok) {
-            if let Some(rest) = line.split("points_done=").nth(1) {
-                let n: String = rest.chars().take_while(char::is_ascii_digit).collect();
-                if let Ok(n) = n.parse::<u64>() {
-                    let _ = tx.send((Instant::now(), n));
-                }
-            }
-        }
-    });
+    let mut scan = bin();
+    scan.args([
+        "scan",
+        "--config",
+        "configs/sim.toml",
+        "--no-zenoh",
+        "--out",
+    ])
+    .arg(&out);
+    // The engine logs each point once it is complete and on disk.
+    let (mut child, rx) = spawn_with_engine_log(scan);
     let started = Instant::now();
     let mut done: Vec<(Instant, u64)> = Vec::new();
     // At least 5 points, the first of them 2 s before the kill.
@@ -1278,8 +1261,8 @@ fn a_scan_killed_with_sigkill_is_recovered_to_its_last_complete_point() {
             started.elapsed() < Duration::from_secs(300),
             "the scan did not complete 5 points in 300 s"
         );
-        if let Ok(p) = rx.recv_timeout(Duration::from_millis(20)) {
-            done.push(p);
+        if let Ok((at, line)) = rx.recv_timeout(Duration::from_millis(20)) {
+            done.extend(points_done(&line).map(|n| (at, n)));
         }
         assert!(
             child.try_wait().unwrap().is_none(),
@@ -1290,7 +1273,10 @@ fn a_scan_killed_with_sigkill_is_recovered_to_its_last_complete_point() {
     let killed = Instant::now();
     child.wait().unwrap();
     // Lines still in the pipe were written before the kill.
-    done.extend(rx.try_iter());
+    done.extend(
+        rx.try_iter()
+            .filter_map(|(at, l)| Some((at, points_done(&l)?))),
+    );
     let before = |d: Duration| {
         done.iter()
             .filter(|(t, _)| *t + d <= killed)

@@ -5,11 +5,10 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{bin, repo, run, stderr};
+use common::{bin, points_done, repo, run, spawn_with_engine_log, stderr};
 
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use vinescan_recording::ScanSet;
 
@@ -28,35 +27,15 @@ const POINTS: u64 = 8;
 
 /// Runs `scan` and sends it SIGINT once the engine logs `points_done >= n` (within
 /// 120 s); returns its exit code and stderr.
-fn interrupt_at(mut scan: Command, n: u64) -> (Option<i32>, String) {
-    let mut child = scan
-        .env("VINESCAN_LOG", "warn,vinescan::engine=info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let lines = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(lines).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
+fn interrupt_at(scan: Command, n: u64) -> (Option<i32>, String) {
+    let (mut child, rx) = spawn_with_engine_log(scan);
     let started = Instant::now();
     let mut text = String::new();
     let mut sent = false;
     loop {
         match rx.recv_timeout(Duration::from_millis(20)) {
-            Ok(line) => {
-                let done = line
-                    .split("points_done=")
-                    .nth(1)
-                    .map(|r| {
-                        r.chars()
-                            .take_while(char::is_ascii_digit)
-                            .collect::<String>()
-                    })
-                    .and_then(|d| d.parse::<u64>().ok());
+            Ok((_, line)) => {
+                let done = points_done(&line);
                 text.push_str(&line);
                 text.push('\n');
                 if !sent && done.is_some_and(|d| d >= n) {
