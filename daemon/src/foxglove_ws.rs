@@ -13,7 +13,7 @@
 //! path does. Transforms are latched: a viewer that subscribes to `/tf_static` or
 //! `/gantry/pose` late still gets the latest static transforms and the recent poses at
 //! once, so it can place the live volume's clouds, stamped with their data's (earlier)
-//! time.
+//! time; one that subscribes to `/scan/status` gets the latest status at once.
 
 use crate::drop_queue::DropOldestQueue;
 use anyhow::Context;
@@ -30,7 +30,7 @@ use tokio_tungstenite::tungstenite::http::HeaderValue;
 use tokio_tungstenite::tungstenite::Message;
 use vinescan_protocol::schema::descriptor_set_for;
 use vinescan_protocol::time::Timestamp;
-use vinescan_protocol::topics::{Stream, ALL_STREAMS, GANTRY_POSE, TF_STATIC};
+use vinescan_protocol::topics::{Stream, ALL_STREAMS, GANTRY_POSE, SCAN_STATUS, TF_STATIC};
 
 /// The protocol's names, in the order the server prefers them.
 pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.sdk.v1", "foxglove.websocket.v1"];
@@ -66,7 +66,7 @@ struct Client {
 struct Shared {
     clients: Mutex<HashMap<u64, Client>>,
     /// The latest static transforms, for late subscribers.
-    latched: crate::sinks::TransformLatch,
+    latched: crate::sinks::LiveLatch,
     queue_depth: usize,
     /// Messages dropped for clients that disconnected (the live ones count in their queue).
     dropped_gone: AtomicU64,
@@ -112,7 +112,7 @@ impl FoxgloveServer {
         let addr = listener.local_addr()?;
         let shared = Arc::new(Shared {
             clients: Mutex::new(HashMap::new()),
-            latched: crate::sinks::TransformLatch::default(),
+            latched: crate::sinks::LiveLatch::default(),
             queue_depth,
             dropped_gone: AtomicU64::new(0),
             delivered: AtomicU64::new(0),
@@ -302,6 +302,7 @@ async fn serve_client(
 fn handle_request(shared: &Shared, id: u64, queue: &DropOldestQueue<Frame>, v: &Value) {
     let tf_static = channel_id(&TF_STATIC);
     let gantry_pose = channel_id(&GANTRY_POSE);
+    let scan_status = channel_id(&SCAN_STATUS);
     match v["op"].as_str() {
         Some("subscribe") => {
             let Some(subs) = v["subscriptions"].as_array() else {
@@ -309,6 +310,7 @@ fn handle_request(shared: &Shared, id: u64, queue: &DropOldestQueue<Frame>, v: &
             };
             let mut latched_for = None;
             let mut poses_for = None;
+            let mut status_for = None;
             if let Ok(mut clients) = shared.clients.lock() {
                 let Some(c) = clients.get_mut(&id) else {
                     return;
@@ -327,11 +329,15 @@ fn handle_request(shared: &Shared, id: u64, queue: &DropOldestQueue<Frame>, v: &
                     if Some(ch) == gantry_pose {
                         poses_for = Some(sub);
                     }
+                    if Some(ch) == scan_status {
+                        status_for = Some(sub);
+                    }
                 }
             }
             let latched = [
                 (latched_for, shared.latched.latest()),
                 (poses_for, shared.latched.recent_poses()),
+                (status_for, shared.latched.status().into_iter().collect()),
             ];
             for (sub, kept) in latched {
                 let Some(sub) = sub else {

@@ -5,19 +5,24 @@
 //! or absent subscriber never stalls acquisition; what the queue drops is counted and
 //! reported (`live_dropped`).
 //!
-//! Bulk streams (recordings, images, clouds: `LivePolicy::DropOldest`) are put with
-//! Zenoh's `Drop` congestion control: a subscriber that cannot keep up loses samples in
-//! its own transport queue, and the others do not wait for it. Zenoh does not count
-//! those losses; a subscriber sees its own against `recordings_done` in the status. The
-//! load test (8 subscribers, one slow) showed why: with `Block`, Zenoh dispatches a put
-//! to each subscriber in turn and waits up to 5 s for a full queue before closing that
-//! transport, so one slow subscriber stalled every other one and a `control/status`
-//! query went unanswered for 10 s (zenoh issues #2584, #2585). Status, events and
-//! transforms (`LivePolicy::Reliable`: small, rare) are put with `Block` at a higher
-//! priority, so every subscriber that keeps reading gets all of them; one that stops
-//! reading altogether is disconnected by Zenoh after 5 s. A blocking put blocks the
-//! calling thread, so it never runs on the runtime that drives acquisition. Payloads
-//! are the same protobuf bytes as in the MCAP file, with the Zenoh encoding
+//! Every stream is put with Zenoh's `Drop` congestion control: a subscriber that cannot
+//! keep up loses samples in its own transport queue, and the others do not wait for it.
+//! Zenoh does not count those losses; a subscriber sees its own against
+//! `recordings_done` in the status. The load test (8 subscribers, one slow) showed why:
+//! with `Block`, Zenoh dispatches a put to each subscriber in turn and waits up to 5 s for
+//! a full queue before closing that transport, so one slow subscriber stalled every other
+//! one and a `control/status` query went unanswered for 10 s (zenoh issues #2584, #2585).
+//! That held for status and events too while they were put with `Block`: a subscriber
+//! that stopped reading still stalled the control plane for seconds at a time.
+//!
+//! Status, events and transforms (`LivePolicy::Reliable`: small, rare) go at a higher
+//! priority than bulk data, ahead of it on a congested link, and with a deeper local
+//! queue, so a subscriber that keeps reading gets every one of them. One that lost some
+//! asks for what is kept ([`crate::sinks::LiveLatch`]): `get vinescan/<rig>/scan/status`
+//! answers the latest status (its state, counts and fault), and
+//! `get vinescan/<rig>/tf_static/**` the latest scan's static transforms. Every recorded
+//! message is in the MCAP file whatever the live path lost. Payloads are the same
+//! protobuf bytes as in the MCAP file, with the Zenoh encoding
 //! `application/protobuf;<full.Message.Name>`.
 
 use crate::drop_queue::DropOldestQueue;
@@ -81,8 +86,8 @@ pub fn encoding_of(stream: &Stream) -> Encoding {
 pub struct LivePublisher {
     queues: HashMap<&'static str, Lane>,
     tasks: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>,
-    /// The latest scan's static transforms, served to late subscribers.
-    latched: Arc<crate::sinks::TransformLatch>,
+    /// The latest scan's static transforms and status, served to late subscribers.
+    latched: Arc<crate::sinks::LiveLatch>,
 }
 
 /// One stream's live path.
@@ -127,20 +132,14 @@ impl LivePublisher {
             let key = stream.key_expr(rig);
             // Status and events are small and rare: they go ahead of bulk data on a
             // congested link, so a slow subscriber still sees progress promptly.
-            let (depth, priority, congestion) = match stream.live {
-                topics::LivePolicy::DropOldest => {
-                    (queue_depth, Priority::Data, CongestionControl::Drop)
-                }
-                topics::LivePolicy::Reliable => (
-                    queue_depth.max(256),
-                    Priority::DataHigh,
-                    CongestionControl::Block,
-                ),
+            let (depth, priority) = match stream.live {
+                topics::LivePolicy::DropOldest => (queue_depth, Priority::Data),
+                topics::LivePolicy::Reliable => (queue_depth.max(256), Priority::DataHigh),
             };
             let publisher = session
                 .declare_publisher(key.clone())
                 .encoding(encoding_of(&stream))
-                .congestion_control(congestion)
+                .congestion_control(CongestionControl::Drop)
                 .priority(priority)
                 .await
                 .map_err(zerr)
@@ -177,7 +176,7 @@ impl LivePublisher {
         // Static transforms are published once per scan: a subscriber that comes later
         // gets them with `get vinescan/<rig>/tf_static/**`, one reply per transform on
         // `vinescan/<rig>/tf_static/<child frame>`.
-        let latched: Arc<crate::sinks::TransformLatch> = Arc::default();
+        let latched: Arc<crate::sinks::LiveLatch> = Arc::default();
         {
             use zenoh::Wait;
             let key = topics::TF_STATIC.key_expr(rig);
@@ -214,6 +213,7 @@ impl LivePublisher {
                 })
                 .context("starting the tf_static thread")?;
         }
+        serve_latest_status(session, rig, latched.clone())?;
         Ok(Self {
             queues,
             tasks: std::sync::Mutex::new(tasks),
@@ -271,6 +271,41 @@ impl LivePublisher {
             );
         }
     }
+}
+
+/// Serves `get vinescan/<rig>/scan/status` with the latest scan status `latched` holds
+/// (no reply before the first scan), on a thread of its own until the session closes.
+fn serve_latest_status(
+    session: &zenoh::Session,
+    rig: &str,
+    latched: Arc<crate::sinks::LiveLatch>,
+) -> anyhow::Result<()> {
+    use zenoh::Wait;
+    let key = topics::SCAN_STATUS.key_expr(rig);
+    let queryable = session
+        .declare_queryable(key.clone())
+        .wait()
+        .map_err(zerr)
+        .with_context(|| format!("declaring zenoh queryable {key}"))?;
+    let encoding = encoding_of(&topics::SCAN_STATUS);
+    std::thread::Builder::new()
+        .name("latest status".into())
+        .spawn(move || {
+            while let Ok(query) = queryable.recv() {
+                let Some((_, payload)) = latched.status() else {
+                    continue;
+                };
+                if let Err(e) = query
+                    .reply(key.clone(), payload.to_vec())
+                    .encoding(encoding.clone())
+                    .wait()
+                {
+                    tracing::debug!("latest status reply failed: {e}");
+                }
+            }
+        })
+        .context("starting the latest status thread")?;
+    Ok(())
 }
 
 /// Serves `vinescan/<rig>/schemas[/<name>]` (FileDescriptorSet bytes) and

@@ -5,7 +5,8 @@
 //!
 //! - operators: everything on `vinescan/<rig>/**`;
 //! - viewers: subscribe (to `vinescan/**`; what reaches them is the rig's live data),
-//!   and query only the schemas, the catalog and `tf_static`, never
+//!   and query only the schemas, the catalog, `tf_static` and the latest
+//!   `scan/status`, never
 //!   `vinescan/<rig>/control/**`.
 //!
 //! A name in `[zenoh.roles]` matches a user name (user/password) or a certificate's
@@ -119,6 +120,7 @@ pub fn access_control(cfg: &ZenohConfig, rig: &str) -> Value {
                 format!("{base}/schemas/**"),
                 format!("{base}/catalog"),
                 format!("{base}/tf_static/**"),
+                format!("{base}/scan/status"),
             ],
         },
     ]);

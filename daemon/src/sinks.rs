@@ -233,26 +233,32 @@ impl Outbox {
     }
 }
 
-/// Gantry poses a [`TransformLatch`] keeps: the live volume's clouds are stamped with
+/// Gantry poses a [`LiveLatch`] keeps: the live volume's clouds are stamped with
 /// their data's time, a point or more late (up to `[processing] live_queue_points`,
 /// default 16), so a viewer that joins needs the recent poses to place them; 64 covers
 /// four times the default lag and fits a viewer's queue (`foxglove.queue_depth`,
 /// default 256).
 pub const LATCHED_POSES: usize = 64;
 
-/// The transforms kept for live subscribers that come late: the latest scan's static
-/// transforms (a transform stamped other than the kept ones starts a new set, a new
-/// scan's) and the last [`LATCHED_POSES`] gantry poses.
+/// What is kept for live subscribers that come late or lost messages on a congested link:
+/// the latest scan's static transforms (a transform stamped other than the kept ones
+/// starts a new set, a new scan's), the last [`LATCHED_POSES`] gantry poses and the
+/// latest scan status.
 #[derive(Debug, Default)]
-pub struct TransformLatch {
+pub struct LiveLatch {
     statics: std::sync::Mutex<Vec<(Timestamp, Bytes)>>,
     poses: std::sync::Mutex<std::collections::VecDeque<(Timestamp, Bytes)>>,
+    status: std::sync::Mutex<Option<(Timestamp, Bytes)>>,
 }
 
-impl TransformLatch {
-    /// Keeps `payload` if it is a static transform or a gantry pose.
+impl LiveLatch {
+    /// Keeps `payload` if it is a static transform, a gantry pose or a scan status.
     pub fn keep(&self, stream: &Stream, at: Timestamp, payload: &Bytes) {
-        if stream.name == topics::TF_STATIC.name {
+        if stream.name == topics::SCAN_STATUS.name {
+            if let Ok(mut l) = self.status.lock() {
+                *l = Some((at, payload.clone()));
+            }
+        } else if stream.name == topics::TF_STATIC.name {
             if let Ok(mut l) = self.statics.lock() {
                 if l.first().is_some_and(|(t, _)| *t != at) {
                     l.clear();
@@ -272,6 +278,11 @@ impl TransformLatch {
     /// The kept static transforms, in the order they came.
     pub fn latest(&self) -> Vec<(Timestamp, Bytes)> {
         self.statics.lock().map(|l| l.clone()).unwrap_or_default()
+    }
+
+    /// The latest scan status, if a scan has published one.
+    pub fn status(&self) -> Option<(Timestamp, Bytes)> {
+        self.status.lock().ok().and_then(|l| l.clone())
     }
 
     /// The kept gantry poses, oldest first.
@@ -409,8 +420,8 @@ mod tests {
     use vinescan_protocol::capture::Intrinsics;
 
     #[test]
-    fn the_latch_keeps_the_scans_static_transforms_and_the_recent_poses() {
-        let latch = TransformLatch::default();
+    fn the_latch_keeps_the_scans_static_transforms_the_recent_poses_and_the_latest_status() {
+        let latch = LiveLatch::default();
         let b = |x: u8| Bytes::from(vec![x]);
         latch.keep(&topics::TF_STATIC, Timestamp(1), &b(1));
         latch.keep(&topics::TF_STATIC, Timestamp(1), &b(2));
@@ -422,6 +433,14 @@ mod tests {
         let poses = latch.recent_poses();
         assert_eq!(poses.len(), LATCHED_POSES);
         assert_eq!(poses[0].0, Timestamp(15), "the oldest were let go");
+        assert!(latch.status().is_none());
+        latch.keep(&topics::SCAN_STATUS, Timestamp(7), &b(5));
+        latch.keep(&topics::SCAN_STATUS, Timestamp(8), &b(6));
+        assert_eq!(
+            latch.status(),
+            Some((Timestamp(8), b(6))),
+            "only the latest"
+        );
         assert!(poses.windows(2).all(|w| w[0].0 < w[1].0));
         // A new scan's static transforms replace the old ones.
         latch.keep(&topics::TF_STATIC, Timestamp(99), &b(5));

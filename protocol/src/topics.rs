@@ -9,6 +9,7 @@
 //! | `vinescan/<rig>/schemas/<full.Name>` | queryable | minimal `FileDescriptorSet` for one message |
 //! | `vinescan/<rig>/catalog` | queryable | JSON: stream → key expression, MCAP topic, schema |
 //! | `vinescan/<rig>/tf_static/<child frame>` | queryable (`get …/tf_static/**`) | the latest scan's static transforms, for late subscribers |
+//! | `vinescan/<rig>/scan/status` | queryable too | the latest `ScanStatus`, for a subscriber that came late or lost it |
 //! | `vinescan/<rig>/control/{start,pause,resume,abort,status}` | queryable | JSON request → JSON reply |
 
 use serde::Serialize;
@@ -19,7 +20,10 @@ use serde::Serialize;
 pub enum LivePolicy {
     /// Bounded queue, drop-oldest when a subscriber is slow; drops are counted.
     DropOldest,
-    /// Low-rate stream (status, events) that is still bounded but sized never to fill.
+    /// Low-rate stream (status, events, transforms): sent ahead of bulk data, with a
+    /// queue sized never to fill, so a subscriber that keeps reading gets every message.
+    /// Never blocks the daemon either: a subscriber that stops reading loses them and
+    /// asks for the latest status (`get vinescan/<rig>/scan/status`).
     Reliable,
 }
 

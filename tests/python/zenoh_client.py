@@ -96,19 +96,28 @@ def main() -> int:
             except Exception:
                 got["bad_recordings"] += 1
 
+    def status_fields(m):
+        return {"scan_id": m.scan_id, "state": state_enum.values_by_number[m.state].name,
+                "points_done": m.points_done,
+                "points_total": m.points_total, "recordings_done": m.recordings_done,
+                "live_dropped": m.live_dropped, "message": m.message}
+
     def on_status(sample):
         with lock:
             got["encodings"].add(str(sample.encoding))
-            m = Status.FromString(sample.payload.to_bytes())
-            name = state_enum.values_by_number[m.state].name
+            fields = status_fields(Status.FromString(sample.payload.to_bytes()))
+            name = fields["state"]
             got["status"] += 1
             if not got["states"] or got["states"][-1] != name:
                 got["states"].append(name)
-            got["last_status"] = {"state": name, "points_done": m.points_done, "points_total": m.points_total,
-                                  "recordings_done": m.recordings_done, "live_dropped": m.live_dropped,
-                                  "message": m.message}
+            got["last_status"] = fields
             if name in ENDED:
                 ended.set()
+
+    def latest_status():
+        """The daemon's latest status (`get .../scan/status`), for a subscriber that lost it live."""
+        replies = [r for r in session.get(keys["scan/status"], timeout=5.0) if r.ok is not None]
+        return status_fields(Status.FromString(replies[0].ok.payload.to_bytes())) if replies else None
 
     stop = threading.Event()
     if a.slow_ms > 0:
@@ -132,16 +141,30 @@ def main() -> int:
     subs = [acoustic_sub, session.declare_subscriber(keys["scan/status"], on_status)]
     time.sleep(0.5)  # let the subscriptions propagate before the scan starts
 
+    before = latest_status()  # a scan that ended before this client came, if any
     if a.watch:
         open(a.watch, "w").close()
         reply = {"ok": True}
     else:
         start = query(session, f"{prefix}/control/start", payload=a.start)
         reply = json.loads(start[0].payload.to_bytes())
+    # A subscriber that cannot keep up may lose the final status live (the daemon never
+    # blocks on it); every few seconds it asks for the latest one instead.
+    latched = None
     if not reply.get("ok"):
         failures.append(f"control/start refused: {reply}")
-    elif not ended.wait(a.timeout):
-        failures.append(f"scan did not end within {a.timeout} s")
+    else:
+        deadline = time.monotonic() + a.timeout
+        while not ended.wait(3.0):
+            latched = latest_status()
+            ours = reply.get("scan_id") if not a.watch else None
+            if (latched and latched["state"] in ENDED
+                    and (latched["scan_id"] == ours if ours else latched != before)):
+                break
+            if time.monotonic() > deadline:
+                failures.append(f"scan did not end within {a.timeout} s")
+                break
+        latched = latest_status()
 
     status_reply = json.loads(query(session, f"{prefix}/control/status")[0].payload.to_bytes())
     time.sleep(0.3)
@@ -159,8 +182,11 @@ def main() -> int:
             failures.append("no status arrived live")
         if "SCAN_STATE_RUNNING" not in got["states"]:
             failures.append(f"status never said running: {got['states']}")
-        if got["states"] and got["states"][-1] != "SCAN_STATE_FINISHED":
-            failures.append(f"last live state {got['states'][-1]}")
+        final = got["last_status"] if ended.is_set() else latched
+        if not final or final["state"] != "SCAN_STATE_FINISHED":
+            failures.append(f"the scan did not finish: last live states {got['states']}, latest {latched}")
+        if latched and latched["state"] != "SCAN_STATE_FINISHED":
+            failures.append(f"the latest status queried says {latched['state']}")
         want = {"application/protobuf;vinescan.v1.AcousticRecording", "application/protobuf;vinescan.v1.ScanStatus"}
         if got["encodings"] != want:
             failures.append(f"encodings {sorted(got['encodings'])}, expected {sorted(want)}")
@@ -172,7 +198,9 @@ def main() -> int:
             "points_seen": len(got["points"]),
             "status_received": got["status"],
             "states": got["states"],
-            "last_status": got["last_status"],
+            "last_status": final,
+            "final_status_seen_live": ended.is_set(),
+            "latest_status_queried": latched,
             "control_status": status_reply.get("status", {}).get("state"),
         }
     print(json.dumps(result))

@@ -254,6 +254,20 @@ async fn user_password_only_operators_control_and_viewers_watch() {
     let abort = ask(&viewer, &ControlVerb::Abort.key_expr("sim"), b"").await;
     assert!(abort.is_none(), "{abort:?}");
     wait_state(&rig, ScanState::Finished, Duration::from_secs(60)).await;
+    // A viewer may ask for the latest status (protobuf), as a subscriber that lost it would.
+    let latest = viewer
+        .get("vinescan/sim/scan/status")
+        .timeout(Duration::from_secs(2))
+        .await
+        .unwrap()
+        .recv_async()
+        .await
+        .expect("a viewer gets the latest status");
+    let latest = <vinescan_protocol::proto::v1::ScanStatus as prost::Message>::decode(
+        &latest.result().unwrap().payload().to_bytes()[..],
+    )
+    .unwrap();
+    assert_eq!(latest.state, ScanState::Finished as i32);
     op.close().await.unwrap();
     viewer.close().await.unwrap();
     rig.close().await;

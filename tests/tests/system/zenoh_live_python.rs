@@ -90,6 +90,11 @@ async fn python_subscriber_decodes_live_recordings_and_status() {
     assert!(json["recordings_received"].as_u64().unwrap() > 0, "{log}");
     assert_eq!(json["last_status"]["points_done"], 18, "{log}");
     assert_eq!(json["last_status"]["recordings_done"], 90, "{log}");
+    // The latest status is also queryable, for a subscriber that lost it live.
+    let latest = &json["latest_status_queried"];
+    assert_eq!(latest["state"], "SCAN_STATE_FINISHED", "{log}");
+    assert_eq!(latest["scan_id"], json["scan_id"], "{log}");
+    assert_eq!(latest["recordings_done"], 90, "{log}");
     assert_eq!(acoustic_messages(&closed_recording(out.path()).await), 90);
     // A subscriber that comes after the scan started still gets the static transforms.
     let client = vinescan_protocol::config::ZenohConfig {
@@ -167,6 +172,10 @@ async fn slow_subscriber_loses_live_messages_never_recorded_ones_nor_a_fast_ones
     assert!(ok, "the watching client failed: {fast_log}");
     let received = json["recordings_received"].as_u64().unwrap();
     assert_eq!(json["last_status"]["recordings_done"], 360, "{log}");
+    assert_eq!(
+        json["latest_status_queried"]["recordings_done"], 360,
+        "the slow subscriber's query for the latest status: {log}"
+    );
     assert!(
         received < 360,
         "a 100 ms/message subscriber cannot see all 360: {log}"
