@@ -56,6 +56,9 @@ pub enum CliCommand {
     /// Generate a test CA and certificates for a lab: the daemon's, one per operator and
     /// viewer, and a `[zenoh]` snippet using them (keys 0600; never overwrites).
     Certs(crate::certs_ops::CertsArgs),
+    /// Write a `zenohd` router's config for rigs behind it (`zenoh.control = "router"`):
+    /// the users file, and access control that lets each rig's operators control it.
+    RouterConfig(crate::router_config::RouterConfigArgs),
     /// Count and size the berries in every depth frame of an MCAP recording, or in a
     /// simulated bunch scored against its true berries (`--sim-bunch SEED`).
     Berries(crate::berries_ops::BerriesArgs),

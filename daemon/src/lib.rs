@@ -21,6 +21,7 @@
 //! | [`control`] | `control/{start,pause,resume,abort,status}`, rate-limited per verb ([`rate_limit`]) |
 //! | [`session_security`] | `[zenoh]` auth, TLS and roles as Zenoh's usrpwd, TLS and access-control settings |
 //! | [`certs_ops`] | `vinescan certs`: a lab's test CA and certificates |
+//! | [`router_config`] | `vinescan router-config`: a `zenohd` router's config and access control for several rigs |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
 
 pub mod beam_pattern_ops;
@@ -59,6 +60,7 @@ pub mod recorder_seal;
 pub mod recover_ops;
 pub mod resume_ops;
 pub mod rig;
+pub mod router_config;
 pub mod scan_run;
 pub mod session_security;
 pub mod sim_bunch_ops;

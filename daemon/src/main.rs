@@ -42,6 +42,7 @@ fn main() -> ExitCode {
             CliCommand::Process(a) => vinescan::process_ops::run(a),
             CliCommand::Recover(a) => vinescan::recover_ops::run(a),
             CliCommand::Certs(a) => vinescan::certs_ops::run(a),
+            CliCommand::RouterConfig(a) => vinescan::router_config::run(a),
             CliCommand::Berries(a) => vinescan::berries_ops::run(a),
             CliCommand::Labels(a) => vinescan::labels_ops::run(a),
             CliCommand::BeamPattern(a) => vinescan::beam_pattern_ops::run(a),

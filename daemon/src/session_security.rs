@@ -191,9 +191,14 @@ fn read_bounded(key: &str, path: &Path) -> anyhow::Result<String> {
 /// skipped), each name valid and each password 1 to 1024 bytes. Errors name the line,
 /// never its password.
 pub fn check_users_file(path: &Path) -> anyhow::Result<usize> {
+    users_in(path).map(|u| u.len())
+}
+
+/// The user names of a users file, checked as [`check_users_file`] says.
+pub fn users_in(path: &Path) -> anyhow::Result<Vec<String>> {
     let key = "zenoh.auth.users_file";
     let text = read_bounded(key, path)?;
-    let mut n = 0;
+    let mut users = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim_end_matches('\r');
         if line.trim().is_empty() || line.trim_start().starts_with('#') {
@@ -207,18 +212,19 @@ pub fn check_users_file(path: &Path) -> anyhow::Result<usize> {
         if password.is_empty() || password.len() > MAX_PASSWORD_BYTES {
             anyhow::bail!("{at}: the password must be 1 to {MAX_PASSWORD_BYTES} bytes long");
         }
-        n += 1;
+        users.push(user.to_owned());
     }
-    if n == 0 {
+    if users.is_empty() {
         anyhow::bail!("{key}: {} names no `user:password` line", path.display());
     }
-    if n > MAX_USERS {
+    if users.len() > MAX_USERS {
         anyhow::bail!(
-            "{key}: {} has {n} users; at most {MAX_USERS}",
-            path.display()
+            "{key}: {} has {} users; at most {MAX_USERS}",
+            path.display(),
+            users.len()
         );
     }
-    Ok(n)
+    Ok(users)
 }
 
 /// The first line of a password file (without its line end).

@@ -1430,3 +1430,108 @@ fn passwords_never_reach_the_log_the_status_or_the_recording() {
         }
     }
 }
+
+/// `configs/sim.toml` as rig `rig` behind a router at `router`, its daemon logging in
+/// as `rig`, `operator` controlling it.
+fn behind_router(rig: &str, router: &str, operator: &str) -> String {
+    sim_toml()
+        .replace("name = \"sim\"", &format!("name = \"{rig}\""))
+        .replace("mode = \"peer\"", "mode = \"client\"")
+        .replace("listen = [\"tcp/127.0.0.1:7447\"]", "listen = []")
+        .replace("control = \"open\"", "control = \"router\"")
+        .replace("connect = []", &format!("connect = [\"{router}\"]"))
+        + &format!(
+            "\n[zenoh.auth]\nuser = \"{rig}\"\npassword = \"{rig}-pw\"\n\n[zenoh.roles]\noperators = [\"{operator}\"]\nviewers = [\"carol\"]\n"
+        )
+}
+
+#[test]
+fn router_config_turns_rig_configs_into_a_zenohd_config_and_names_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let a = write(
+        "a.toml",
+        &behind_router("rig-a", "tcp/10.0.0.2:7447", "alice"),
+    );
+    let b = write(
+        "b.toml",
+        &behind_router("rig-b", "tcp/10.0.0.2:7447", "bob"),
+    );
+    let users = write(
+        "users.txt",
+        "rig-a:a-pw\nrig-b:b-pw\nalice:x\nbob:y\ncarol:z\n",
+    );
+    let out = dir.path().join("router.json5");
+    let mut cmd = bin();
+    cmd.args([
+        "router-config",
+        "--listen",
+        "tcp/0.0.0.0:7447",
+        "--users-file",
+    ])
+    .arg(&users)
+    .arg("--rig-config")
+    .arg(&a)
+    .arg("--rig-config")
+    .arg(&b)
+    .arg("--out")
+    .arg(&out);
+    let o = run(cmd, Duration::from_secs(30));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(cfg["mode"], "router");
+    assert_eq!(cfg["listen"]["endpoints"][0], "tcp/0.0.0.0:7447");
+    assert_eq!(cfg["access_control"]["default_permission"], "deny");
+    let policies: Vec<&str> = cfg["access_control"]["policies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["id"].as_str().unwrap())
+        .collect();
+    assert!(policies.contains(&"rig-a_operators") && policies.contains(&"rig-b_viewers"));
+    assert!(
+        !std::fs::read_to_string(&out).unwrap().contains("a-pw"),
+        "no password in the router config"
+    );
+
+    // Each mistake in one line, exit 2, nothing written.
+    let open = write("open.toml", &sim_toml());
+    let no_login = write(
+        "nologin.toml",
+        &behind_router("rig-c", "tcp/10.0.0.2:7447", "alice")
+            .replace("user = \"rig-c\"\npassword = \"rig-c-pw\"\n", ""),
+    );
+    let stranger = write(
+        "c.toml",
+        &behind_router("rig-c", "tcp/10.0.0.2:7447", "dave"),
+    );
+    for (rig, want) in [
+        (&open, "zenoh.control must be \"router\""),
+        (&no_login, "[zenoh.auth] user"),
+        (&stranger, "`rig-c` (rig `rig-c`) is not in the users file"),
+        (&a, "two rig configs name rig `rig-a`"),
+    ] {
+        let refused = dir.path().join("refused.json5");
+        let mut cmd = bin();
+        cmd.arg("router-config")
+            .arg("--users-file")
+            .arg(&users)
+            .arg("--rig-config")
+            .arg(&a)
+            .arg("--rig-config")
+            .arg(rig)
+            .arg("--out")
+            .arg(&refused);
+        let o = run(cmd, Duration::from_secs(30));
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{want}: {e}");
+        assert!(e.contains(want), "expected `{want}` in: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+        assert!(!refused.exists());
+    }
+}

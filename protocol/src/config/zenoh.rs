@@ -150,6 +150,15 @@ impl ZenohConfig {
             .map(String::as_str)
             .collect()
     }
+
+    /// The `connect` endpoints that leave this machine.
+    pub fn non_loopback_connect(&self) -> Vec<&str> {
+        self.connect
+            .iter()
+            .filter(|e| !is_loopback_endpoint(e))
+            .map(String::as_str)
+            .collect()
+    }
 }
 
 /// Splits `tcp/HOST:PORT` into its host and port.

@@ -23,6 +23,12 @@ pub enum ControlAccess {
     /// `[zenoh.tls]` with client certificates, else control is refused (live data only).
     #[serde(alias = "authorized")]
     Authorised,
+    /// The daemon is a client of `zenohd` routers (`mode = "client"`, `connect`, no
+    /// `listen`), logs in to them with `[zenoh.auth] user`, and the routers decide who
+    /// may control: their `access_control` comes from `vinescan router-config`. Behind a
+    /// router the daemon sees only the router, never the client behind it, so it could
+    /// not tell an operator from a viewer itself.
+    Router,
 }
 
 /// Longest path in `[zenoh.auth]` or `[zenoh.tls]`, bytes.
@@ -229,13 +235,33 @@ impl ZenohConfig {
     pub fn control_refusal(&self, non_loopback: &[&str]) -> Option<String> {
         match self.control {
             ControlAccess::Open => {
-                if non_loopback.is_empty() || self.peers_authenticate() {
+                let remote = self.non_loopback_connect();
+                if !remote.is_empty() {
+                    Some(format!(
+                        "control refused: zenoh.control = \"open\" while connecting beyond this machine ({}): whoever reaches that router or peer could control the rig; use control = \"router\" behind a router, or \"authorised\"; serving live data only",
+                        remote.join(", ")
+                    ))
+                } else if non_loopback.is_empty() || self.peers_authenticate() {
                     None
                 } else {
                     Some(format!(
                         "control refused: zenoh.control = \"open\" while listening beyond this machine ({}) with no [zenoh.auth] users_file or [zenoh.tls] client certificates; serving live data only",
                         non_loopback.join(", ")
                     ))
+                }
+            }
+            ControlAccess::Router => {
+                if self.mode != super::zenoh::ZenohMode::Client {
+                    Some("control refused: zenoh.control = \"router\" needs mode = \"client\" (a peer is reachable by other peers directly, past the router); serving live data only".into())
+                } else if !self.listen.is_empty() {
+                    Some(format!(
+                        "control refused: zenoh.control = \"router\" with zenoh.listen ({}): only the router may reach the daemon; remove listen; serving live data only",
+                        self.listen.join(", ")
+                    ))
+                } else if self.auth.user.is_none() && self.tls.is_none() {
+                    Some("control refused: zenoh.control = \"router\" needs [zenoh.auth] user and password (or [zenoh.tls]) so that the router knows this daemon; serving live data only".into())
+                } else {
+                    None
                 }
             }
             ControlAccess::Authorised => {
@@ -353,5 +379,46 @@ mod tests {
             ..Default::default()
         };
         assert!(lab.control_refusal(&[]).unwrap().contains("users_file"));
+        // Open control while connecting out to another machine: whoever reaches that
+        // router could control the rig.
+        let out = ZenohConfig {
+            mode: super::super::zenoh::ZenohMode::Client,
+            listen: vec![],
+            connect: vec!["tcp/10.0.0.5:7447".into()],
+            ..Default::default()
+        };
+        let r = out.control_refusal(&[]).unwrap();
+        assert!(r.contains("10.0.0.5") && r.contains("\"router\""), "{r}");
+    }
+
+    #[test]
+    fn router_control_needs_a_listening_nowhere_client_that_logs_in() {
+        let mut r = ZenohConfig {
+            control: ControlAccess::Router,
+            mode: super::super::zenoh::ZenohMode::Client,
+            listen: vec![],
+            connect: vec!["tcp/10.0.0.5:7447".into()],
+            auth: ZenohAuth {
+                user: Some("rig-a".into()),
+                password: Some("pw".into()),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        assert_eq!(r.control_refusal(&[]), None);
+        r.listen = vec!["tcp/127.0.0.1:7447".into()];
+        assert!(r.control_refusal(&[]).unwrap().contains("remove listen"));
+        r.listen.clear();
+        r.mode = super::super::zenoh::ZenohMode::Peer;
+        assert!(r
+            .control_refusal(&[])
+            .unwrap()
+            .contains("mode = \"client\""));
+        r.mode = super::super::zenoh::ZenohMode::Client;
+        r.auth = ZenohAuth::default();
+        assert!(r
+            .control_refusal(&[])
+            .unwrap()
+            .contains("[zenoh.auth] user"));
     }
 }

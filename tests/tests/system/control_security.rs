@@ -71,7 +71,7 @@ fn endpoint(rig: &Rig) -> String {
 
 /// A client session to `endpoint` with the user/password or TLS of `setup`; `Err` when
 /// the daemon does not let it in.
-async fn client(
+pub(super) async fn client(
     endpoint: &str,
     setup: impl FnOnce(&mut ZenohConfig),
 ) -> Result<zenoh::Session, String> {
@@ -91,7 +91,7 @@ async fn client(
     .map_err(|e| format!("{e:#}"))
 }
 
-fn with_user(user: &str, password: &str) -> impl FnOnce(&mut ZenohConfig) {
+pub(super) fn with_user(user: &str, password: &str) -> impl FnOnce(&mut ZenohConfig) {
     let (user, password) = (user.to_owned(), password.to_owned());
     move |c| {
         c.auth = ZenohAuth {
@@ -103,7 +103,7 @@ fn with_user(user: &str, password: &str) -> impl FnOnce(&mut ZenohConfig) {
 }
 
 /// Queries `key` with `body`; the first reply as JSON (`None`: no reply at all).
-async fn ask(session: &zenoh::Session, key: &str, body: &[u8]) -> Option<Value> {
+pub(super) async fn ask(session: &zenoh::Session, key: &str, body: &[u8]) -> Option<Value> {
     let replies = session
         .get(key)
         .payload(body.to_vec())
@@ -118,11 +118,11 @@ async fn ask(session: &zenoh::Session, key: &str, body: &[u8]) -> Option<Value> 
     None
 }
 
-fn ok(v: &Option<Value>) -> bool {
+pub(super) fn ok(v: &Option<Value>) -> bool {
     v.as_ref().is_some_and(|v| v["ok"] == true)
 }
 
-const START_BODY: &[u8] =
+pub(super) const START_BODY: &[u8] =
     br#"{"width_mm": 100, "height_mm": 50, "recordings_per_point": 1, "depth_frames_per_point": 0}"#;
 
 /// Tries every kind of control an unauthorised peer might: start, home, move, jog,

@@ -25,3 +25,4 @@ mod process_exports;
 mod temper_emulated;
 mod write_errors;
 mod zenoh_live_python;
+mod zenoh_router;
