@@ -93,6 +93,8 @@ impl Pty {
 struct Shared {
     stop: AtomicBool,
     inject: Mutex<Vec<GrblFault>>,
+    /// When the last feed hold (`!`) or soft reset (0x18) arrived from the client.
+    stop_byte_at: Mutex<Option<Instant>>,
 }
 
 /// A GRBL 1.1 controller served on a pseudo-terminal (see the [module docs](super)).
@@ -177,6 +179,16 @@ impl GrblEmulator {
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .push(fault);
+    }
+
+    /// When the last feed hold (`!`) or soft reset (0x18) was read from the client: the
+    /// moment a stop reached the controller, for latency measurements.
+    pub fn last_stop_byte_at(&self) -> Option<Instant> {
+        *self
+            .shared
+            .stop_byte_at
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
     }
 
     /// Stops serving and removes the symlink.
@@ -312,7 +324,16 @@ impl Server {
         if revents.contains(PollFlags::POLLIN) {
             let mut buf = [0u8; 512];
             match pty.master.read(&mut buf) {
-                Ok(n) if n > 0 => self.core.receive(&buf[..n]),
+                Ok(n) if n > 0 => {
+                    if buf[..n].iter().any(|&b| b == b'!' || b == 0x18) {
+                        *self
+                            .shared
+                            .stop_byte_at
+                            .lock()
+                            .unwrap_or_else(PoisonError::into_inner) = Some(Instant::now());
+                    }
+                    self.core.receive(&buf[..n]);
+                }
                 Ok(_) => {}
                 Err(e) if e.raw_os_error() == Some(Errno::EIO as i32) => self.connected = false,
                 Err(_) => {}

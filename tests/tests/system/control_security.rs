@@ -658,3 +658,101 @@ async fn two_rigs_one_client_controls_only_its_own() {
     b.close().await;
     assert_eq!(SUCCEEDED.load(Ordering::Relaxed), 0);
 }
+
+/// E-stop while the gantry moves, through the real GRBL driver on a pseudo-terminal
+/// against the GRBL emulator (`configs/emulated.toml`, real-time motion at 50 mm/s),
+/// from an operator logged in with user/password: the stop reaches the controller in
+/// under 100 ms, the reply says alarm, and the gantry stays where it stopped, short of
+/// the target.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_mid_move_stops_the_real_grbl_driver_in_under_100_ms() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut loaded = vinescan_system_tests::emulated_config(&dir.path().join("grbl"));
+    // The test runs the GRBL emulator itself, to see when the stop reaches it, with its
+    // motion at 10× real time (the file's 0 completes every move at once).
+    let mut table = loaded.config.emulators.remove("grbl").unwrap();
+    table.insert("time_scale".into(), 0.1.into());
+    let emulator_cfg: vinescan_simulator::grbl::GrblEmulatorConfig =
+        serde_json::from_value(Value::Object(table.into_iter().collect())).unwrap();
+    let emulator = vinescan_simulator::grbl::GrblEmulator::standalone(&emulator_cfg).unwrap();
+    // To the rig the gantry is now a real device: it runs on real time.
+    loaded.config.sim.time_scale = 1.0;
+    let z = &mut loaded.config.zenoh;
+    z.enabled = true;
+    z.listen = vec![free_endpoint()];
+    z.control = ControlAccess::Authorised;
+    z.auth.users_file = Some(users_file(dir.path()));
+    z.roles = roles();
+    loaded.config.validate().unwrap();
+    let ep = loaded.config.zenoh.listen[0].clone();
+    let rig = Rig::open(loaded, Some(dir.path().join("out")), FaultPolicy::Suspend)
+        .await
+        .unwrap();
+    assert!(!vinescan::control::serve(rig.clone()).unwrap().is_empty());
+    let op = Arc::new(client(&ep, with_user("op", OP_PASSWORD)).await.unwrap());
+    rig.gantry(GantryOp::Home).await.unwrap();
+    let (x0, y0, _) = gantry_position(&rig).await;
+    assert!(x0 > 1300.0, "homed to the +X+Y corner: {x0}");
+    // 1300 mm at 50 mm/s: 26 s of emulated motion, 2.6 s here; the move's reply waits
+    // for its end.
+    let mover = op.clone();
+    let moving = tokio::spawn(async move {
+        let target = format!(r#"{{"x_mm": 100, "y_mm": {y0}}}"#);
+        let started = Instant::now();
+        let r = mover
+            .get(GantryVerb::Move.key_expr("sim"))
+            .payload(target.into_bytes())
+            .timeout(Duration::from_secs(60))
+            .await
+            .unwrap()
+            .recv_async()
+            .await;
+        (r.is_ok(), started.elapsed())
+    });
+    // The gantry's status waits behind the move; the e-stop does not (its own handle).
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let t0 = Instant::now();
+    let reply = ask(&op, &GantryVerb::EStop.key_expr("sim"), b"").await;
+    let dt = t0.elapsed();
+    assert!(ok(&reply), "{reply:?}");
+    let reached = emulator
+        .last_stop_byte_at()
+        .expect("the stop reached the controller")
+        .duration_since(t0);
+    assert_eq!(
+        reply.as_ref().unwrap()["gantry"]["state"],
+        "alarm",
+        "{reply:?}"
+    );
+    let (answered, took) = moving.await.unwrap();
+    let (x1, y1, s1) = gantry_position(&rig).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (x2, y2, s2) = gantry_position(&rig).await;
+    eprintln!(
+        "e-stop mid-move (GRBL emulator, real driver): at the controller after {:.2} ms, \
+         the reply (reset confirmed) after {:.2} ms; stopped at x {x1:.1} mm on the way \
+         from {x0:.1} to 100 mm",
+        reached.as_secs_f64() * 1e3,
+        dt.as_secs_f64() * 1e3
+    );
+    assert!(
+        took < Duration::from_millis(2000),
+        "the move's query ended with the stop, before the move would have: {answered} {took:?}"
+    );
+    assert!(
+        matches!(s1, GantryState::Alarm { .. }) && matches!(s2, GantryState::Alarm { .. }),
+        "{s1:?} {s2:?}"
+    );
+    assert!(
+        (x2 - x1).abs() < 0.01 && (y2 - y1).abs() < 0.01,
+        "still moving: {x1} → {x2}"
+    );
+    assert!(
+        x1 > 150.0 && x1 < x0 - 20.0 && (y1 - y0).abs() < 0.01,
+        "stopped short: ({x1}, {y1}) from ({x0}, {y0})"
+    );
+    assert!(reached < Duration::from_millis(100), "{reached:?}");
+    Arc::try_unwrap(op).ok().unwrap().close().await.unwrap();
+    rig.close().await;
+    emulator.stop();
+}
