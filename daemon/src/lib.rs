@@ -23,6 +23,7 @@
 //! | [`certs_ops`] | `vinescan certs`: a lab's test CA and certificates |
 //! | [`router_config`] | `vinescan router-config`: a `zenohd` router's config and access control for several rigs |
 //! | [`cli`], [`commands`], [`progress`], [`status_json`] | the command line |
+//! | [`health`], [`malloc_arenas`] | the process's memory, threads and tasks; glibc's arenas capped |
 
 pub mod beam_pattern_ops;
 pub mod berries_ops;
@@ -48,6 +49,7 @@ pub mod labels_ops;
 pub mod live;
 pub mod live_berries;
 pub mod live_volume;
+pub mod malloc_arenas;
 pub mod motion;
 pub mod ply;
 pub mod process_ops;

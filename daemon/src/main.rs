@@ -6,6 +6,7 @@ use vinescan::cli::{Cli, CliCommand};
 use vinescan::commands;
 
 fn main() -> ExitCode {
+    vinescan::malloc_arenas::cap();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
