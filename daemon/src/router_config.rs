@@ -109,47 +109,18 @@ impl RigAccess {
 
 /// The router's `access_control` block for `rigs` (default deny).
 pub fn access_control(rigs: &[RigAccess]) -> Value {
-    let mut rules = vec![json!({
-        "id": "subscribe",
-        "messages": ["declare_subscriber"],
-        "flows": ["egress", "ingress"],
-        "permission": "allow",
-        "key_exprs": ["vinescan/**"],
-    })];
+    let mut rules = vec![crate::session_security::subscribe_rule(
+        "subscribe",
+        &["egress", "ingress"],
+    )];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
     let mut everyone: Vec<&String> = Vec::new();
     for r in rigs {
-        let base = format!("vinescan/{}", r.rig);
-        rules.push(json!({
-            "id": format!("{}_all", r.rig),
-            "messages": ["put", "delete", "declare_subscriber", "query", "reply",
-                         "declare_queryable", "liveliness_token", "liveliness_query",
-                         "declare_liveliness_subscriber"],
-            "flows": ["egress", "ingress"],
-            "permission": "allow",
-            "key_exprs": [format!("{base}/**")],
-        }));
-        rules.push(json!({
-            "id": format!("{}_live", r.rig),
-            "messages": ["put", "delete"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": [format!("{base}/**")],
-        }));
-        rules.push(json!({
-            "id": format!("{}_queries", r.rig),
-            "messages": ["query", "reply", "declare_queryable"],
-            "flows": ["egress", "ingress"],
-            "permission": "allow",
-            "key_exprs": [
-                format!("{base}/schemas"),
-                format!("{base}/schemas/**"),
-                format!("{base}/catalog"),
-                format!("{base}/tf_static/**"),
-                format!("{base}/scan/status"),
-            ],
-        }));
+        rules.extend(crate::session_security::rig_rules(
+            &r.rig,
+            &format!("{}_", r.rig),
+        ));
         for (who, names, role_rules) in [
             (
                 "daemon",

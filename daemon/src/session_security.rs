@@ -83,35 +83,31 @@ fn insert(zc: &mut zenoh::Config, key: &str, v: &Value) -> anyhow::Result<()> {
         .with_context(|| format!("zenoh config: {key}"))
 }
 
-/// The `access_control` block for `cfg`'s roles on rig `rig` (default deny).
-pub fn access_control(cfg: &ZenohConfig, rig: &str) -> Value {
+/// The three rules of one rig's access, with ids `<prefix>all`, `<prefix>live` and
+/// `<prefix>queries`: every message on `vinescan/<rig>/**` (operators, the daemon); its
+/// live data going out; queries of its schemas, catalog, `tf_static` and latest
+/// `scan/status` (viewers), never `control/**`.
+pub fn rig_rules(rig: &str, prefix: &str) -> [Value; 3] {
     let base = format!("vinescan/{rig}");
-    let rules = json!([
-        {
-            "id": "operator_all",
+    [
+        json!({
+            "id": format!("{prefix}all"),
             "messages": ["put", "delete", "declare_subscriber", "query", "reply",
                          "declare_queryable", "liveliness_token", "liveliness_query",
                          "declare_liveliness_subscriber"],
             "flows": ["egress", "ingress"],
             "permission": "allow",
             "key_exprs": [format!("{base}/**")],
-        },
-        {
-            "id": "live_subscribe",
-            "messages": ["declare_subscriber"],
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": ["vinescan/**"],
-        },
-        {
-            "id": "live_data",
+        }),
+        json!({
+            "id": format!("{prefix}live"),
             "messages": ["put", "delete"],
             "flows": ["egress"],
             "permission": "allow",
             "key_exprs": [format!("{base}/**")],
-        },
-        {
-            "id": "live_queries",
+        }),
+        json!({
+            "id": format!("{prefix}queries"),
             "messages": ["query", "reply", "declare_queryable"],
             "flows": ["egress", "ingress"],
             "permission": "allow",
@@ -122,8 +118,25 @@ pub fn access_control(cfg: &ZenohConfig, rig: &str) -> Value {
                 format!("{base}/tf_static/**"),
                 format!("{base}/scan/status"),
             ],
-        },
-    ]);
+        }),
+    ]
+}
+
+/// The rule that lets peers declare subscribers on `vinescan/**` (`flows`).
+pub fn subscribe_rule(id: &str, flows: &[&str]) -> Value {
+    json!({
+        "id": id,
+        "messages": ["declare_subscriber"],
+        "flows": flows,
+        "permission": "allow",
+        "key_exprs": ["vinescan/**"],
+    })
+}
+
+/// The `access_control` block for `cfg`'s roles on rig `rig` (default deny).
+pub fn access_control(cfg: &ZenohConfig, rig: &str) -> Value {
+    let mut rules = vec![subscribe_rule("subscribe", &["ingress"])];
+    rules.extend(rig_rules(rig, ""));
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
     let by_users = cfg.auth.users_file.is_some();
@@ -132,17 +145,12 @@ pub fn access_control(cfg: &ZenohConfig, rig: &str) -> Value {
         (
             "operators",
             &cfg.roles.operators,
-            json!([
-                "operator_all",
-                "live_subscribe",
-                "live_data",
-                "live_queries"
-            ]),
+            json!(["all", "subscribe", "live", "queries"]),
         ),
         (
             "viewers",
             &cfg.roles.viewers,
-            json!(["live_subscribe", "live_data", "live_queries"]),
+            json!(["subscribe", "live", "queries"]),
         ),
     ] {
         if names.is_empty() {

@@ -11,13 +11,19 @@
 #   lost      = taken − recovered        (handed to the recorder, never on disk)
 #   re-taken  = taken − complete points × recordings per point (what the resume redid)
 # Not part of `cargo test` (minutes). Usage, from the repository root:
-#   tests/scripts/kill_resume.sh [KILLS] [extra scan flags...]
+#   tests/scripts/kill_resume.sh [KILLS] [--full] [extra scan flags...]
+# (`--full`: the default plan of configs/sim.toml instead of the small one)
 # with VINESCAN=path/to/vinescan (default: $CARGO_TARGET_DIR or target, release if
 # built, else debug).
 set -euo pipefail
 kills=${1:-20}
 shift || true
-plan=(--width-mm 100 --height-mm 50 "$@")
+if [[ ${1:-} == --full ]]; then
+    shift
+    plan=("$@")
+else
+    plan=(--width-mm 100 --height-mm 50 "$@")
+fi
 target=${CARGO_TARGET_DIR:-target}
 bin=${VINESCAN:-}
 if [[ -z $bin ]]; then
