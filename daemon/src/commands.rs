@@ -322,7 +322,7 @@ pub async fn sim(emulator: SimEmulator) -> Result<ExitCode, CliError> {
     for (i, f) in args.fault.iter().enumerate() {
         #[derive(serde::Deserialize)]
         struct One {
-            f: vinescan_simulator::GrblFault,
+            f: vinescan_simulator::EmulatorFault<vinescan_simulator::GrblFault>,
         }
         let one: One = toml::from_str(&format!("f = {{ {f} }}"))
             .map_err(|e| CliError::Input(format!("--fault {}: {}", i + 1, e.message().trim())))?;

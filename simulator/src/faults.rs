@@ -22,43 +22,20 @@
 //! names where one applies: GRBL `hang` = `stall_status`, `disconnect` = `hang_up`,
 //! `alarm`; DT9836 `transfer_error` = `stall`, `short_read` = `short_transfer`,
 //! `disconnect`; TEMPer `timeout` = `no_reply`, `sensor_missing` = `sensor_absent`,
-//! `hang`, `disconnect`. They fire at a line, transfer or query count, not at random.
+//! `hang`, `disconnect`. They fire at a line, transfer or query count, or at random with
+//! `probability` and `seed` ([`crate::emulator_faults`]).
 //!
 //! A fault fails its device's `nth` call (from 0: the DAQ counts acquisitions, the
 //! gantry moves, the camera captures, the env sensor reads, the fan switches), or, with
 //! `probability`, each call at random with that probability from its own `seed`
 //! (reproducible).
 
+use crate::emulator_faults::RandomSchedule;
 use crate::SimError;
-use rand::rngs::SmallRng;
-use rand::{Rng, SeedableRng};
 use vinescan_drivers::{DriverError, ErrorKind};
-use vinescan_protocol::config::{ConfigError, SimFault};
+use vinescan_protocol::config::SimFault;
 
-/// Most faults an emulator's `faults` list may hold.
-pub const MAX_EMULATOR_FAULTS: usize = 64;
-
-/// Checks an emulator's `faults` list (at most [`MAX_EMULATOR_FAULTS`], each by
-/// `check`), naming `<table>.faults` or `<table>.faults[i]`.
-pub(crate) fn check_fault_list<F>(
-    table: &str,
-    faults: &[F],
-    check: impl Fn(&F) -> Result<(), String>,
-) -> Result<(), ConfigError> {
-    if faults.len() > MAX_EMULATOR_FAULTS {
-        return Err(ConfigError::new(
-            format!("{table}.faults"),
-            format!(
-                "at most {MAX_EMULATOR_FAULTS} faults (got {})",
-                faults.len()
-            ),
-        ));
-    }
-    for (i, f) in faults.iter().enumerate() {
-        check(f).map_err(|reason| ConfigError::new(format!("{table}.faults[{i}]"), reason))?;
-    }
-    Ok(())
-}
+pub use crate::emulator_faults::MAX_EMULATOR_FAULTS;
 
 /// Device roles that accept faults, as in `sim.faults[].device`.
 pub(crate) const ROLES: [&str; 5] = ["daq", "gantry", "camera", "env", "fan"];
@@ -130,8 +107,8 @@ impl SimFaultKind {
 enum Schedule {
     /// At this call, once.
     Nth(u64),
-    /// At every call with this probability.
-    Random { probability: f64, rng: SmallRng },
+    /// At every call with its probability.
+    Random(RandomSchedule),
 }
 
 /// What [`FaultInjector::check`] says about a call.
@@ -197,16 +174,12 @@ impl FaultInjector {
                 ),
             })?;
             let schedule = match f.probability {
-                Some(p) if !(p > 0.0 && p <= 1.0) => {
-                    return Err(SimError::Config {
+                Some(p) => Schedule::Random(RandomSchedule::new(p, f.seed).map_err(|reason| {
+                    SimError::Config {
                         key: format!("sim.faults[{i}].probability"),
-                        reason: format!("must be above 0 and at most 1 (got {p})"),
-                    })
-                }
-                Some(probability) => Schedule::Random {
-                    probability,
-                    rng: SmallRng::seed_from_u64(f.seed),
-                },
+                        reason,
+                    }
+                })?),
                 None => Schedule::Nth(f.nth),
             };
             if f.device == device {
@@ -264,7 +237,7 @@ impl FaultInjector {
         for (i, (schedule, kind)) in self.scheduled.iter_mut().enumerate() {
             let fires = match schedule {
                 Schedule::Nth(n) => *n == call,
-                Schedule::Random { probability, rng } => rng.random_bool(*probability),
+                Schedule::Random(r) => r.fires(),
             };
             if fires && hit.is_none() {
                 hit = Some((i, *kind, matches!(schedule, Schedule::Nth(_))));

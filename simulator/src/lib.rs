@@ -56,6 +56,7 @@ mod clock;
 mod daq;
 pub mod dt9836;
 pub mod echo;
+pub mod emulator_faults;
 mod env;
 mod error;
 mod fan;
@@ -79,6 +80,7 @@ pub use daq::{
     SimDaq, ADC_CHANNELS, BOARD_CLOCK_HZ, DAC_CHANNELS, MAX_ADC_RATE_HZ, MAX_DAC_RATE_HZ,
 };
 pub use dt9836::{Dt9836Emulator, Dt9836EmulatorConfig, Dt9836Fault};
+pub use emulator_faults::{CountedFault, EmulatorFault};
 pub use env::SimEnv;
 pub use error::SimError;
 pub use fan::{SimFan, SPIN_TIME};

@@ -5,7 +5,8 @@
 //! clock's time) and a set relative humidity, encoded by
 //! [`vinescan_temper::report::encode_reading`] (hundredths).
 //!
-//! Faults ([`TemperFault`]), from the config (`faults`, counted in reading queries) or
+//! Faults ([`TemperFault`]), from the config (`faults`, counted in reading queries, or at
+//! random at each reading query with `probability` and `seed`) or
 //! [`TemperEmulatorHandle::sim_fault_next`]: no reply, a read that hangs, a late reply,
 //! a garbage report, an out-of-range value, a missing sensor, a disconnect.
 //!
@@ -17,6 +18,7 @@
 //! timeout (tokio time), as hidapi would; enumeration knows only this one device.
 
 use crate::clock::SimClock;
+use crate::emulator_faults::{self, EmulatorFault, RandomFaults};
 use crate::world::{self, SharedWorld};
 use crate::SimError;
 use async_trait::async_trait;
@@ -59,6 +61,13 @@ pub enum TemperFault {
 
 /// One planned fault: `kind` at the reading query number `after_queries` (from 0,
 /// counted from the emulator's start). In TOML: `{ kind = "garbage", after_queries = 2 }`.
+///
+/// In a config's `faults` list, `probability` and `seed` instead of `after_queries` fire
+/// it at each reading query with that probability ([`crate::emulator_faults`]), as
+/// often as it is drawn; one fault a query (a fault set by
+/// [`TemperEmulatorHandle::sim_fault_next`] first, then a counted one, then the first
+/// random one drawn). Every kind may fire again at a later query but `disconnect`: an
+/// unplugged stick gets no queries until [`TemperEmulatorHandle::sim_plug`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TemperFaultPlan {
@@ -67,6 +76,14 @@ pub struct TemperFaultPlan {
     /// Reading queries answered normally before it.
     #[serde(default)]
     pub after_queries: u64,
+}
+
+impl emulator_faults::CountedFault for TemperFaultPlan {
+    const COUNT_KEY: &'static str = "after_queries";
+
+    fn check(&self) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// `[emulators.temper]`: the emulated stick.
@@ -101,9 +118,9 @@ pub struct TemperEmulatorConfig {
     /// Simulated time a reply takes, ms (0 to 1000; default 10).
     #[serde(default = "default_reply_time_ms")]
     pub reply_time_ms: f64,
-    /// Planned faults.
+    /// Planned faults: at a reading query's number, or at random.
     #[serde(default)]
-    pub faults: Vec<TemperFaultPlan>,
+    pub faults: Vec<EmulatorFault<TemperFaultPlan>>,
 }
 
 fn default_vendor_id() -> u16 {
@@ -173,7 +190,10 @@ impl TemperEmulatorConfig {
         if !(t.is_finite() && (0.0..=1000.0).contains(&t)) {
             return Err(bad("reply_time_ms", format!("must be 0 to 1000 (got {t})")));
         }
-        Ok(())
+        emulator_faults::check_fault_list(KEY, &self.faults).map_err(|e| SimError::Config {
+            key: e.key,
+            reason: e.reason,
+        })
     }
 
     fn device_info(&self) -> HidDeviceInfo {
@@ -198,6 +218,8 @@ struct State {
     hang_next_read: bool,
     hold_next_read: bool,
     next_fault: Option<TemperFault>,
+    /// Faults drawn at each reading query.
+    random: RandomFaults<TemperFaultPlan>,
     queries: u64,
 }
 
@@ -242,6 +264,12 @@ impl TemperEmulatorHandle {
         }
     }
 
+    /// Random faults fired so far (the config's entries with a `probability`), the ones
+    /// a query drew but did not use (another fault came first) included.
+    pub fn sim_random_faults_fired(&self) -> u64 {
+        lock(&self.state).random.fired()
+    }
+
     /// Reading queries received so far.
     pub fn sim_queries(&self) -> u64 {
         lock(&self.state).queries
@@ -275,6 +303,7 @@ impl TemperEmulator {
             clock,
             handle: TemperEmulatorHandle {
                 state: Arc::new(Mutex::new(State {
+                    random: RandomFaults::new(&cfg.faults),
                     cfg,
                     plugged: true,
                     open: false,
@@ -301,13 +330,12 @@ impl TemperEmulator {
     fn answer_reading(&self, s: &mut State) -> Result<(), TemperError> {
         let n = s.queries;
         s.queries += 1;
-        let planned = s
-            .cfg
-            .faults
-            .iter()
+        // Drawn at every query, so that the seed alone says which queries fire.
+        let random = s.random.draw().first().map(|p| p.kind);
+        let planned = emulator_faults::counted(&s.cfg.faults)
             .find(|p| p.after_queries == n)
             .map(|p| p.kind);
-        let fault = s.next_fault.take().or(planned);
+        let fault = s.next_fault.take().or(planned).or(random);
         let world_t = world::lock(&self.world).true_temperature_c(self.clock.now());
         let rh = s.cfg.humidity.then_some(s.cfg.relative_humidity_pct);
         let reply = match fault {
@@ -446,8 +474,8 @@ mod tests {
         )
         .unwrap();
         c.validate().unwrap();
-        assert_eq!(c.faults[1].after_queries, 0);
-        assert_eq!(c.faults[0].kind, TemperFault::Garbage);
+        assert_eq!(c.faults[1].fault.after_queries, 0);
+        assert_eq!(c.faults[0].fault.kind, TemperFault::Garbage);
         assert!(toml::from_str::<TemperEmulatorConfig>("bogus = 1").is_err());
         assert!(toml::from_str::<TemperEmulatorConfig>("faults = [{ kind = \"x\" }]").is_err());
         let c = TemperEmulatorConfig {
@@ -465,5 +493,78 @@ mod tests {
             ..TemperEmulatorConfig::default()
         };
         assert!(c.validate().is_err());
+    }
+
+    fn emulator(cfg: TemperEmulatorConfig) -> TemperEmulator {
+        let clock = Arc::new(SimClock::starting_now(0.0));
+        let world = Arc::new(Mutex::new(world::World::new(
+            &vinescan_protocol::config::WorldConfig::default(),
+            1,
+            Clock::now(clock.as_ref()),
+        )));
+        TemperEmulator::new(world, clock, cfg)
+    }
+
+    /// Which of 1000 reading queries got garbage from a random `garbage` from `seed`,
+    /// and how many times it fired.
+    async fn garbled_queries(probability: f64, seed: u64) -> (Vec<bool>, u64) {
+        let plan = TemperFaultPlan {
+            kind: TemperFault::Garbage,
+            after_queries: 0,
+        };
+        let mut stick = emulator(TemperEmulatorConfig {
+            faults: vec![EmulatorFault::random(plan, probability, seed)],
+            ..TemperEmulatorConfig::default()
+        });
+        let t = Duration::from_secs(1);
+        let target = HidTarget {
+            vendor_id: default_vendor_id(),
+            product_id: default_product_id(),
+            interface: None,
+            serial: None,
+            path: None,
+        };
+        stick.open(&target, t).await.unwrap();
+        let mut garbled = Vec::new();
+        for _ in 0..1000 {
+            stick.write_report(&report::QUERY_READING, t).await.unwrap();
+            let r = stick.read_report(t).await.unwrap().expect("a reply");
+            garbled.push(report::parse_reading(&r).is_err());
+        }
+        assert_eq!(stick.handle().sim_queries(), 1000);
+        (garbled, stick.handle().sim_random_faults_fired())
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn random_faults_from_the_config_follow_their_seed_and_probability() {
+        let (a, fired) = garbled_queries(0.3, 1).await;
+        assert_eq!(garbled_queries(0.3, 1).await.0, a, "the same seed");
+        assert_ne!(garbled_queries(0.3, 2).await.0, a, "another seed");
+        let n = a.iter().filter(|g| **g).count() as u64;
+        assert_eq!(n, fired, "each firing garbles its own query");
+        assert!((240..=360).contains(&n), "{n} of 1000 at p = 0.3");
+    }
+
+    #[test]
+    fn bad_random_faults_name_their_key() {
+        let bad = |faults: &str| {
+            let c: TemperEmulatorConfig = toml::from_str(&format!("faults = {faults}")).unwrap();
+            match c.validate() {
+                Err(SimError::Config { key, .. }) => key,
+                other => panic!("{faults}: {other:?}"),
+            }
+        };
+        assert_eq!(
+            bad(r#"[{ kind = "hang", after_queries = 1, probability = 0.5 }]"#),
+            "emulators.temper.faults[0].probability"
+        );
+        assert_eq!(
+            bad(r#"[{ kind = "hang" }, { kind = "garbage", probability = nan }]"#),
+            "emulators.temper.faults[1].probability"
+        );
+        assert_eq!(
+            bad(r#"[{ kind = "garbage", probability = 1.01, seed = 2 }]"#),
+            "emulators.temper.faults[0].probability"
+        );
     }
 }

@@ -29,7 +29,7 @@ fn rig(faults: Vec<Dt9836Fault>) -> Rig {
         Dt9836EmulatorConfig {
             firmware_loaded: true,
             reenumerate_ms: 50,
-            faults,
+            faults: faults.into_iter().map(Into::into).collect(),
             ..Default::default()
         },
         world,

@@ -33,7 +33,7 @@ fn rig(time_scale: f64, faults: Vec<GrblFault>) -> Rig {
         vinescan_drivers::Clock::now(clock.as_ref()),
     )));
     let mut e = GrblEmulatorConfig::new(&pty);
-    e.faults = faults;
+    e.faults = faults.into_iter().map(Into::into).collect();
     e.homing_seek_mm_min = 6000.0;
     let emulator = GrblEmulator::start(&e, world.clone(), clock).unwrap();
     let mut c = GrblConfig::new(&pty);

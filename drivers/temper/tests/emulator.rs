@@ -193,7 +193,8 @@ async fn planned_faults_count_reading_queries() {
         faults: vec![TemperFaultPlan {
             kind: TemperFault::Garbage,
             after_queries: 2,
-        }],
+        }
+        .into()],
         ..TemperEmulatorConfig::default()
     };
     let mut r = rig_with(TemperConfig::default(), emu);

@@ -1,12 +1,13 @@
 //! `[emulators.dt9836]`: what the emulated board looks like.
 
 use super::faults::Dt9836Fault;
+use crate::emulator_faults::EmulatorFault;
 use serde::{Deserialize, Serialize};
 use vinescan_protocol::config::ConfigError;
 
 /// Configuration of the DT9836 board emulator. Every key has a default, so an empty
 /// `[emulators.dt9836]` table is a fresh 12-channel board waiting for its firmware.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Dt9836EmulatorConfig {
     /// The serial number in EEPROM bytes 8–11, 8 hex digits, the bytes in stored order
@@ -32,9 +33,10 @@ pub struct Dt9836EmulatorConfig {
     /// [`MAX_FIFO_SAMPLES`].
     #[serde(default = "default_fifo")]
     pub input_fifo_samples: usize,
-    /// Faults to inject, each armed after its `after_transfers` transfers.
+    /// Faults to inject, each armed after its `after_transfers` transfers, or at random
+    /// at each transfer with its `probability`.
     #[serde(default)]
-    pub faults: Vec<Dt9836Fault>,
+    pub faults: Vec<EmulatorFault<Dt9836Fault>>,
 }
 
 /// Longest re-enumeration delay accepted, ms.
@@ -44,7 +46,7 @@ pub const MIN_FIFO_SAMPLES: usize = 64;
 /// Largest input FIFO accepted, samples.
 pub const MAX_FIFO_SAMPLES: usize = 1 << 24;
 /// Most faults a config may list (the same for every emulator).
-pub use crate::faults::MAX_EMULATOR_FAULTS as MAX_FAULTS;
+pub use crate::emulator_faults::MAX_EMULATOR_FAULTS as MAX_FAULTS;
 
 fn default_serial() -> String {
     "00123456".into()
@@ -111,7 +113,7 @@ impl Dt9836EmulatorConfig {
                 ),
             ));
         }
-        crate::faults::check_fault_list("emulators.dt9836", &self.faults, |f| f.validate())
+        crate::emulator_faults::check_fault_list("emulators.dt9836", &self.faults)
     }
 }
 
@@ -144,7 +146,7 @@ mod tests {
         )
         .expect("parses");
         assert_eq!(c.faults.len(), 6);
-        assert_eq!(c.faults[3].after_transfers(), 10);
+        assert_eq!(c.faults[3].fault.after_transfers(), 10);
         assert!(c.validate().is_ok());
         assert!(toml::from_str::<Dt9836EmulatorConfig>("speed = 1").is_err());
         assert!(
@@ -173,7 +175,8 @@ mod tests {
             bad(|c| c.faults = vec![Dt9836Fault::Stall {
                 endpoint: 0x02,
                 after_transfers: 0
-            }]),
+            }
+            .into()]),
             "emulators.dt9836.faults[0]"
         );
     }

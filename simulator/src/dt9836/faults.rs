@@ -7,6 +7,16 @@ use vinescan_dt9836::transport::Endpoint;
 /// calls on any handle, counted from the emulator's creation for a config entry, from
 /// the injection for [`super::Dt9836Emulator::inject`]) have been made; each fires once.
 /// In TOML: `{ kind = "stall", endpoint = 0x82, after_transfers = 3 }`.
+///
+/// In a config's `faults` list, `probability` and `seed` instead of `after_transfers`
+/// arm it at each transfer with that probability ([`crate::emulator_faults`]; about 40
+/// transfers make one acquisition, so the chance per acquisition is about 40 times
+/// larger), as often as it is drawn; an armed fault acts as a counted one does. While
+/// an endpoint is halted a `stall` on it changes nothing (it halts again once the host
+/// has cleared the halt); several `short_transfer`s or `fifo_overflow`s before one
+/// acquisition spoil that one acquisition; `babble`s add up, one reply each; a
+/// `disconnect` or `reenumerate` takes the board off the bus for `reenumerate_ms`, and
+/// while it is away no transfer is counted, so none fires.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Dt9836Fault {
@@ -80,9 +90,12 @@ impl Dt9836Fault {
             | Dt9836Fault::FifoOverflow { after_transfers } => *after_transfers,
         }
     }
+}
 
-    /// Why the fault cannot be used, if it cannot.
-    pub(crate) fn validate(&self) -> Result<(), String> {
+impl crate::emulator_faults::CountedFault for Dt9836Fault {
+    const COUNT_KEY: &'static str = "after_transfers";
+
+    fn check(&self) -> Result<(), String> {
         if let Dt9836Fault::Stall { endpoint, .. } = self {
             if Endpoint::from_address(*endpoint).is_none() {
                 return Err(format!(

@@ -619,6 +619,75 @@ async fn babble_loses_the_answer() {
     assert!(matches!(r, Err(TransportError::Babble(_))), "{r:?}");
 }
 
+/// Which of 500 register reads lost their answer to a random `babble` from `seed`, how
+/// many times it fired and how many transfers were made.
+async fn babbled_reads(probability: f64, seed: u64) -> (Vec<bool>, u64, u64) {
+    let emu = emulator_with(
+        Dt9836EmulatorConfig {
+            faults: vec![crate::EmulatorFault::random(
+                Dt9836Fault::Babble { after_transfers: 0 },
+                probability,
+                seed,
+            )],
+            ..running()
+        },
+        0.0,
+    );
+    let bus = emu.bus();
+    let mut dev = open(&*bus, 0x3698).await;
+    let cmd = Command::ReadRegister {
+        address: reg::VERSION_ID,
+    };
+    let mut lost = Vec::new();
+    for _ in 0..500 {
+        send(&mut *dev, &cmd).await;
+        match dev.bulk_in(Endpoint::Reply, cmd.reply_len(), T).await {
+            Ok(b) => {
+                assert_eq!(cmd.decode_reply(&b).unwrap(), Reply::Word(4));
+                lost.push(false);
+            }
+            Err(TransportError::Babble(_)) => lost.push(true),
+            Err(e) => panic!("{e:?}"),
+        }
+    }
+    (lost, emu.sim_random_faults_fired(), emu.sim_transfers())
+}
+
+#[tokio::test]
+async fn random_faults_from_the_config_follow_their_seed_and_probability() {
+    let (a, fired, transfers) = babbled_reads(0.05, 21).await;
+    assert_eq!(babbled_reads(0.05, 21).await.0, a, "the same seed");
+    assert_ne!(babbled_reads(0.05, 22).await.0, a, "another seed");
+    let lost = a.iter().filter(|l| **l).count() as u64;
+    // Drawn at every transfer (a command and its reply: 1000, and the open's); each
+    // firing spoils one reply (one drawn at the last command's reply may be owed).
+    assert!(transfers >= 1000, "{transfers}");
+    assert!(
+        lost == fired || lost + 1 == fired,
+        "{lost} lost, {fired} fired"
+    );
+    let expected = 0.05 * transfers as f64;
+    assert!(
+        (fired as f64 - expected).abs() < 0.4 * expected,
+        "{fired} fired in {transfers} transfers at p = 0.05"
+    );
+}
+
+#[test]
+fn a_random_fault_with_a_count_is_refused_with_its_key() {
+    let c: Dt9836EmulatorConfig = toml::from_str(
+        r#"faults = [{ kind = "short_read", probability = 0.2 },
+                     { kind = "stall", endpoint = 0x82, after_transfers = 3, probability = 0.1 }]"#,
+    )
+    .unwrap();
+    let clock = Arc::new(SimClock::new(START, 0.0));
+    let e = Dt9836Emulator::new(c, world(), clock, SEED).unwrap_err();
+    assert!(
+        matches!(&e, crate::SimError::Config { key, .. } if key == "emulators.dt9836.faults[1].probability"),
+        "{e}"
+    );
+}
+
 #[tokio::test]
 async fn a_short_transfer_ends_the_stream_early() {
     let (_, w) = chirp();
@@ -641,7 +710,7 @@ async fn an_injected_fifo_overflow_sets_the_bit_and_stops_the_stream() {
     let (_, w) = chirp();
     let emu = emulator_with(
         Dt9836EmulatorConfig {
-            faults: vec![Dt9836Fault::FifoOverflow { after_transfers: 0 }],
+            faults: vec![Dt9836Fault::FifoOverflow { after_transfers: 0 }.into()],
             ..running()
         },
         0.0,

@@ -8,6 +8,7 @@ use super::config::Dt9836EmulatorConfig;
 use super::faults::Dt9836Fault;
 use super::record::{Synth, FAR};
 use crate::clock::SimClock;
+use crate::emulator_faults::{self, RandomFaults};
 use crate::world::SharedWorld;
 use crate::SimError;
 use async_trait::async_trait;
@@ -58,6 +59,8 @@ struct State {
     replies: VecDeque<Vec<u8>>,
     /// Faults with the transfer count at which they are armed.
     faults: Vec<(u64, Dt9836Fault)>,
+    /// Faults drawn at each transfer.
+    random: RandomFaults<Dt9836Fault>,
     transfers: u64,
     downloads: Vec<BTreeMap<u16, u8>>,
     served_before: u64,
@@ -190,7 +193,10 @@ impl State {
         if !self.present || session != self.session {
             return Err(TransportError::Disconnected(what.to_owned()));
         }
-        // Faults are armed by the transfers made before this one.
+        // Faults are armed by the transfers made before this one, random ones at this one.
+        for f in self.random.draw() {
+            self.faults.push((self.transfers, f));
+        }
         self.fire_armed(now);
         if !self.present {
             return Err(TransportError::Disconnected(what.to_owned()));
@@ -267,12 +273,16 @@ impl Dt9836Emulator {
             halted: HashSet::new(),
             replies: VecDeque::new(),
             faults: Vec::new(),
+            random: RandomFaults::new(&config.faults),
             transfers: 0,
             downloads: Vec::new(),
             served_before: 0,
             cfg: config,
         };
-        for f in state.cfg.faults.clone() {
+        for f in emulator_faults::counted(&state.cfg.faults)
+            .cloned()
+            .collect::<Vec<_>>()
+        {
             state.arm(f);
         }
         Ok(Self {
@@ -320,6 +330,16 @@ impl Dt9836Emulator {
     /// The EEPROM's 16 bytes.
     pub fn sim_eeprom(&self) -> [u8; 16] {
         self.shared.lock().board.eeprom()
+    }
+
+    /// Random faults fired so far (the config's entries with a `probability`).
+    pub fn sim_random_faults_fired(&self) -> u64 {
+        self.shared.lock().random.fired()
+    }
+
+    /// Transfers counted so far (those made while the board was on the bus).
+    pub fn sim_transfers(&self) -> u64 {
+        self.shared.lock().transfers
     }
 
     /// Records synthesized so far (acquisitions served), across power cycles.

@@ -1,6 +1,7 @@
 //! `[emulators.grbl]`: what the emulated controller looks like.
 
 use super::faults::GrblFault;
+use crate::emulator_faults::EmulatorFault;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use vinescan_protocol::config::ConfigError;
@@ -54,9 +55,10 @@ pub struct GrblEmulatorConfig {
     /// i.e. the rig's `sim.time_scale`.
     #[serde(default)]
     pub time_scale: Option<f64>,
-    /// Faults to inject, each armed after its `after_lines` lines.
+    /// Faults to inject, each armed after its `after_lines` lines, or at random after
+    /// each line with its `probability`.
     #[serde(default)]
-    pub faults: Vec<GrblFault>,
+    pub faults: Vec<EmulatorFault<GrblFault>>,
 }
 
 fn default_travel() -> [f64; 2] {
@@ -82,7 +84,7 @@ fn yes() -> bool {
 }
 
 /// Most faults a config may list (the same for every emulator).
-pub use crate::faults::MAX_EMULATOR_FAULTS as MAX_FAULTS;
+pub use crate::emulator_faults::MAX_EMULATOR_FAULTS as MAX_FAULTS;
 
 impl GrblEmulatorConfig {
     /// A configuration with every default, serving at `pty`.
@@ -152,7 +154,7 @@ impl GrblEmulatorConfig {
                 ));
             }
         }
-        crate::faults::check_fault_list("emulators.grbl", &self.faults, |f| f.validate())
+        crate::emulator_faults::check_fault_list("emulators.grbl", &self.faults)
     }
 }
 
@@ -201,13 +203,30 @@ mod tests {
             "emulators.grbl.time_scale"
         );
         let mut c = GrblEmulatorConfig::new("/tmp/x");
-        c.faults.push(GrblFault::Alarm {
-            code: 0,
-            after_lines: 0,
-        });
+        c.faults.push(
+            GrblFault::Alarm {
+                code: 0,
+                after_lines: 0,
+            }
+            .into(),
+        );
         assert_eq!(
             c.validate().expect_err("code 0").key,
             "emulators.grbl.faults[0]"
+        );
+        let c: GrblEmulatorConfig = toml::from_str(
+            r#"
+            pty = "/tmp/x"
+            faults = [
+              { kind = "drop_reply", probability = 0.01 },
+              { kind = "garble_line", probability = 0.5, seed = 3 },
+              { kind = "alarm", code = 1, after_lines = 4, probability = 0.1 },
+            ]"#,
+        )
+        .expect("parses");
+        assert_eq!(
+            c.validate().expect_err("a count and a probability").key,
+            "emulators.grbl.faults[2].probability"
         );
     }
 }

@@ -7,6 +7,7 @@ use super::faults::GrblFault;
 use super::gcode::{self, Block, Distance, NonModal};
 use super::motion::{self, Move};
 use super::settings::Settings;
+use crate::emulator_faults::{self, RandomFaults};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -170,7 +171,10 @@ pub struct GrblCore {
     pins: String,
     stall: Option<Option<f64>>,
     lines: u64,
+    /// Counted faults with the line count at which they fire.
     faults: Vec<(u64, GrblFault)>,
+    /// Faults drawn after each line.
+    random: RandomFaults<GrblFault>,
     drop_ok: u32,
     garble: u32,
     events: Vec<Event>,
@@ -217,13 +221,14 @@ impl GrblCore {
             stall: None,
             lines: 0,
             faults: Vec::new(),
+            random: RandomFaults::new(&cfg.faults),
             drop_ok: 0,
             garble: 0,
             events: Vec::new(),
             lost_bytes: 0,
         };
         c.power_up();
-        for f in &cfg.faults {
+        for f in emulator_faults::counted(&cfg.faults) {
             c.faults.push((f.after_lines(), f.clone()));
         }
         c.fire_faults();
@@ -352,6 +357,11 @@ impl GrblCore {
             || matches!(self.pending, Some(Pending::Dwell(_)))
     }
 
+    /// Random faults fired so far (the config's entries with a `probability`).
+    pub fn random_faults_fired(&self) -> u64 {
+        self.random.fired()
+    }
+
     /// Arms `fault` after `after_lines` more lines (0 = now).
     pub fn inject(&mut self, fault: GrblFault) {
         self.faults.push((self.lines + fault.after_lines(), fault));
@@ -367,8 +377,8 @@ impl GrblCore {
             }
             let (_, f) = self.faults.remove(i);
             match f {
-                GrblFault::DropReply { .. } => self.drop_ok += 1,
-                GrblFault::GarbleLine { .. } => self.garble += 1,
+                GrblFault::DropReply { .. } => self.drop_ok = self.drop_ok.saturating_add(1),
+                GrblFault::GarbleLine { .. } => self.garble = self.garble.saturating_add(1),
                 GrblFault::StallStatus { duration_ms, .. } => {
                     self.stall = Some(duration_ms.map(|ms| ms as f64 / 1000.0));
                 }
@@ -771,6 +781,9 @@ impl GrblCore {
                 return;
             };
             self.lines += 1;
+            for f in self.random.draw() {
+                self.faults.push((self.lines, f));
+            }
             let code = if self.overflow {
                 self.overflow = false;
                 11

@@ -6,6 +6,13 @@ use serde::{Deserialize, Serialize};
 /// at once; for [`super::GrblEmulator::inject`], counted from the injection), so that
 /// e.g. `drop_reply` with `after_lines = 2` loses the third line's `ok`. Each fires
 /// once. In TOML: `{ kind = "alarm", code = 1, after_lines = 5 }`.
+///
+/// In a config's `faults` list, `probability` and `seed` instead of `after_lines` fire
+/// it after each line with that probability ([`crate::emulator_faults`]), as often as
+/// it is drawn: `drop_reply` and `garble_line` add up (two firings lose two `ok`s),
+/// `stall_status` starts its stall anew, `alarm` is raised again (also while in alarm:
+/// a critical one needs a reset each time), `hang_up` with `reopen` hangs up the fresh
+/// pty again (without `reopen` the port is dead after the first).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum GrblFault {
@@ -72,8 +79,12 @@ impl GrblFault {
             | GrblFault::HangUp { after_lines, .. } => *after_lines,
         }
     }
+}
 
-    pub(crate) fn validate(&self) -> Result<(), String> {
+impl crate::emulator_faults::CountedFault for GrblFault {
+    const COUNT_KEY: &'static str = "after_lines";
+
+    fn check(&self) -> Result<(), String> {
         match self {
             GrblFault::Alarm { code, .. } if !(1..=9).contains(code) => {
                 Err(format!("alarm code must be 1 to 9 (got {code})"))

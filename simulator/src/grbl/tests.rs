@@ -503,7 +503,8 @@ fn homing_fail_alarm_stops_the_cycle() {
 #[test]
 fn faults_from_the_config_count_lines() {
     let mut cfg = cfg();
-    cfg.faults.push(GrblFault::DropReply { after_lines: 2 });
+    cfg.faults
+        .push(GrblFault::DropReply { after_lines: 2 }.into());
     let mut c = GrblCore::new(&cfg, [-1400.0, -1400.0]);
     out(&mut c);
     assert_eq!(send(&mut c, "$X\n"), "[MSG:Caution: Unlocked]\r\nok\r\n");
@@ -514,6 +515,81 @@ fn faults_from_the_config_count_lines() {
         "armed after 2 lines: the third ok is dropped"
     );
     assert_eq!(send(&mut c, "G90\n"), "ok\r\n");
+}
+
+/// Which of 1000 `G90` lines lost their `ok` to a random `drop_reply` from `seed`, and
+/// how many times it fired.
+fn dropped_oks(probability: f64, seed: u64) -> (Vec<bool>, u64) {
+    let mut cfg = cfg();
+    cfg.homing = false;
+    cfg.soft_limits = false;
+    cfg.faults.push(crate::EmulatorFault::random(
+        GrblFault::DropReply { after_lines: 0 },
+        probability,
+        seed,
+    ));
+    let mut c = GrblCore::new(&cfg, [-1400.0, -1400.0]);
+    out(&mut c);
+    let lost = (0..1000)
+        .map(|_| match send(&mut c, "G90\n").as_str() {
+            "" => true,
+            "ok\r\n" => false,
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    (lost, c.random_faults_fired())
+}
+
+#[test]
+fn random_faults_from_the_config_follow_their_seed_and_probability() {
+    let (a, fired) = dropped_oks(0.1, 5);
+    assert_eq!(dropped_oks(0.1, 5), (a.clone(), fired), "the same seed");
+    assert_ne!(dropped_oks(0.1, 6).0, a, "another seed");
+    let lost = a.iter().filter(|l| **l).count() as u64;
+    // A firing after a line drops the next line's ok (the last one's is still owed).
+    assert!(
+        lost == fired || lost + 1 == fired,
+        "{lost} lost, {fired} fired"
+    );
+    assert!((60..=140).contains(&lost), "{lost} of 1000 at p = 0.1");
+    // At p = 1 every line's firing drops the next ok: only the first line is answered.
+    let (all, _) = dropped_oks(1.0, 0);
+    assert_eq!(all.iter().filter(|l| !**l).count(), 1);
+}
+
+#[test]
+fn a_random_alarm_fires_again_after_a_reset() {
+    let mut cfg = cfg();
+    cfg.homing = false;
+    cfg.soft_limits = false;
+    cfg.faults.push(crate::EmulatorFault::random(
+        GrblFault::Alarm {
+            after_lines: 0,
+            code: 2,
+        },
+        0.2,
+        11,
+    ));
+    let mut c = GrblCore::new(&cfg, [0.0, 0.0]);
+    out(&mut c);
+    let mut alarms = 0;
+    for _ in 0..500 {
+        let o = send(&mut c, "G90\n");
+        if o.contains("ALARM:2") {
+            alarms += 1;
+            assert_eq!(c.state(), State::Alarm);
+            // Critical: only a reset continues, and then it may fire again.
+            c.receive(&[0x18]);
+            run(&mut c, ALARM_PAUSE.as_secs_f64() + 0.01);
+            out(&mut c);
+        }
+    }
+    assert_eq!(
+        alarms,
+        c.random_faults_fired(),
+        "each firing raised one alarm"
+    );
+    assert!((60..=140).contains(&alarms), "{alarms} of 500 at p = 0.2");
 }
 
 #[test]
