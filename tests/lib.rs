@@ -103,6 +103,35 @@ pub fn run_python(
     )
 }
 
+/// Reads `file` with the independent Python reader (`tests/python/read_mcap.py`),
+/// expecting `points` points of `recordings` recordings; asserts it succeeded and
+/// returns its JSON findings and its output.
+pub async fn read_mcap_in_python(
+    file: &Path,
+    points: u64,
+    recordings: u64,
+    limit: Duration,
+) -> (serde_json::Value, String) {
+    let args = vec![
+        file.display().to_string(),
+        "--points".into(),
+        points.to_string(),
+        "--recordings".into(),
+        recordings.to_string(),
+    ];
+    let (ok, json, log) =
+        tokio::task::spawn_blocking(move || run_python("read_mcap.py", &args, limit))
+            .await
+            .expect("the Python reader's thread");
+    assert!(
+        ok,
+        "the independent reader failed on {}: {log}",
+        file.display()
+    );
+    assert!(json.is_object(), "{log}");
+    (json, log)
+}
+
 /// Waits (at most `limit`) until the rig's scan status reaches `state`; panics otherwise.
 pub async fn wait_state(
     rig: &vinescan::rig::Rig,

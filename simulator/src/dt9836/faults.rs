@@ -11,12 +11,13 @@ use vinescan_dt9836::transport::Endpoint;
 /// In a config's `faults` list, `probability` and `seed` instead of `after_transfers`
 /// arm it at each transfer with that probability ([`crate::emulator_faults`]; about 40
 /// transfers make one acquisition, so the chance per acquisition is about 40 times
-/// larger), as often as it is drawn; an armed fault acts as a counted one does. While
-/// an endpoint is halted a `stall` on it changes nothing (it halts again once the host
-/// has cleared the halt); several `short_transfer`s or `fifo_overflow`s before one
-/// acquisition spoil that one acquisition; `babble`s add up, one reply each; a
-/// `disconnect` or `reenumerate` takes the board off the bus for `reenumerate_ms`, and
-/// while it is away no transfer is counted, so none fires.
+/// larger), as often as it is drawn; an armed fault acts as a counted one does, and one
+/// drawn while the same one still waits (a `stall` for a transfer on its endpoint, a
+/// `babble` for a reply) changes nothing. While an endpoint is halted a `stall` on it
+/// changes nothing either (it halts again once the host has cleared the halt); several
+/// `short_transfer`s or `fifo_overflow`s before one acquisition spoil that one
+/// acquisition; a `disconnect` or `reenumerate` takes the board off the bus for
+/// `reenumerate_ms`, and while it is away no transfer is counted, so none fires.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Dt9836Fault {

@@ -660,10 +660,11 @@ async fn random_faults_from_the_config_follow_their_seed_and_probability() {
     assert_ne!(babbled_reads(0.05, 22).await.0, a, "another seed");
     let lost = a.iter().filter(|l| **l).count() as u64;
     // Drawn at every transfer (a command and its reply: 1000, and the open's); each
-    // firing spoils one reply (one drawn at the last command's reply may be owed).
+    // firing spoils one reply, but one drawn while another waits for its reply (at a
+    // command and at its reply, p² a read) changes nothing.
     assert!(transfers >= 1000, "{transfers}");
     assert!(
-        lost == fired || lost + 1 == fired,
+        lost <= fired && lost as f64 >= 0.9 * fired as f64,
         "{lost} lost, {fired} fired"
     );
     let expected = 0.05 * transfers as f64;

@@ -193,9 +193,12 @@ impl State {
         if !self.present || session != self.session {
             return Err(TransportError::Disconnected(what.to_owned()));
         }
-        // Faults are armed by the transfers made before this one, random ones at this one.
+        // Faults are armed by the transfers made before this one, random ones at this
+        // one (not again while the same one still waits for its endpoint or reply).
         for f in self.random.draw() {
-            self.faults.push((self.transfers, f));
+            if !self.faults.iter().any(|(_, armed)| *armed == f) {
+                self.faults.push((self.transfers, f));
+            }
         }
         self.fire_armed(now);
         if !self.present {

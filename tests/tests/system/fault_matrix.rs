@@ -22,7 +22,7 @@ use vinescan_protocol::gantry_control::GantryOp;
 use vinescan_protocol::proto::v1;
 use vinescan_protocol::topics::{self, ControlVerb};
 use vinescan_recording::ScanFile;
-use vinescan_system_tests::{run_python, sim_config, wait_state};
+use vinescan_system_tests::{read_mcap_in_python, sim_config, wait_state};
 
 /// Points of the scan (3 columns, one row): start, middle, last.
 const POINTS: u64 = 3;
@@ -261,18 +261,5 @@ async fn every_fault_kind_at_the_start_middle_and_end_of_a_scan_is_safe() {
     );
     // One file through the independent reader: the Python `mcap` package.
     let one = results.values().next().unwrap().file.clone();
-    let args = vec![
-        one.display().to_string(),
-        "--points".into(),
-        POINTS.to_string(),
-        "--recordings".into(),
-        RECORDINGS.to_string(),
-    ];
-    let (ok, json, log) = tokio::task::spawn_blocking(move || {
-        run_python("read_mcap.py", &args, Duration::from_secs(120))
-    })
-    .await
-    .unwrap();
-    assert!(ok, "Python mcap rejected {}: {log}", one.display());
-    assert!(json.is_object(), "{log}");
+    read_mcap_in_python(&one, POINTS, RECORDINGS, Duration::from_secs(120)).await;
 }

@@ -11,6 +11,7 @@ mod acoustic_validation;
 mod berries_sim;
 mod control_security;
 mod dt9836_emulated;
+mod emulator_random_faults;
 mod fault_matrix;
 mod fault_policy;
 mod foxglove_live;

@@ -8,24 +8,17 @@ use std::time::Duration;
 use vinescan::cli::{run_scan, ScanRequest};
 use vinescan::engine::FaultPolicy;
 use vinescan_protocol::config::PlanOverrides;
-use vinescan_system_tests::{finished_scan, free_endpoint, run_python, sim_config};
+use vinescan_system_tests::{finished_scan, free_endpoint, read_mcap_in_python, sim_config};
 
 /// Runs `tests/python/read_mcap.py` on `file`; asserts it succeeded.
 async fn read_back(file: &Path, points: u32, recordings: u32) -> (serde_json::Value, String) {
-    let args = vec![
-        file.display().to_string(),
-        "--points".into(),
-        points.to_string(),
-        "--recordings".into(),
-        recordings.to_string(),
-    ];
-    let (ok, json, log) = tokio::task::spawn_blocking(move || {
-        run_python("read_mcap.py", &args, Duration::from_secs(600))
-    })
+    read_mcap_in_python(
+        file,
+        points.into(),
+        recordings.into(),
+        Duration::from_secs(600),
+    )
     .await
-    .unwrap();
-    assert!(ok, "independent reader failed: {log}");
-    (json, log)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
