@@ -169,19 +169,21 @@ mod tests {
         assert!(c.validate().is_ok());
     }
 
+    /// A config at `/tmp/x` with the TOML list `faults`.
+    fn with_faults(faults: &str) -> GrblEmulatorConfig {
+        toml::from_str(&format!("pty = \"/tmp/x\"\nfaults = {faults}")).expect("parses")
+    }
+
     #[test]
     fn faults_parse_and_unknown_keys_fail() {
-        let c: GrblEmulatorConfig = toml::from_str(
-            r#"
-            pty = "/tmp/x"
-            faults = [
+        let c = with_faults(
+            r#"[
               { kind = "drop_reply", after_lines = 3 },
               { kind = "alarm", code = 1, after_lines = 5 },
               { kind = "stall_status", duration_ms = 500 },
               { kind = "hang_up" },
             ]"#,
-        )
-        .expect("parses");
+        );
         assert_eq!(c.faults.len(), 4);
         assert!(toml::from_str::<GrblEmulatorConfig>("pty = \"/x\"\nspeed = 1").is_err());
         assert!(toml::from_str::<GrblEmulatorConfig>(
@@ -214,16 +216,13 @@ mod tests {
             c.validate().expect_err("code 0").key,
             "emulators.grbl.faults[0]"
         );
-        let c: GrblEmulatorConfig = toml::from_str(
-            r#"
-            pty = "/tmp/x"
-            faults = [
+        let c = with_faults(
+            r#"[
               { kind = "drop_reply", probability = 0.01 },
               { kind = "garble_line", probability = 0.5, seed = 3 },
               { kind = "alarm", code = 1, after_lines = 4, probability = 0.1 },
             ]"#,
-        )
-        .expect("parses");
+        );
         assert_eq!(
             c.validate().expect_err("a count and a probability").key,
             "emulators.grbl.faults[2].probability"
