@@ -254,20 +254,32 @@ async fn user_password_only_operators_control_and_viewers_watch() {
     let abort = ask(&viewer, &ControlVerb::Abort.key_expr("sim"), b"").await;
     assert!(abort.is_none(), "{abort:?}");
     wait_state(&rig, ScanState::Finished, Duration::from_secs(60)).await;
-    // A viewer may ask for the latest status (protobuf), as a subscriber that lost it would.
-    let latest = viewer
-        .get("vinescan/sim/scan/status")
-        .timeout(Duration::from_secs(2))
-        .await
-        .unwrap()
-        .recv_async()
-        .await
-        .expect("a viewer gets the latest status");
-    let latest = <vinescan_protocol::proto::v1::ScanStatus as prost::Message>::decode(
-        &latest.result().unwrap().payload().to_bytes()[..],
-    )
-    .unwrap();
-    assert_eq!(latest.state, ScanState::Finished as i32);
+    // A viewer may ask for the latest status (protobuf), as a subscriber that lost it
+    // would; the live path may hand over the final one a moment after the rig's.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let reply = viewer
+            .get("vinescan/sim/scan/status")
+            .timeout(Duration::from_secs(2))
+            .await
+            .unwrap()
+            .recv_async()
+            .await;
+        let state = reply.ok().and_then(|r| {
+            let bytes = r.result().ok()?.payload().to_bytes().to_vec();
+            <vinescan_protocol::proto::v1::ScanStatus as prost::Message>::decode(&bytes[..])
+                .ok()
+                .map(|s| s.state)
+        });
+        if state == Some(ScanState::Finished as i32) {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "a viewer's latest status says {state:?}, not finished"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     op.close().await.unwrap();
     viewer.close().await.unwrap();
     rig.close().await;
