@@ -151,13 +151,7 @@ pub fn access_control(rigs: &[RigAccess]) -> Value {
     everyone.dedup();
     subjects.push(json!({"id": "everyone", "usernames": everyone}));
     policies.push(json!({"id": "everyone", "rules": ["subscribe"], "subjects": ["everyone"]}));
-    json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    })
+    crate::session_security::deny_by_default(rules, subjects, policies)
 }
 
 /// The whole router config: router mode on `listen`, scouting off, the users file, and

@@ -170,6 +170,11 @@ pub fn access_control(cfg: &ZenohConfig, rig: &str) -> Value {
     if policies.is_empty() {
         return json!({"enabled": true, "default_permission": "deny"});
     }
+    deny_by_default(rules, subjects, policies)
+}
+
+/// An `access_control` block that denies what `policies` do not allow.
+pub fn deny_by_default(rules: Vec<Value>, subjects: Vec<Value>, policies: Vec<Value>) -> Value {
     json!({
         "enabled": true,
         "default_permission": "deny",
