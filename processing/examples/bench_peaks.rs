@@ -67,8 +67,9 @@ fn main() {
     times.sort_unstable();
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
     println!(
-        "depth peaks, 640x480, 150 berries: median {:.2} ms, max {:.2} ms, {found} peaks with persistence >= 3 mm",
+        "depth peaks, 640x480, 150 berries: median {:.2} ms, min {:.2} ms, max {:.2} ms, {found} peaks with persistence >= 3 mm",
         ms(times[times.len() / 2]),
+        ms(times[0]),
         ms(times[times.len() - 1])
     );
     // The whole chain of BerryDetector::detect on the same frame (confidence mask,
@@ -109,8 +110,9 @@ fn main() {
         }
         times.sort_unstable();
         println!(
-            "berry detection (whole chain, smooth_px {smooth_px}, max_step_mm {max_step_mm:?}, max_range_mm {max_range_mm:?}), 640x480: median {:.2} ms, max {:.2} ms, {n} berries",
+            "berry detection (whole chain, smooth_px {smooth_px}, max_step_mm {max_step_mm:?}, max_range_mm {max_range_mm:?}), 640x480: median {:.2} ms, min {:.2} ms, max {:.2} ms, {n} berries",
             ms(times[times.len() / 2]),
+            ms(times[0]),
             ms(times[times.len() - 1])
         );
     }
@@ -141,9 +143,10 @@ fn main() {
     }
     grow.sort_unstable();
     println!(
-        "sphere growing, {} berries: median {:.2} ms, max {:.2} ms, mean radius {mean_r:.2} mm",
+        "sphere growing, {} berries: median {:.2} ms, min {:.2} ms, max {:.2} ms, mean radius {mean_r:.2} mm",
         surface.len(),
         ms(grow[grow.len() / 2]),
+        ms(grow[0]),
         ms(grow[grow.len() - 1])
     );
 }

@@ -27,9 +27,16 @@
 //!   earlier pixel counts as nearer, so a flat plateau has one peak, not many.
 //! - Persistence is in depth units (the frame's `depth_unit_mm` per count).
 //!
-//! The algorithm is union-find with path halving over pixels sorted by depth (a counting
-//! sort: depths are 16-bit), linear in the number of pixels but for the sort's 64 Ki
-//! buckets.
+//! The algorithm gives the same answer as that sweep without visiting pixels in depth
+//! order (which reads the map at random and was most of a frame's time). Every pixel
+//! points to its nearest connected neighbour that is nearer than itself; a pixel with
+//! none is a local minimum, and each pixel belongs to the basin of the minimum its
+//! chain of pointers ends at. A basin's pixels are connected to its minimum through
+//! nearer pixels, so in the sweep they join its component as they are added; only
+//! where two basins touch can components meet, at the deeper of the two pixels. So
+//! the sweep reduces to a union-find over basins, merging along their boundaries in
+//! order of depth (a counting sort: depths are 16-bit), with the elder rule. Every pass
+//! over the pixels runs in raster order.
 
 /// One peak of the depth map.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,25 +54,38 @@ pub struct DepthPeak {
 /// Reusable buffers for [`depth_peaks`], so that a stream of frames allocates once.
 #[derive(Debug, Default)]
 pub struct PeakFinder {
+    /// The map padded by one pixel on every side: depth where the pixel is part of the
+    /// map, 0 elsewhere, so that the eight neighbours of any pixel are fixed offsets.
+    depth: Vec<u16>,
+    /// Per padded pixel: its nearest connected nearer neighbour, itself at a local
+    /// minimum; then its basin.
+    down: Vec<u32>,
+    basin: Vec<u32>,
+    /// Per basin.
+    basins: Vec<Basin>,
+    /// Where two basins touch: the deeper pixel's depth, and the two basins.
+    joins: Vec<(u16, u32, u32)>,
+    /// The joins sorted by depth (indices into `joins`), and the counting sort's buckets.
     order: Vec<u32>,
     counts: Vec<u32>,
-    /// Per pixel of the map padded by one pixel on every side, together so that a
-    /// pixel's neighbours are a few cache lines.
-    cells: Vec<Cell>,
-    /// Per root: whether it was born only because a depth step cut it off from a nearer
-    /// neighbour (not a local minimum of the map: never reported as a peak).
-    cut_born: Vec<bool>,
+    /// Local minima whose nearer neighbours are all cut off by a step.
+    cut_minima: Vec<u32>,
+    /// Pointers followed while labelling one chain.
+    chain: Vec<u32>,
 }
 
-/// One pixel of the sweep.
+/// One basin, and the union-find of the merge.
 #[derive(Debug, Clone, Copy)]
-struct Cell {
-    /// Its parent in the union-find ([`NONE`] until the sweep adds it).
-    parent: u32,
-    /// Its depth (0 on the padding).
+struct Basin {
+    /// The local minimum's padded index and depth.
+    root: u32,
     depth: u16,
-    /// If it is a root: the farthest depth in its component so far.
-    last: u16,
+    /// The farthest depth in the basin, then in its merged component.
+    far: u16,
+    /// Born only because a depth step cut its minimum off from a nearer neighbour (not
+    /// a local minimum of the map: never reported as a peak).
+    cut_born: bool,
+    parent: u32,
 }
 
 const NONE: u32 = u32::MAX;
@@ -78,12 +98,12 @@ impl PeakFinder {
 
     fn find(&mut self, mut x: u32) -> u32 {
         loop {
-            let p = self.cells[x as usize].parent;
+            let p = self.basins[x as usize].parent;
             if p == x {
                 return x;
             }
-            let gp = self.cells[p as usize].parent;
-            self.cells[x as usize].parent = gp;
+            let gp = self.basins[p as usize].parent;
+            self.basins[x as usize].parent = gp;
             x = gp;
         }
     }
@@ -104,120 +124,94 @@ impl PeakFinder {
     ) -> Vec<DepthPeak> {
         let (w, h) = (width as usize, height as usize);
         let n = w.saturating_mul(h);
-        let padded = (w + 2).saturating_mul(h + 2);
+        let pw = w + 2;
+        let padded = pw.saturating_mul(h + 2);
         if depth.len() != n || mask.is_some_and(|m| m.len() != n) || padded >= NONE as usize {
             return Vec::new();
         }
-        let valid = |i: usize| depth[i] != 0 && mask.is_none_or(|m| m[i]);
-        // Counting sort of the valid pixels by depth; stable, so ties keep pixel order.
+        if n == 0 {
+            return Vec::new();
+        }
+        self.depth.clear();
+        self.depth.resize(padded, 0);
+        for (row, line) in depth.chunks_exact(w).enumerate() {
+            let start = (row + 1) * pw + 1;
+            let dst = &mut self.depth[start..start + w];
+            match mask {
+                Some(m) => {
+                    let keep = &m[row * w..(row + 1) * w];
+                    for ((d, &s), &k) in dst.iter_mut().zip(line).zip(keep) {
+                        *d = if k { s } else { 0 };
+                    }
+                }
+                None => dst.copy_from_slice(line),
+            }
+        }
+        let step = max_step.unwrap_or(u16::MAX);
+        self.down.clear();
+        self.down.resize(padded, NONE);
+        self.cut_minima.clear();
+        point_down(&self.depth, pw, step, &mut self.down, &mut self.cut_minima);
+        self.basins.clear();
+        self.basin.clear();
+        self.basin.resize(padded, NONE);
+        self.joins.clear();
+        label_and_join(
+            &self.depth,
+            &self.down,
+            pw,
+            step,
+            &mut self.basin,
+            &mut self.basins,
+            &mut self.joins,
+            &mut self.chain,
+        );
+        for &x in &self.cut_minima {
+            let id = self.basin[x as usize];
+            self.basins[id as usize].cut_born = true;
+        }
+        // Counting sort of the joins by depth.
         self.counts.clear();
         self.counts.resize(usize::from(u16::MAX) + 2, 0);
-        for (i, &d) in depth.iter().enumerate() {
-            if valid(i) {
-                self.counts[usize::from(d) + 1] += 1;
-            }
+        for j in &self.joins {
+            self.counts[usize::from(j.0) + 1] += 1;
         }
         for k in 1..self.counts.len() {
             self.counts[k] += self.counts[k - 1];
         }
-        let total = self.counts[self.counts.len() - 1] as usize;
         self.order.clear();
-        self.order.resize(total, 0);
-        // The sweep holds padded indices (below), row by row.
-        let pw = w + 2;
-        for (i, &d) in depth.iter().enumerate() {
-            if valid(i) {
-                let slot = &mut self.counts[usize::from(d)];
-                self.order[*slot as usize] = ((i / w + 1) * pw + i % w + 1) as u32;
-                *slot += 1;
-            }
+        self.order.resize(self.joins.len(), 0);
+        for (i, j) in self.joins.iter().enumerate() {
+            let slot = &mut self.counts[usize::from(j.0)];
+            self.order[*slot as usize] = i as u32;
+            *slot += 1;
         }
-        // Union-find over a grid padded by one pixel on every side, so that the eight
-        // neighbours of any pixel are fixed offsets and the border is never added.
-        let padded = pw * (h + 2);
-        self.cells.clear();
-        self.cells.resize(
-            padded,
-            Cell {
-                parent: NONE,
-                depth: 0,
-                last: 0,
-            },
-        );
-        self.cut_born.clear();
-        self.cut_born.resize(padded, false);
-        for (row, line) in depth.chunks_exact(w.max(1)).enumerate() {
-            let start = (row + 1) * pw + 1;
-            for (cell, &d) in self.cells[start..start + w].iter_mut().zip(line) {
-                cell.depth = d;
-            }
-        }
-        let offsets = [
-            -(pw as isize) - 1,
-            -(pw as isize),
-            -(pw as isize) + 1,
-            -1,
-            1,
-            pw as isize - 1,
-            pw as isize,
-            pw as isize + 1,
-        ];
+        // The merge, nearest join first: the elder basin lives on, the other dies here.
         let mut peaks = Vec::new();
         for k in 0..self.order.len() {
-            let x = self.order[k] as usize;
-            let d = self.cells[x].depth;
-            // The distinct roots of the neighbours already added (at most 8): the
-            // oldest lives on, the others die here.
-            let mut roots = [NONE; 8];
-            let mut count = 0;
-            let mut cut = false;
-            for off in offsets {
-                let ni = x.wrapping_add_signed(off);
-                let n = self.cells[ni];
-                if n.parent == NONE {
-                    continue;
-                }
-                // Neighbours added before are at most as deep as x.
-                if max_step.is_some_and(|m| d - n.depth > m) {
-                    cut = true;
-                    continue;
-                }
-                let r = self.find(ni as u32);
-                if !roots[..count].contains(&r) {
-                    roots[count] = r;
-                    count += 1;
-                }
+            let (d, a, b) = self.joins[self.order[k] as usize];
+            let (ra, rb) = (self.find(a), self.find(b));
+            if ra == rb {
+                continue;
             }
-            let roots = &roots[..count];
-            let mut root = NONE;
-            for &r in roots {
-                if root == NONE || self.older(r, root) {
-                    root = r;
-                }
-            }
-            for &young in roots.iter().filter(|&&r| r != root) {
-                if !self.cut_born[young as usize] {
-                    peaks.push(self.peak(young, pw, u32::from(d)));
-                }
-                self.cells[young as usize].parent = root;
-            }
-            if root == NONE {
-                // A new component: a peak is born at x (its depth is the birth),
-                // unless only a step cut x off from a nearer neighbour.
-                self.cells[x].parent = x as u32;
-                self.cells[x].last = d;
-                self.cut_born[x] = cut;
+            let (old, young) = if self.older(ra, rb) {
+                (ra, rb)
             } else {
-                self.cells[x].parent = root;
-                self.cells[root as usize].last = d;
+                (rb, ra)
+            };
+            let y = self.basins[young as usize];
+            if !y.cut_born {
+                peaks.push(self.peak(young, pw, u32::from(d)));
             }
+            let o = &mut self.basins[old as usize];
+            o.far = o.far.max(y.far);
+            self.basins[young as usize].parent = old;
         }
         // Peaks that never died: the persistence of their whole region.
-        for k in 0..self.order.len() {
-            let x = self.order[k] as usize;
-            if self.cells[x].parent == x as u32 && !self.cut_born[x] {
-                let far = u32::from(self.cells[x].last);
-                peaks.push(self.peak(x as u32, pw, far));
+        for id in 0..self.basins.len() as u32 {
+            let b = self.basins[id as usize];
+            if b.parent == id && !b.cut_born {
+                peaks.push(self.peak(id, pw, u32::from(b.far)));
             }
         }
         peaks.retain(|p| p.persistence >= min_persistence);
@@ -225,25 +219,189 @@ impl PeakFinder {
         peaks
     }
 
-    /// Whether root `a` was born before root `b` (nearer, or as near and earlier; the
-    /// padded index orders pixels as the unpadded one does). A component born at a
-    /// step cut is younger than any true peak's.
+    /// Whether basin `a` was born before basin `b` (nearer, or as near and earlier). A
+    /// component born at a step cut is younger than any true peak's.
     fn older(&self, a: u32, b: u32) -> bool {
-        let key = |r: u32| (self.cut_born[r as usize], self.cells[r as usize].depth, r);
+        let key = |id: u32| {
+            let b = &self.basins[id as usize];
+            (b.cut_born, b.depth, b.root)
+        };
         key(a) < key(b)
     }
 
-    /// The peak of the component rooted at padded index `root`, dying at `dies_at`.
-    fn peak(&self, root: u32, pw: usize, dies_at: u32) -> DepthPeak {
-        let i = root as usize;
-        let d = self.cells[i].depth;
+    /// The peak of basin `id`, dying at `dies_at`.
+    fn peak(&self, id: u32, pw: usize, dies_at: u32) -> DepthPeak {
+        let b = &self.basins[id as usize];
+        let i = b.root as usize;
         DepthPeak {
             u: (i % pw - 1) as u32,
             v: (i / pw - 1) as u32,
-            depth: d,
-            persistence: dies_at.saturating_sub(u32::from(d)),
+            depth: b.depth,
+            persistence: dies_at.saturating_sub(u32::from(b.depth)),
         }
     }
+}
+
+/// Pass 1: each pixel of the padded map `depth` (row length `pw`) points to its nearest
+/// connected nearer neighbour, by (depth, index), or to itself at a local minimum;
+/// local minima whose nearer neighbours are all cut off by a step (more than `step`
+/// apart) are added to `cut_minima`.
+fn point_down(depth: &[u16], pw: usize, step: u16, down: &mut [u32], cut_minima: &mut Vec<u32>) {
+    let rows = depth.len() / pw;
+    if pw < 3 {
+        return;
+    }
+    // The eight neighbours in index order around the pixel (slot 4): of two pixels
+    // as deep, the one in the lower slot is the earlier.
+    let pw_i = pw as isize;
+    let slots: [isize; 9] = [
+        -pw_i - 1,
+        -pw_i,
+        -pw_i + 1,
+        -1,
+        0,
+        1,
+        pw_i - 1,
+        pw_i,
+        pw_i + 1,
+    ];
+    for row in 1..rows.saturating_sub(1) {
+        let up = &depth[(row - 1) * pw..row * pw];
+        let mid = &depth[row * pw..(row + 1) * pw];
+        let dn = &depth[(row + 1) * pw..(row + 2) * pw];
+        let out = &mut down[row * pw..(row + 1) * pw];
+        for u in 1..pw - 1 {
+            let d = mid[u];
+            if d == 0 {
+                continue;
+            }
+            let around = [
+                up[u - 1],
+                up[u],
+                up[u + 1],
+                mid[u - 1],
+                mid[u + 1],
+                dn[u - 1],
+                dn[u],
+                dn[u + 1],
+            ];
+            let own = u32::from(d) << 4 | 4;
+            let (mut best, mut nearest) = (own, own);
+            for (k, &dq) in around.iter().enumerate() {
+                let slot = if k < 4 { k } else { k + 1 } as u32;
+                let key = if dq == 0 {
+                    u32::MAX
+                } else {
+                    u32::from(dq) << 4 | slot
+                };
+                nearest = nearest.min(key);
+                // Only a nearer neighbour can win; it is connected if the step from it
+                // is small enough.
+                if d.saturating_sub(dq) <= step {
+                    best = best.min(key);
+                }
+            }
+            let x = row * pw + u;
+            out[u] = x.wrapping_add_signed(slots[(best & 15) as usize]) as u32;
+            if best == own && nearest < own {
+                cut_minima.push(x as u32);
+            }
+        }
+    }
+}
+
+/// Pass 2, in raster order: each pixel's basin, the end of its chain of `down`
+/// pointers (known at once where the chain goes back to a pixel already labelled); and
+/// where it touches the basins of the four neighbours labelled before it, the join at
+/// the deeper pixel's depth.
+#[allow(clippy::too_many_arguments)]
+fn label_and_join(
+    depth: &[u16],
+    down: &[u32],
+    pw: usize,
+    step: u16,
+    basin: &mut [u32],
+    basins: &mut Vec<Basin>,
+    joins: &mut Vec<(u16, u32, u32)>,
+    chain: &mut Vec<u32>,
+) {
+    let rows = depth.len() / pw;
+    for row in 1..rows.saturating_sub(1) {
+        for x in row * pw + 1..(row + 1) * pw - 1 {
+            let d = depth[x];
+            if d == 0 {
+                continue;
+            }
+            let y = down[x] as usize;
+            let a = if basin[x] != NONE {
+                basin[x]
+            } else if y < x {
+                let a = basin[y];
+                basin[x] = a;
+                let b = &mut basins[a as usize];
+                b.far = b.far.max(d);
+                a
+            } else {
+                label_chain(x as u32, depth, down, basin, basins, chain)
+            };
+            for q in [x - pw - 1, x - pw, x - pw + 1, x - 1] {
+                let dq = depth[q];
+                if dq == 0 || d.abs_diff(dq) > step {
+                    continue;
+                }
+                let b = basin[q];
+                if a != b {
+                    let join = (d.max(dq), a, b);
+                    // Neighbouring pixels along one boundary give the same pair over
+                    // and over; the nearer of two such joins is the one that counts.
+                    match joins.last_mut() {
+                        Some(last) if (last.1, last.2) == (a, b) => last.0 = last.0.min(join.0),
+                        _ => joins.push(join),
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Labels pixel `x` and the unlabelled pixels of its chain of pointers with the basin
+/// the chain ends in, making the basin if the chain ends at an unlabelled local
+/// minimum; returns the basin.
+fn label_chain(
+    x: u32,
+    depth: &[u16],
+    down: &[u32],
+    basin: &mut [u32],
+    basins: &mut Vec<Basin>,
+    chain: &mut Vec<u32>,
+) -> u32 {
+    chain.clear();
+    let mut y = x;
+    while basin[y as usize] == NONE && down[y as usize] != y {
+        chain.push(y);
+        y = down[y as usize];
+    }
+    let id = if basin[y as usize] == NONE {
+        let id = basins.len() as u32;
+        let dy = depth[y as usize];
+        basins.push(Basin {
+            root: y,
+            depth: dy,
+            far: dy,
+            cut_born: false,
+            parent: id,
+        });
+        basin[y as usize] = id;
+        id
+    } else {
+        basin[y as usize]
+    };
+    let b = &mut basins[id as usize];
+    for &c in chain.iter() {
+        basin[c as usize] = id;
+        b.far = b.far.max(depth[c as usize]);
+    }
+    id
 }
 
 /// [`PeakFinder::find_peaks`] with fresh buffers.
