@@ -72,6 +72,8 @@ pub struct PeakFinder {
     cut_minima: Vec<u32>,
     /// Pointers followed while labelling one chain.
     chain: Vec<u32>,
+    /// Pass 1's keys of one row.
+    row_keys: RowKeys,
 }
 
 /// One basin, and the union-find of the merge.
@@ -151,7 +153,14 @@ impl PeakFinder {
         self.down.clear();
         self.down.resize(padded, NONE);
         self.cut_minima.clear();
-        point_down(&self.depth, pw, step, &mut self.down, &mut self.cut_minima);
+        point_down(
+            &self.depth,
+            pw,
+            step,
+            &mut self.down,
+            &mut self.cut_minima,
+            &mut self.row_keys,
+        );
         self.basins.clear();
         self.basin.clear();
         self.basin.resize(padded, NONE);
@@ -245,14 +254,35 @@ impl PeakFinder {
 /// Pass 1: each pixel of the padded map `depth` (row length `pw`) points to its nearest
 /// connected nearer neighbour, by (depth, index), or to itself at a local minimum;
 /// local minima whose nearer neighbours are all cut off by a step (more than `step`
-/// apart) are added to `cut_minima`.
-fn point_down(depth: &[u16], pw: usize, step: u16, down: &mut [u32], cut_minima: &mut Vec<u32>) {
+/// apart) are added to `cut_minima`. A row at a time and one neighbour direction at a
+/// time, without branches, so that the loops over a row vectorise (with SSE2: the
+/// keys are `i32`, whose minimum SSE2 can take with a compare).
+fn point_down(
+    depth: &[u16],
+    pw: usize,
+    step: u16,
+    down: &mut [u32],
+    cut_minima: &mut Vec<u32>,
+    rows_buf: &mut RowKeys,
+) {
     let rows = depth.len() / pw;
     if pw < 3 {
         return;
     }
-    // The eight neighbours in index order around the pixel (slot 4): of two pixels
-    // as deep, the one in the lower slot is the earlier.
+    let inner = pw - 2;
+    // The eight neighbours in index order around the pixel (slot 4), as (row offset,
+    // column offset, slot), offsets from the neighbourhood's top-left corner: of two
+    // pixels as deep, the one in the lower slot is the earlier.
+    const AROUND: [(usize, usize, i32); 8] = [
+        (0, 0, 0),
+        (0, 1, 1),
+        (0, 2, 2),
+        (1, 0, 3),
+        (1, 2, 5),
+        (2, 0, 6),
+        (2, 1, 7),
+        (2, 2, 8),
+    ];
     let pw_i = pw as isize;
     let slots: [isize; 9] = [
         -pw_i - 1,
@@ -265,49 +295,62 @@ fn point_down(depth: &[u16], pw: usize, step: u16, down: &mut [u32], cut_minima:
         pw_i,
         pw_i + 1,
     ];
+    let step = i32::from(step);
+    let RowKeys { best, nearest } = rows_buf;
     for row in 1..rows.saturating_sub(1) {
-        let up = &depth[(row - 1) * pw..row * pw];
-        let mid = &depth[row * pw..(row + 1) * pw];
-        let dn = &depth[(row + 1) * pw..(row + 2) * pw];
-        let out = &mut down[row * pw..(row + 1) * pw];
-        for u in 1..pw - 1 {
-            let d = mid[u];
+        let mid = &depth[row * pw + 1..row * pw + 1 + inner];
+        best.clear();
+        best.extend(mid.iter().map(|&d| i32::from(d) << 4 | 4));
+        nearest.clear();
+        nearest.extend_from_slice(best);
+        for (dr, dc, slot) in AROUND {
+            let start = (row + dr - 1) * pw + dc;
+            let around = &depth[start..start + inner];
+            for (((&d, &dq), b), n) in mid
+                .iter()
+                .zip(around)
+                .zip(best.iter_mut())
+                .zip(nearest.iter_mut())
+            {
+                let key = if dq == 0 {
+                    i32::MAX
+                } else {
+                    i32::from(dq) << 4 | slot
+                };
+                *n = (*n).min(key);
+                // Only a nearer neighbour can win; it is connected if the step from
+                // it is small enough.
+                let connected = i32::from(d) - i32::from(dq) <= step;
+                *b = (*b).min(if connected { key } else { i32::MAX });
+            }
+        }
+        let out = &mut down[row * pw + 1..row * pw + 1 + inner];
+        for (u, (((&d, &b), &n), o)) in mid
+            .iter()
+            .zip(best.iter())
+            .zip(nearest.iter())
+            .zip(out)
+            .enumerate()
+        {
             if d == 0 {
                 continue;
             }
-            let around = [
-                up[u - 1],
-                up[u],
-                up[u + 1],
-                mid[u - 1],
-                mid[u + 1],
-                dn[u - 1],
-                dn[u],
-                dn[u + 1],
-            ];
-            let own = u32::from(d) << 4 | 4;
-            let (mut best, mut nearest) = (own, own);
-            for (k, &dq) in around.iter().enumerate() {
-                let slot = if k < 4 { k } else { k + 1 } as u32;
-                let key = if dq == 0 {
-                    u32::MAX
-                } else {
-                    u32::from(dq) << 4 | slot
-                };
-                nearest = nearest.min(key);
-                // Only a nearer neighbour can win; it is connected if the step from it
-                // is small enough.
-                if d.saturating_sub(dq) <= step {
-                    best = best.min(key);
-                }
-            }
-            let x = row * pw + u;
-            out[u] = x.wrapping_add_signed(slots[(best & 15) as usize]) as u32;
-            if best == own && nearest < own {
+            let x = row * pw + 1 + u;
+            *o = x.wrapping_add_signed(slots[(b & 15) as usize]) as u32;
+            let own = i32::from(d) << 4 | 4;
+            if b == own && n < own {
                 cut_minima.push(x as u32);
             }
         }
     }
+}
+
+/// Per pixel of one row, for [`point_down`]: the key (depth, slot) of the nearest
+/// connected neighbour so far, and of the nearest neighbour.
+#[derive(Debug, Default)]
+struct RowKeys {
+    best: Vec<i32>,
+    nearest: Vec<i32>,
 }
 
 /// Pass 2, in raster order: each pixel's basin, the end of its chain of `down`
