@@ -22,7 +22,7 @@
 use crate::berry_sizing::{back_project, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
 use crate::edge_test::EdgeTest;
-use crate::peak_snap::SmoothedDepth;
+use crate::peak_snap::BoxMean;
 use vinescan_protocol::capture::DepthFrame;
 
 /// Settings of [`BerryDetector`].
@@ -93,6 +93,7 @@ pub struct BerryDetector {
     peaks: PeakFinder,
     kept: Vec<bool>,
     edges: EdgeTest,
+    box_mean: BoxMean,
     smoothed: Vec<u16>,
 }
 
@@ -123,24 +124,24 @@ impl BerryDetector {
             }));
         // Peaks of the raw depth, or of its masked mean in tenths of a depth unit.
         let scale = if s.smooth_px > 0 {
-            let Some(j) = SmoothedDepth::with_radius(
+            let smoothed = &mut self.smoothed;
+            smoothed.clear();
+            smoothed.resize(n, 0);
+            let kept = &self.kept;
+            self.box_mean.each(
                 &frame.depth,
-                &self.kept,
-                k.width,
-                k.height,
+                kept,
+                k.width as usize,
+                k.height as usize,
                 s.smooth_px as usize,
-            ) else {
-                return Vec::new();
-            };
-            self.smoothed.clear();
-            self.smoothed
-                .extend(j.values().iter().zip(&self.kept).map(|(&v, &keep)| {
-                    if keep && !v.is_nan() {
-                        (f64::from(v) * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16
-                    } else {
-                        0
+                |i, sum, count| {
+                    if kept[i] && count > 0 {
+                        // The mean as `SmoothedDepth` has it (f32), in tenths.
+                        let mean = f64::from((sum as f64 / f64::from(count)) as f32);
+                        smoothed[i] = (mean * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16;
                     }
-                }));
+                },
+            );
             SMOOTH_SCALE
         } else {
             1.0

@@ -45,37 +45,12 @@ impl SmoothedDepth {
         if depth.len() != n || keep.len() != n {
             return None;
         }
-        // Summed-area tables of the kept depths and of the kept count.
-        let (sw, sh) = (w + 1, h + 1);
-        let mut sum = vec![0.0f64; sw * sh];
-        let mut cnt = vec![0u32; sw * sh];
-        for v in 0..h {
-            for u in 0..w {
-                let i = v * w + u;
-                let ok = keep[i] && depth[i] != 0;
-                let (d, c) = if ok {
-                    (f64::from(depth[i]), 1)
-                } else {
-                    (0.0, 0)
-                };
-                let j = (v + 1) * sw + u + 1;
-                sum[j] = d + sum[j - 1] + sum[j - sw] - sum[j - sw - 1];
-                cnt[j] = c + cnt[j - 1] + cnt[j - sw] - cnt[j - sw - 1];
-            }
-        }
         let mut values = vec![f32::NAN; n];
-        for v in 0..h {
-            for u in 0..w {
-                let (u0, u1) = (u.saturating_sub(r), (u + r + 1).min(w));
-                let (v0, v1) = (v.saturating_sub(r), (v + r + 1).min(h));
-                let a = |x: usize, y: usize| y * sw + x;
-                let c = cnt[a(u1, v1)] + cnt[a(u0, v0)] - cnt[a(u0, v1)] - cnt[a(u1, v0)];
-                if c > 0 {
-                    let s = sum[a(u1, v1)] + sum[a(u0, v0)] - sum[a(u0, v1)] - sum[a(u1, v0)];
-                    values[v * w + u] = (s / f64::from(c)) as f32;
-                }
+        BoxMean::default().each(depth, keep, w, h, r, |i, sum, count| {
+            if count > 0 {
+                values[i] = (sum as f64 / f64::from(count)) as f32;
             }
-        }
+        });
         Some(Self {
             width: w,
             height: h,
@@ -106,6 +81,110 @@ impl SmoothedDepth {
         let dx = (self.at(u + 1, v)? - self.at(u - 1, v)?) / 2.0;
         let dy = (self.at(u, v + 1)? - self.at(u, v - 1)?) / 2.0;
         Some([dx, dy])
+    }
+}
+
+/// A masked sliding mean's sums, with buffers to reuse from frame to frame: per pixel,
+/// the sum and the count of the kept non-zero depths in the `(2r + 1)²` window around it
+/// (clipped to the image). Integer sums, a row pass then a column pass.
+#[derive(Debug, Default)]
+pub struct BoxMean {
+    /// Per pixel: the window's row sum and count.
+    row_sum: Vec<u32>,
+    row_count: Vec<u32>,
+    /// Per column: the sums over the window's rows.
+    col_sum: Vec<u64>,
+    col_count: Vec<u32>,
+}
+
+impl BoxMean {
+    /// Calls `out(index, sum, count)` for every pixel of `depth` (row-major, `w` × `h`,
+    /// planes of that size), in row-major order, with the sum and count of the depths
+    /// in its window that are non-zero and where `keep` is true.
+    pub fn each(
+        &mut self,
+        depth: &[u16],
+        keep: &[bool],
+        w: usize,
+        h: usize,
+        r: usize,
+        mut out: impl FnMut(usize, u64, u32),
+    ) {
+        let n = w.saturating_mul(h);
+        if depth.len() != n || keep.len() != n || n == 0 {
+            return;
+        }
+        // A window wider than the image is the whole image; up to 65 535 depths of at
+        // most 65 535 sum in a u32 (a window of more than that is not a smoothing).
+        let r = r.min(w.max(h)).min(32_767);
+        self.row_sum.clear();
+        self.row_sum.resize(n, 0);
+        self.row_count.clear();
+        self.row_count.resize(n, 0);
+        for v in 0..h {
+            let (line, kept) = (&depth[v * w..(v + 1) * w], &keep[v * w..(v + 1) * w]);
+            let value = |u: usize| {
+                if kept[u] && line[u] != 0 {
+                    (u32::from(line[u]), 1u32)
+                } else {
+                    (0, 0)
+                }
+            };
+            let (mut s, mut c) = (0u32, 0u32);
+            for u in 0..r.min(w) {
+                let (d, k) = value(u);
+                (s, c) = (s + d, c + k);
+            }
+            for u in 0..w {
+                if u + r < w {
+                    let (d, k) = value(u + r);
+                    (s, c) = (s + d, c + k);
+                }
+                if u > r {
+                    let (d, k) = value(u - r - 1);
+                    (s, c) = (s - d, c - k);
+                }
+                self.row_sum[v * w + u] = s;
+                self.row_count[v * w + u] = c;
+            }
+        }
+        self.col_sum.clear();
+        self.col_sum.resize(w, 0);
+        self.col_count.clear();
+        self.col_count.resize(w, 0);
+        let add = |me: &mut Self, row: usize, sign: bool| {
+            let (sums, counts) = (
+                &me.row_sum[row * w..(row + 1) * w],
+                &me.row_count[row * w..(row + 1) * w],
+            );
+            for (((cs, cc), &s), &c) in me
+                .col_sum
+                .iter_mut()
+                .zip(me.col_count.iter_mut())
+                .zip(sums)
+                .zip(counts)
+            {
+                if sign {
+                    (*cs, *cc) = (*cs + u64::from(s), *cc + c);
+                } else {
+                    (*cs, *cc) = (*cs - u64::from(s), *cc - c);
+                }
+            }
+        };
+        for v in 0..r.min(h) {
+            add(self, v, true);
+        }
+        for v in 0..h {
+            if v + r < h {
+                add(self, v + r, true);
+            }
+            if v > r {
+                add(self, v - r - 1, false);
+            }
+            for (u, (&s, &c)) in self.col_sum.iter().zip(&self.col_count).enumerate() {
+                out(v * w + u, s, c);
+            }
+        }
     }
 }
 
@@ -199,6 +278,47 @@ mod tests {
             }
         }
         d
+    }
+
+    #[test]
+    fn the_box_sums_agree_with_summing_every_window() {
+        let mut rng = crate::test_rng::Rng(0x5eed_1234_abcd_0001);
+        let mut sums = BoxMean::default();
+        for case in 0..200 {
+            let (w, h) = (
+                1 + (rng.next() % 12) as usize,
+                1 + (rng.next() % 12) as usize,
+            );
+            let r = (rng.next() % 5) as usize;
+            let depth: Vec<u16> = (0..w * h)
+                .map(|_| {
+                    if rng.next() % 5 == 0 {
+                        0
+                    } else {
+                        (rng.next() % 65536) as u16
+                    }
+                })
+                .collect();
+            let keep: Vec<bool> = (0..w * h).map(|_| rng.next() % 4 != 0).collect();
+            let mut got = Vec::new();
+            sums.each(&depth, &keep, w, h, r, |i, s, c| got.push((i, s, c)));
+            let mut want = Vec::new();
+            for v in 0..h {
+                for u in 0..w {
+                    let (mut s, mut c) = (0u64, 0u32);
+                    for qv in v.saturating_sub(r)..(v + r + 1).min(h) {
+                        for qu in u.saturating_sub(r)..(u + r + 1).min(w) {
+                            let q = qv * w + qu;
+                            if keep[q] && depth[q] != 0 {
+                                (s, c) = (s + u64::from(depth[q]), c + 1);
+                            }
+                        }
+                    }
+                    want.push((v * w + u, s, c));
+                }
+            }
+            assert_eq!(got, want, "case {case}: {w}x{h} r {r}");
+        }
     }
 
     #[test]
