@@ -111,6 +111,10 @@ fn main() {
         sweeps(seeds);
         return;
     }
+    if std::env::args().nth(2).as_deref() == Some("surface-only") {
+        surface_mean_rows(seeds);
+        return;
+    }
     let models = [
         CameraModel::PhoneTof,
         CameraModel::AzureKinect,
@@ -183,6 +187,56 @@ fn by_visibility(seeds: u64, label: &str, s: &BerrySettings) {
         .map(|&(n, m)| format!("{:.2} ({m}/{n})", m as f64 / n.max(1) as f64))
         .collect();
     println!("| {label} | {} |", cells.join(" | "));
+}
+
+/// The recommended chain (3 × 3 mean, 3 mm, step 1 mm, overlap 0) with the mean over
+/// the same surface only (`smooth_max_diff_mm`), against the edge filter's radius.
+fn surface_mean_rows(seeds: u64) {
+    let m = CameraModel::PhoneTof;
+    let mut chain = BerrySettings {
+        smooth_px: 1,
+        max_step_mm: Some(STEP_MM),
+        ..defaults(m, false, 350.0)
+    };
+    chain.growing.overlap_allowed = 0.0;
+    header(
+        "phone-tof 350 mm, 3 × 3 mean, 3 mm, step 1 mm, overlap 0: mean within mm, edge filter px",
+    );
+    for diff in [None, Some(1.0), Some(2.0), Some(3.0), Some(5.0)] {
+        for edge in [7.0f32, 5.0, 3.0] {
+            let s = BerrySettings {
+                smooth_max_diff_mm: diff,
+                edge_px: edge,
+                ..chain
+            };
+            let within = diff.map_or("all".to_string(), |d| format!("{d}"));
+            print(
+                &format!("mean within {within}, edge {edge}"),
+                &run(seeds, m, false, 350.0, &s),
+            );
+        }
+    }
+    let mut painted = BerrySettings {
+        smooth_px: 1,
+        max_step_mm: Some(STEP_MM),
+        smooth_max_diff_mm: Some(2.0),
+        ..defaults(m, true, 350.0)
+    };
+    painted.growing.overlap_allowed = 0.0;
+    print(
+        "mean within 2, edge 7, painted",
+        &run(seeds, m, true, 350.0, &painted),
+    );
+    println!(
+        "\n| phone-tof 350 mm, recall by seen fraction of the berry | < 0.6 | 0.6–0.8 | 0.8–0.9 | 0.9–0.95 | ≥ 0.95 |"
+    );
+    println!("|---|---|---|---|---|---|");
+    by_visibility(seeds, "3 × 3 mean, 3 mm, step 1 mm, overlap 0", &chain);
+    let within = BerrySettings {
+        smooth_max_diff_mm: Some(2.0),
+        ..chain
+    };
+    by_visibility(seeds, "the same, mean within 2 mm", &within);
 }
 
 fn sweeps(seeds: u64) {

@@ -75,6 +75,11 @@ pub struct BerriesArgs {
     /// berries partly hidden behind others: see docs/VALIDATION.md.
     #[arg(long)]
     pub max_step_mm: Option<f64>,
+    /// With `--smooth-px`: average only the window's pixels within this depth of the
+    /// centre pixel's, mm (above 0, to 100; not in the thesis; unset: every kept pixel).
+    /// Keeps the mean from blurring the edge where one berry hides another.
+    #[arg(long)]
+    pub smooth_max_diff_mm: Option<f64>,
     /// Least distance of a peak from the kept region's edge, px (0 to 50; thesis: 7).
     #[arg(long, default_value_t = 7.0)]
     pub edge_px: f64,
@@ -151,6 +156,15 @@ pub(crate) fn settings(
             Some(m) => {
                 return Err(CliError::Input(format!(
                     "--max-step-mm: {m} is not above 0 (leave it out to join every pair)"
+                )))
+            }
+            None => None,
+        },
+        smooth_max_diff_mm: match args.smooth_max_diff_mm {
+            Some(m) if m > 0.0 => Some(bounded("--smooth-max-diff-mm", m, 0.0, 100.0)?),
+            Some(m) => {
+                return Err(CliError::Input(format!(
+                    "--smooth-max-diff-mm: {m} is not above 0 (leave it out to average every kept pixel)"
                 )))
             }
             None => None,

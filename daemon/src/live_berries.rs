@@ -64,6 +64,7 @@ pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
         edge_px: cfg.edge_px as f32,
         smooth_px: cfg.smooth_px,
         max_step_mm: cfg.max_step_mm,
+        smooth_max_diff_mm: cfg.smooth_max_diff_mm,
         berry_bias_mm: cfg.berry_bias_mm,
         ..BerrySettings::default()
     }

@@ -146,6 +146,7 @@ pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
             "edge_px": s.edge_px,
             "smooth_px": s.smooth_px,
             "max_step_mm": s.max_step_mm,
+            "smooth_max_diff_mm": s.smooth_max_diff_mm,
             "berry_bias_mm": s.berry_bias_mm,
             "overlap_allowed": s.growing.overlap_allowed,
         },

@@ -11,7 +11,9 @@
 //! a bunch (a 70 mm ball of berries about 16 mm apart at 350 mm), median of 20 runs;
 //! and the whole `BerryDetector::detect` chain on the frame, median of 30 runs: the
 //! thesis's raw map, with a 3 × 3 mean, with the mean and a 1 mm step cut, and the
-//! same with a range mask at 450 mm that leaves only the berries' pixels.
+//! same with a range mask at 450 mm that leaves only the berries' pixels; and the last
+//! two with white noise of 1 mm RMS on the depth, and the last of them with the mean
+//! within 2 mm of the centre pixel.
 
 use std::time::{Duration, Instant};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
@@ -86,6 +88,21 @@ fn main() {
         ir: None,
         depth_to_color: Extrinsics::IDENTITY,
     };
+    // The same frame with white noise of 1 mm RMS, as the simulator's ToF models give
+    // at lab distances: many more local minima than the clean frame.
+    let mut noisy = frame.clone();
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    for d in &mut noisy.depth {
+        let mut uniform = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Sum of three uniforms: variance 3/12, scaled to 1 mm RMS.
+        let n = (uniform() + uniform() + uniform() - 1.5) * 2.0;
+        *d = (f64::from(*d) + n).round().max(1.0) as u16;
+    }
     let mut detector = BerryDetector::new();
     let cases = [
         (0u32, None, None),
@@ -94,23 +111,32 @@ fn main() {
         // The range mask cuts the background, as at the lab: the berries' pixels only.
         (1, Some(1.0), Some(450.0)),
     ];
-    for (smooth_px, max_step_mm, max_range_mm) in cases {
+    for (noise, smooth_px, max_step_mm, max_range_mm) in
+        cases.iter().map(|&(a, b, c)| ("clean", a, b, c)).chain([
+            ("noise 1 mm", 1, Some(1.0), None),
+            ("noise 1 mm", 1, Some(1.0), Some(450.0)),
+            ("noise 1 mm, mean within 2 mm", 1, Some(1.0), Some(450.0)),
+        ])
+    {
+        let input = if noise == "clean" { &frame } else { &noisy };
+        let smooth_max_diff_mm = noise.contains("within").then_some(2.0);
         let s = BerrySettings {
             smooth_px,
             max_step_mm,
             max_range_mm,
+            smooth_max_diff_mm,
             ..BerrySettings::default()
         };
         let mut times = Vec::new();
         let mut n = 0;
         for _ in 0..30 {
             let t = Instant::now();
-            n = detector.detect(&frame, &s).len();
+            n = detector.detect(input, &s).len();
             times.push(t.elapsed());
         }
         times.sort_unstable();
         println!(
-            "berry detection (whole chain, smooth_px {smooth_px}, max_step_mm {max_step_mm:?}, max_range_mm {max_range_mm:?}), 640x480: median {:.2} ms, min {:.2} ms, max {:.2} ms, {n} berries",
+            "berry detection (whole chain, {noise}, smooth_px {smooth_px}, max_step_mm {max_step_mm:?}, max_range_mm {max_range_mm:?}), 640x480: median {:.2} ms, min {:.2} ms, max {:.2} ms, {n} berries",
             ms(times[times.len() / 2]),
             ms(times[0]),
             ms(times[times.len() - 1])

@@ -7,7 +7,8 @@
 //!    gives no value; default 3 mm, an assumption), optionally after a masked sliding
 //!    mean of radius `smooth_px` (default 0: none, as the thesis), and optionally with
 //!    neighbours more than `max_step_mm` apart in depth not joined (not in the thesis;
-//!    default: all joined). The step cut keeps a berry partly hidden behind another
+//!    default: all joined), and optionally with the mean taken only over pixels within
+//!    `smooth_max_diff_mm` of the centre's depth (not in the thesis). The step cut keeps a berry partly hidden behind another
 //!    from dying where its surface meets the nearer one's edge; persistence then counts
 //!    only the smooth part of each surface, up to where it steepens past the step.
 //! 3. Drop peaks closer than `edge_px` to the kept region's edge (thesis: 7 px). The
@@ -23,6 +24,7 @@ use crate::berry_sizing::{back_project, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
 use crate::edge_test::EdgeTest;
 use crate::peak_snap::BoxMean;
+use crate::surface_mean::SurfaceMean;
 use vinescan_protocol::capture::DepthFrame;
 
 /// Settings of [`BerryDetector`].
@@ -47,6 +49,11 @@ pub struct BerrySettings {
     /// (0: none, the thesis's raw map; 1: 3 × 3; 2: 5 × 5, the window the thesis smooths
     /// with before snapping detections to peaks). Only kept pixels are averaged.
     pub smooth_px: u32,
+    /// With `smooth_px`: the mean averages only the window's pixels whose depth is
+    /// within this of the centre pixel's, mm ([`crate::surface_mean`]; not in the
+    /// thesis), so that it does not blur the edge where one berry hides another; `None`
+    /// averages every kept pixel of the window.
+    pub smooth_max_diff_mm: Option<f64>,
     /// Largest depth step between neighbouring pixels that still connects them in the
     /// peak search, mm ([`crate::depth_peaks`]; not in the thesis); `None` connects
     /// every pair of neighbours, as the thesis.
@@ -65,6 +72,7 @@ impl Default for BerrySettings {
             close_px: 1,
             berry_bias_mm: 0.0,
             smooth_px: 0,
+            smooth_max_diff_mm: None,
             max_step_mm: None,
             growing: Growing::default(),
         }
@@ -94,6 +102,7 @@ pub struct BerryDetector {
     kept: Vec<bool>,
     edges: EdgeTest,
     box_mean: BoxMean,
+    surface_mean: SurfaceMean,
     smoothed: Vec<u16>,
 }
 
@@ -128,20 +137,25 @@ impl BerryDetector {
             smoothed.clear();
             smoothed.resize(n, 0);
             let kept = &self.kept;
-            self.box_mean.each(
-                &frame.depth,
-                kept,
-                k.width as usize,
-                k.height as usize,
-                s.smooth_px as usize,
-                |i, sum, count| {
-                    if kept[i] && count > 0 {
-                        // The mean as `SmoothedDepth` has it (f32), in tenths.
-                        let mean = f64::from((sum as f64 / f64::from(count)) as f32);
-                        smoothed[i] = (mean * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16;
-                    }
-                },
-            );
+            // The mean as `SmoothedDepth` has it (f32), in tenths.
+            let mut put = |i: usize, sum: u64, count: u32| {
+                if kept[i] && count > 0 {
+                    let mean = f64::from((sum as f64 / f64::from(count)) as f32);
+                    smoothed[i] = (mean * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16;
+                }
+            };
+            let (w, h) = (k.width as usize, k.height as usize);
+            let r = s.smooth_px as usize;
+            match s.smooth_max_diff_mm {
+                Some(diff) => {
+                    let diff = (diff / unit).floor().clamp(0.0, f64::from(u16::MAX)) as u16;
+                    self.surface_mean
+                        .each(&frame.depth, kept, (w, h), r, diff, |i, sum, count| {
+                            put(i, u64::from(sum), count)
+                        })
+                }
+                None => self.box_mean.each(&frame.depth, kept, w, h, r, put),
+            }
             SMOOTH_SCALE
         } else {
             1.0

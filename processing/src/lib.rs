@@ -53,6 +53,7 @@ pub mod peak_snap;
 pub mod pipeline;
 pub mod quality;
 pub mod registration;
+pub mod surface_mean;
 #[cfg(test)]
 mod test_rng;
 pub mod volume;

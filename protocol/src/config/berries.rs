@@ -38,6 +38,11 @@ pub struct BerriesConfig {
     /// keeps berries partly hidden behind others (docs/VALIDATION.md: 1 mm with
     /// `smooth_px` 1 raises the simulated recall from 0.47 to 0.7).
     pub max_step_mm: Option<f64>,
+    /// With `smooth_px`: average only the window's pixels within this depth of the
+    /// centre pixel's, mm (above 0, to 100; not in the thesis); unset averages every
+    /// kept pixel. Keeps the mean from blurring the edge where one berry hides another
+    /// (docs/VALIDATION.md).
+    pub smooth_max_diff_mm: Option<f64>,
     /// The camera's depth bias on unpainted berries, mm, taken off before sizing (0 to
     /// 50; default 0; the thesis measures ≈ 8 mm for ToF and LiDAR cameras).
     pub berry_bias_mm: f64,
@@ -57,6 +62,7 @@ impl Default for BerriesConfig {
             edge_px: 7.0,
             smooth_px: 0,
             max_step_mm: None,
+            smooth_max_diff_mm: None,
             berry_bias_mm: 0.0,
             cloud_stride: 4,
         }
@@ -97,6 +103,13 @@ impl BerriesConfig {
                 FloatRange::above(0.0, 100.0, "mm"),
             )?;
         }
+        if let Some(m) = self.smooth_max_diff_mm {
+            bounds::float(
+                "berries.smooth_max_diff_mm",
+                m,
+                FloatRange::above(0.0, 100.0, "mm"),
+            )?;
+        }
         bounds::float(
             "berries.berry_bias_mm",
             self.berry_bias_mm,
@@ -131,6 +144,10 @@ mod tests {
             (
                 |b| b.max_step_mm = Some(f64::INFINITY),
                 "berries.max_step_mm",
+            ),
+            (
+                |b| b.smooth_max_diff_mm = Some(-2.0),
+                "berries.smooth_max_diff_mm",
             ),
             (|b| b.berry_bias_mm = -1.0, "berries.berry_bias_mm"),
         ];

@@ -27,6 +27,9 @@ const RECALL_UNOCCLUDED: f64 = 0.85;
 const MEDIAN_RADIUS_MM: f64 = 1.0;
 /// Without the step cut the recall is lower by at least this much.
 const CUT_GAIN: f64 = 0.15;
+/// The mean over the same surface only (within 2 mm) raises the recall by at least
+/// this much (measured on seeds 1–10: +0.08; on seeds 11–30: +0.05).
+const SURFACE_GAIN: f64 = 0.03;
 /// Painted bunches give fewer peaks than this fraction of the unpainted ones' count.
 const PAINTED_RATIO: f64 = 0.85;
 
@@ -39,8 +42,15 @@ struct Pooled {
 }
 
 /// The recommended settings with a step cut (`Some`, mm), or without one and with
-/// the 2 mm threshold that then suits (`None`).
-fn pooled(model: CameraModel, painted: bool, distance: f64, step: Option<f64>) -> Pooled {
+/// the 2 mm threshold that then suits (`None`); with the mean over pixels within
+/// `within` mm of the centre's depth, or over every kept pixel.
+fn pooled(
+    model: CameraModel,
+    painted: bool,
+    distance: f64,
+    step: Option<f64>,
+    within: Option<f64>,
+) -> Pooled {
     let (bias, range) = default_bias_and_range(model, painted, distance);
     let mut s = BerrySettings {
         max_range_mm: Some(range),
@@ -48,6 +58,7 @@ fn pooled(model: CameraModel, painted: bool, distance: f64, step: Option<f64>) -
         smooth_px: 1,
         min_persistence_mm: if step.is_some() { 3.0 } else { 2.0 },
         max_step_mm: step,
+        smooth_max_diff_mm: within,
         ..BerrySettings::default()
     };
     // The simulated berries are rigid spheres that touch: no overlap is right for them
@@ -77,8 +88,8 @@ fn pooled(model: CameraModel, painted: bool, distance: f64, step: Option<f64>) -
 
 #[test]
 fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
-    let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0));
-    let uncut = pooled(CameraModel::PhoneTof, false, 350.0, None);
+    let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None);
+    let uncut = pooled(CameraModel::PhoneTof, false, 350.0, None, None);
     eprintln!(
         "phone-tof 350 mm, step 1 mm: precision {:.3}, recall {:.3} (unoccluded {:.3}), \
          median radius error {:.2} mm, {} peaks; without the cut: recall {:.3}",
@@ -104,13 +115,42 @@ fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
     );
 }
 
+/// A berry partly hidden behind a nearer one keeps its peak when the mean does not
+/// average the nearer berry's depth in (docs/VALIDATION.md, "The same-surface mean").
+#[test]
+fn the_same_surface_mean_finds_more_partly_hidden_berries() {
+    let plain = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None);
+    let within = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), Some(2.0));
+    eprintln!(
+        "phone-tof 350 mm, step 1 mm: recall {:.3} with the plain mean, {:.3} with the mean \
+         within 2 mm (precision {:.3}, median radius error {:.2} mm)",
+        plain.recall, within.recall, within.precision, within.median_radius_error_mm
+    );
+    assert!(
+        within.recall >= plain.recall + SURFACE_GAIN,
+        "recall {} within 2 mm, {} plain",
+        within.recall,
+        plain.recall
+    );
+    assert!(
+        within.precision >= PRECISION,
+        "precision {}",
+        within.precision
+    );
+    assert!(
+        within.median_radius_error_mm <= MEDIAN_RADIUS_MM,
+        "median radius error {}",
+        within.median_radius_error_mm
+    );
+}
+
 /// With the thesis's connectivity (no step cut), where peaks stand out only by the
 /// pointed tip: the cut finds the smooth caps of painted berries too, and the
 /// difference shrinks (docs/VALIDATION.md).
 #[test]
 fn painted_berries_give_fewer_peaks() {
-    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0, None);
-    let painted = pooled(CameraModel::PhoneTof, true, 350.0, None);
+    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0, None, None);
+    let painted = pooled(CameraModel::PhoneTof, true, 350.0, None, None);
     eprintln!(
         "peaks: unpainted {}, painted {}",
         unpainted.peaks, painted.peaks
