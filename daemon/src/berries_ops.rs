@@ -135,6 +135,18 @@ pub(crate) fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, CliEr
     }
 }
 
+/// An optional flag that must be above 0 and at most `hi` when given; `unset` says what
+/// leaving it out does.
+fn above_zero(flag: &str, v: Option<f64>, hi: f64, unset: &str) -> Result<Option<f64>, CliError> {
+    match v {
+        Some(m) if m > 0.0 => Ok(Some(bounded(flag, m, 0.0, hi)?)),
+        Some(m) => Err(CliError::Input(format!(
+            "{flag}: {m} is not above 0 ({unset})"
+        ))),
+        None => Ok(None),
+    }
+}
+
 /// The detector settings of the flags; `default_range_mm` and `default_bias_mm` stand
 /// in for the flags left out.
 pub(crate) fn settings(
@@ -151,24 +163,18 @@ pub(crate) fn settings(
         },
         edge_px: bounded("--edge-px", args.edge_px, 0.0, 50.0)? as f32,
         smooth_px: bounded("--smooth-px", f64::from(args.smooth_px), 0.0, 5.0)? as u32,
-        max_step_mm: match args.max_step_mm {
-            Some(m) if m > 0.0 => Some(bounded("--max-step-mm", m, 0.0, 100.0)?),
-            Some(m) => {
-                return Err(CliError::Input(format!(
-                    "--max-step-mm: {m} is not above 0 (leave it out to join every pair)"
-                )))
-            }
-            None => None,
-        },
-        smooth_max_diff_mm: match args.smooth_max_diff_mm {
-            Some(m) if m > 0.0 => Some(bounded("--smooth-max-diff-mm", m, 0.0, 100.0)?),
-            Some(m) => {
-                return Err(CliError::Input(format!(
-                    "--smooth-max-diff-mm: {m} is not above 0 (leave it out to average every kept pixel)"
-                )))
-            }
-            None => None,
-        },
+        max_step_mm: above_zero(
+            "--max-step-mm",
+            args.max_step_mm,
+            100.0,
+            "leave it out to join every pair",
+        )?,
+        smooth_max_diff_mm: above_zero(
+            "--smooth-max-diff-mm",
+            args.smooth_max_diff_mm,
+            100.0,
+            "leave it out to average every kept pixel",
+        )?,
         berry_bias_mm: bounded(
             "--berry-bias-mm",
             args.berry_bias_mm.unwrap_or(default_bias_mm),
