@@ -1,12 +1,15 @@
 //! Why visible-centre berries are missed: for each simulated bunch (phone-tof, 350 mm;
-//! the chain 3 × 3 mean, 3 mm, step 1 mm, overlap 0, with the plain mean and with the
-//! mean within 2 mm of the centre pixel), every berry whose centre is visible and that
+//! the chain 3 × 3 mean, 3 mm, step 1 mm, overlap 0, with the plain mean, with the
+//! mean within 2 mm of the centre pixel, and with that and the edge filter asking at
+//! most half the berry's image radius), every berry whose centre is visible and that
 //! the detector did not match is put in the first stage of the chain that lost it:
 //!
 //! - **no peak**: no depth peak of persistence ≥ 0.3 mm within half the berry's image
 //!   radius of its centre's pixel (the search without edge filter and threshold);
 //! - **persistence**: there is one, but below the threshold;
-//! - **edge filter**: one above the threshold, removed by the 7 px edge filter;
+//! - **edge filter**: one above the threshold, removed by the edge filter (the edge
+//!   misses are also split into normal and small berries, by what lies outside at the
+//!   closed mask's nearest outside pixel, with their median distance from it);
 //! - **sizing**: one that survives the filters, whose sphere's centre lands more than
 //!   the true radius from the true centre (or that another berry's match took).
 //!
@@ -41,14 +44,16 @@ fn main() {
         ..BerrySettings::default()
     };
     s.growing.overlap_allowed = 0.0;
-    for diff in [None, Some(2.0)] {
+    for (diff, fraction) in [(None, None), (Some(2.0), None), (Some(2.0), Some(0.5))] {
         let s = BerrySettings {
             smooth_max_diff_mm: diff,
+            edge_radius_fraction: fraction,
             ..s
         };
         println!(
-            "mean within: {}",
-            diff.map_or("every kept pixel".into(), |d: f64| format!("{d} mm"))
+            "mean within: {}; edge filter: {}",
+            diff.map_or("every kept pixel".into(), |d: f64| format!("{d} mm")),
+            fraction.map_or("7 px".into(), |f: f64| format!("min(7 px, {f} r_px)"))
         );
         diagnose(first..first + seeds, model, &s);
     }
@@ -70,6 +75,10 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
     let (mut visible, mut matched) = (0, 0);
     let (mut detections, mut true_matches, mut precisions) = (0, 0, Vec::new());
     let mut by_fraction: Vec<(f64, usize)> = Vec::new();
+    // Edge-filter misses: [normal, small] × what lies outside the nearest: [no depth,
+    // beyond the range, low confidence, a hole the closing kept]; and their distances to that pixel.
+    let mut edge_kinds = [[0usize; 4]; 2];
+    let mut edge_dists: Vec<f64> = Vec::new();
     let bunches = seeds.end - seeds.start;
     for seed in seeds {
         let e = evaluate(seed, model, false, &spec, &s);
@@ -107,6 +116,13 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
             };
             counts[stage] += 1;
             by_fraction.push((t.visible_fraction, stage));
+            if stage == 2 {
+                let c = t.centre_mm;
+                let (u, v) = (k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy);
+                let (kind, d) = nearest_outside(&e.sim.frame, &s, u, v);
+                edge_kinds[usize::from(t.small)][kind] += 1;
+                edge_dists.push(d);
+            }
         }
     }
     let missed: usize = counts.iter().sum();
@@ -121,6 +137,17 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
     {
         println!("  {name}: {n}");
     }
+    edge_dists.sort_by(f64::total_cmp);
+    println!(
+        "  edge misses, normal / small berries: {} / {}; outside their nearest: no depth {}, beyond the range {}, low confidence {}, a kept hole {}; distance median {:.1} px",
+        edge_kinds[0].iter().sum::<usize>(),
+        edge_kinds[1].iter().sum::<usize>(),
+        edge_kinds[0][0] + edge_kinds[1][0],
+        edge_kinds[0][1] + edge_kinds[1][1],
+        edge_kinds[0][2] + edge_kinds[1][2],
+        edge_kinds[0][3] + edge_kinds[1][3],
+        edge_dists.get(edge_dists.len() / 2).copied().unwrap_or(f64::NAN)
+    );
     for (lo, hi) in [(0.0, 0.6), (0.6, 0.8), (0.8, 0.95), (0.95, 1.01)] {
         let mut c = [0usize; 4];
         for &(f, st) in &by_fraction {
@@ -133,4 +160,68 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
             c[0], c[1], c[2], c[3]
         );
     }
+}
+
+/// What the closed kept mask's nearest outside pixel to (`u`, `v`) is (0 no depth, 1
+/// beyond the range, 2 low confidence, 3 a hole the closing kept), and its distance, px.
+fn nearest_outside(
+    f: &vinescan_protocol::capture::DepthFrame,
+    s: &BerrySettings,
+    u: f64,
+    v: f64,
+) -> (usize, f64) {
+    let (kind, dist, _) = nearest_outside_at(f, s, u, v);
+    (kind, dist)
+}
+
+/// [`nearest_outside`] with the outside pixel's offset from (`u`, `v`).
+fn nearest_outside_at(
+    f: &vinescan_protocol::capture::DepthFrame,
+    s: &BerrySettings,
+    u: f64,
+    v: f64,
+) -> (usize, f64, (i64, i64)) {
+    let (w, h) = (f.intrinsics.width as i64, f.intrinsics.height as i64);
+    let (u0, v0) = (u.round() as i64, v.round() as i64);
+    let range = s.max_range_mm.unwrap_or(f64::INFINITY) / f.depth_unit_mm;
+    let kind_at = |x: i64, y: i64| -> Option<usize> {
+        if x < 0 || y < 0 || x >= w || y >= h {
+            return Some(0);
+        }
+        let i = (y * w + x) as usize;
+        let d = f.depth[i];
+        if d == 0 {
+            Some(0)
+        } else if f64::from(d) > range {
+            Some(1)
+        } else if f.confidence[i] < s.min_confidence {
+            Some(2)
+        } else {
+            None
+        }
+    };
+    let r = s.close_px as i64;
+    let dilated =
+        |x: i64, y: i64| (-r..=r).any(|dy| (-r..=r).any(|dx| kind_at(x + dx, y + dy).is_none()));
+    let closed = |x: i64, y: i64| {
+        x >= 0
+            && y >= 0
+            && x < w
+            && y < h
+            && (-r..=r).all(|dy| (-r..=r).all(|dx| dilated(x + dx, y + dy)))
+    };
+    let mut best = (3, f64::INFINITY, (0, 0));
+    for dv in -12..=12i64 {
+        for du in -12..=12i64 {
+            let (x, y) = (u0 + du, v0 + dv);
+            if closed(x, y) {
+                continue;
+            }
+            let dist = ((du * du + dv * dv) as f64).sqrt();
+            if dist < best.1 {
+                best = (kind_at(x, y).unwrap_or(3), dist, (du, dv));
+            }
+        }
+    }
+    best
 }

@@ -190,7 +190,9 @@ fn by_visibility(seeds: u64, label: &str, s: &BerrySettings) {
 }
 
 /// The recommended chain (3 × 3 mean, 3 mm, step 1 mm, overlap 0) with the mean over
-/// the same surface only (`smooth_max_diff_mm`), against the edge filter's radius.
+/// the same surface only (`smooth_max_diff_mm`), against the edge filter's radius and
+/// with the edge filter asking at most a fraction of each berry's image radius
+/// (`edge_radius_fraction`).
 fn surface_mean_rows(seeds: u64) {
     let m = CameraModel::PhoneTof;
     let mut chain = BerrySettings {
@@ -216,6 +218,17 @@ fn surface_mean_rows(seeds: u64) {
             );
         }
     }
+    for fraction in [0.3, 0.5, 0.7, 1.0] {
+        let s = BerrySettings {
+            smooth_max_diff_mm: Some(2.0),
+            edge_radius_fraction: Some(fraction),
+            ..chain
+        };
+        print(
+            &format!("mean within 2, edge min(7, {fraction} r_px)"),
+            &run(seeds, m, false, 350.0, &s),
+        );
+    }
     let mut painted = BerrySettings {
         smooth_px: 1,
         max_step_mm: Some(STEP_MM),
@@ -227,6 +240,14 @@ fn surface_mean_rows(seeds: u64) {
         "mean within 2, edge 7, painted",
         &run(seeds, m, true, 350.0, &painted),
     );
+    let painted_fraction = BerrySettings {
+        edge_radius_fraction: Some(0.5),
+        ..painted
+    };
+    print(
+        "mean within 2, edge min(7, 0.5 r_px), painted",
+        &run(seeds, m, true, 350.0, &painted_fraction),
+    );
     println!(
         "\n| phone-tof 350 mm, recall by seen fraction of the berry | < 0.6 | 0.6–0.8 | 0.8–0.9 | 0.9–0.95 | ≥ 0.95 |"
     );
@@ -237,6 +258,15 @@ fn surface_mean_rows(seeds: u64) {
         ..chain
     };
     by_visibility(seeds, "the same, mean within 2 mm", &within);
+    let fraction = BerrySettings {
+        edge_radius_fraction: Some(0.5),
+        ..within
+    };
+    by_visibility(
+        seeds,
+        "the same, edge filter min(7 px, 0.5 r_px)",
+        &fraction,
+    );
 }
 
 fn sweeps(seeds: u64) {

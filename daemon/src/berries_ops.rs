@@ -83,6 +83,11 @@ pub struct BerriesArgs {
     /// Least distance of a peak from the kept region's edge, px (0 to 50; thesis: 7).
     #[arg(long, default_value_t = 7.0)]
     pub edge_px: f64,
+    /// Ask a peak for at most this fraction of its berry's image radius from the edge:
+    /// `min(edge px, fraction × radius px)` (above 0, to 1; not in the thesis; unset:
+    /// the edge px of every peak). Keeps small berries at a bunch's outline.
+    #[arg(long)]
+    pub edge_radius_fraction: Option<f64>,
     /// Overlap of neighbouring spheres allowed before they shrink, as a fraction of the
     /// radius (0 to 1; thesis: 0.5, for squashed Chardonnay berries).
     #[arg(long, default_value_t = 0.5)]
@@ -162,6 +167,12 @@ pub(crate) fn settings(
             None => None,
         },
         edge_px: bounded("--edge-px", args.edge_px, 0.0, 50.0)? as f32,
+        edge_radius_fraction: above_zero(
+            "--edge-radius-fraction",
+            args.edge_radius_fraction,
+            1.0,
+            "leave it out to ask the edge px of every peak",
+        )?,
         smooth_px: bounded("--smooth-px", f64::from(args.smooth_px), 0.0, 5.0)? as u32,
         max_step_mm: above_zero(
             "--max-step-mm",

@@ -1069,12 +1069,17 @@ fn berries_sim_bunch_scores_against_the_true_berries() {
         cut["matched_visible"].as_u64() > thesis["matched_visible"].as_u64(),
         "cut {cut}\nthesis {thesis}"
     );
-    let mut c = bin();
-    c.args(["berries", "--sim-bunch", "3", "--max-step-mm", "0"]);
-    let bad = run(c, Duration::from_secs(30));
-    assert_eq!(bad.status.code(), Some(2));
-    assert!(stderr(&bad).contains("--max-step-mm"), "{}", stderr(&bad));
-    assert_eq!(stderr(&bad).trim().lines().count(), 1, "{}", stderr(&bad));
+    let by_radius = sim(&["--max-step-mm", "1", "--edge-radius-fraction", "0.5"]);
+    assert_eq!(by_radius["settings"]["edge_radius_fraction"], 0.5);
+    assert!(cut["settings"]["edge_radius_fraction"].is_null());
+    for (flag, value) in [("--max-step-mm", "0"), ("--edge-radius-fraction", "1.5")] {
+        let mut c = bin();
+        c.args(["berries", "--sim-bunch", "3", flag, value]);
+        let bad = run(c, Duration::from_secs(30));
+        assert_eq!(bad.status.code(), Some(2));
+        assert!(stderr(&bad).contains(flag), "{}", stderr(&bad));
+        assert_eq!(stderr(&bad).trim().lines().count(), 1, "{}", stderr(&bad));
+    }
 }
 
 fn mcap_in(dir: &Path) -> PathBuf {

@@ -16,9 +16,13 @@
 //!    `close_px` (default 1: a 3 × 3 dilation, then erosion), so that isolated missing
 //!    pixels inside a berry, which ToF cameras drop here and there, do not count as
 //!    edges (an assumption: without it a few percent of scattered dropout puts an
-//!    "edge" within 7 px of every peak).
+//!    "edge" within 7 px of every peak). With `edge_radius_fraction` (not in the
+//!    thesis; default: none) a peak needs only `min(edge_px, fraction · r_px)`, its
+//!    grown sphere's image radius: 7 px is wider than a 4 mm berry at 350 mm (5.8 px),
+//!    so every small berry at the bunch's outline is lost without it.
 //! 4. Back-project each peak (its depth less `berry_bias_mm`, the camera's known depth
-//!    bias on berries, if set), grow one sphere per peak together.
+//!    bias on berries, if set), grow one sphere per peak together (with
+//!    `edge_radius_fraction`, before step 3, among all the peaks).
 
 use crate::berry_sizing::{back_project, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
@@ -38,6 +42,13 @@ pub struct BerrySettings {
     pub min_persistence_mm: f64,
     /// Least distance of a peak from the kept region's edge, px (thesis: 7).
     pub edge_px: f32,
+    /// The edge filter asks a peak for at most this fraction of its berry's image
+    /// radius (the grown sphere's radius in px at its centre's depth): a peak is kept
+    /// if its distance from the edge is at least `min(edge_px, fraction · r_px)`, so
+    /// that a small berry at the bunch's outline is not lost to a filter wider than it
+    /// (not in the thesis; spheres are then grown among all the peaks, before the
+    /// filter). `None`: `edge_px` for every peak, as the thesis.
+    pub edge_radius_fraction: Option<f64>,
     /// Radius of the closing that fills small holes before the edge is found, px
     /// (0: none).
     pub close_px: u32,
@@ -69,6 +80,7 @@ impl Default for BerrySettings {
             max_range_mm: None,
             min_persistence_mm: 3.0,
             edge_px: 7.0,
+            edge_radius_fraction: None,
             close_px: 1,
             berry_bias_mm: 0.0,
             smooth_px: 0,
@@ -179,13 +191,16 @@ impl BerryDetector {
         );
         self.edges
             .reset(k.width as usize, k.height as usize, s.close_px as usize);
-        let peaks: Vec<_> = peaks
-            .into_iter()
-            .filter(|p| {
-                self.edges
-                    .far_from_edge(&self.kept, p.u as usize, p.v as usize, s.edge_px)
-            })
-            .collect();
+        let edges = &mut self.edges;
+        let kept = &self.kept;
+        let mut far = |p: &crate::depth_peaks::DepthPeak, edge_px: f32| {
+            edges.far_from_edge(kept, p.u as usize, p.v as usize, edge_px)
+        };
+        let peaks: Vec<_> = match s.edge_radius_fraction {
+            // The sphere's size is asked of the filter: grow first.
+            Some(_) => peaks,
+            None => peaks.into_iter().filter(|p| far(p, s.edge_px)).collect(),
+        };
         let surface: Vec<[f64; 3]> = peaks
             .iter()
             .map(|p| {
@@ -202,7 +217,13 @@ impl BerryDetector {
         grow_spheres(&surface, &s.growing)
             .into_iter()
             .zip(&peaks)
-            .filter(|(sphere, _)| sphere.r > 0.0)
+            .filter(|(sphere, p)| {
+                sphere.r > 0.0
+                    && s.edge_radius_fraction.is_none_or(|f| {
+                        let r_px = k.fx * sphere.r / sphere.centre[2].max(unit);
+                        far(p, s.edge_px.min((f * r_px) as f32))
+                    })
+            })
             .map(|(sphere, p)| Berry {
                 u: p.u,
                 v: p.v,
@@ -366,5 +387,43 @@ mod tests {
         let mut bad = frame(&[], 0.0);
         bad.depth.pop();
         assert!(BerryDetector::new().detect(&bad, &s).is_empty());
+    }
+
+    #[test]
+    fn the_edge_filter_by_radius_keeps_a_small_berry_at_the_outline_only() {
+        // A small berry at a bunch's outline (background beyond the range on its
+        // left), pressed against a big one on its right.
+        let small = ([-12.0, 0.0, 350.0], 5.0);
+        let big = ([1.0, 0.0, 350.0], 8.0);
+        let f = frame(&[small, big], 3.0);
+        let mut s = BerrySettings {
+            max_range_mm: Some(400.0),
+            ..BerrySettings::default()
+        };
+        s.growing.overlap_allowed = 0.0;
+        let at_small = |found: &[Berry]| {
+            found
+                .iter()
+                .filter(|b| (b.centre_mm[0] - small.0[0]).abs() < small.1)
+                .count()
+        };
+        let thesis = BerryDetector::new().detect(&f, &s);
+        assert_eq!(at_small(&thesis), 0, "{thesis:?}");
+        let by_radius = BerrySettings {
+            edge_radius_fraction: Some(0.5),
+            ..s
+        };
+        let found = BerryDetector::new().detect(&f, &by_radius);
+        assert_eq!(at_small(&found), 1, "{found:?}");
+        assert_eq!(found.len(), 2, "{found:?}");
+        // A plane leaning towards its own outline peaks at the outline: still dropped.
+        let mut plane = frame(&[], 0.0);
+        for v in 60..180usize {
+            for u in 100..220usize {
+                plane.depth[v * 320 + u] = (330 + (u - 100) / 2) as u16;
+            }
+        }
+        let found = BerryDetector::new().detect(&plane, &by_radius);
+        assert!(found.is_empty(), "{found:?}");
     }
 }

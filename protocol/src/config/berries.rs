@@ -30,6 +30,11 @@ pub struct BerriesConfig {
     /// Least distance of a peak from the kept region's edge, px (0 to 100; default 7,
     /// the thesis's).
     pub edge_px: f64,
+    /// The edge filter asks a peak for at most this fraction of its berry's image
+    /// radius: it needs `min(edge_px, fraction × radius in px)` (above 0, to 1; not in
+    /// the thesis); unset asks `edge_px` of every peak, as the thesis. Keeps the small
+    /// berries at a bunch's outline (docs/VALIDATION.md).
+    pub edge_radius_fraction: Option<f64>,
     /// Radius of the masked mean applied to the depth before the peak search, px (0 to
     /// 8; default 0, the thesis's raw map; 1 is 3 × 3: see docs/VALIDATION.md).
     pub smooth_px: u32,
@@ -60,6 +65,7 @@ impl Default for BerriesConfig {
             max_range_mm: None,
             min_persistence_mm: 3.0,
             edge_px: 7.0,
+            edge_radius_fraction: None,
             smooth_px: 0,
             max_step_mm: None,
             smooth_max_diff_mm: None,
@@ -95,6 +101,13 @@ impl BerriesConfig {
             self.edge_px,
             FloatRange::closed(0.0, 100.0, "px"),
         )?;
+        if let Some(f) = self.edge_radius_fraction {
+            bounds::float(
+                "berries.edge_radius_fraction",
+                f,
+                FloatRange::above(0.0, 1.0, ""),
+            )?;
+        }
         bounds::int("berries.smooth_px", self.smooth_px, 0, 8)?;
         if let Some(m) = self.max_step_mm {
             bounds::float(
@@ -150,6 +163,14 @@ mod tests {
                 "berries.smooth_max_diff_mm",
             ),
             (|b| b.berry_bias_mm = -1.0, "berries.berry_bias_mm"),
+            (
+                |b| b.edge_radius_fraction = Some(1.5),
+                "berries.edge_radius_fraction",
+            ),
+            (
+                |b| b.edge_radius_fraction = Some(0.0),
+                "berries.edge_radius_fraction",
+            ),
         ];
         for (edit, key) in cases {
             let mut b = BerriesConfig::default();

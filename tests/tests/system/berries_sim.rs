@@ -30,6 +30,10 @@ const CUT_GAIN: f64 = 0.15;
 /// The mean over the same surface only (within 2 mm) raises the recall by at least
 /// this much (measured on seeds 1–10: +0.08; on seeds 11–30: +0.05).
 const SURFACE_GAIN: f64 = 0.03;
+/// The edge filter by radius (half the berry's image radius, at most 7 px) raises the
+/// recall by at least this much over the 7 px filter, both with the mean within 2 mm
+/// (measured on seeds 1–10: +0.07; on seeds 11–30: +0.10).
+const EDGE_FRACTION_GAIN: f64 = 0.04;
 /// Painted bunches give fewer peaks than this fraction of the unpainted ones' count.
 const PAINTED_RATIO: f64 = 0.85;
 
@@ -43,13 +47,15 @@ struct Pooled {
 
 /// The recommended settings with a step cut (`Some`, mm), or without one and with
 /// the 2 mm threshold that then suits (`None`); with the mean over pixels within
-/// `within` mm of the centre's depth, or over every kept pixel.
+/// `within` mm of the centre's depth, or over every kept pixel; with the edge filter
+/// asking at most `edge_fraction` of each berry's image radius, or the thesis's 7 px.
 fn pooled(
     model: CameraModel,
     painted: bool,
     distance: f64,
     step: Option<f64>,
     within: Option<f64>,
+    edge_fraction: Option<f64>,
 ) -> Pooled {
     let (bias, range) = default_bias_and_range(model, painted, distance);
     let mut s = BerrySettings {
@@ -59,6 +65,7 @@ fn pooled(
         min_persistence_mm: if step.is_some() { 3.0 } else { 2.0 },
         max_step_mm: step,
         smooth_max_diff_mm: within,
+        edge_radius_fraction: edge_fraction,
         ..BerrySettings::default()
     };
     // The simulated berries are rigid spheres that touch: no overlap is right for them
@@ -88,8 +95,8 @@ fn pooled(
 
 #[test]
 fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
-    let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None);
-    let uncut = pooled(CameraModel::PhoneTof, false, 350.0, None, None);
+    let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None, None);
+    let uncut = pooled(CameraModel::PhoneTof, false, 350.0, None, None, None);
     eprintln!(
         "phone-tof 350 mm, step 1 mm: precision {:.3}, recall {:.3} (unoccluded {:.3}), \
          median radius error {:.2} mm, {} peaks; without the cut: recall {:.3}",
@@ -119,8 +126,15 @@ fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
 /// average the nearer berry's depth in (docs/VALIDATION.md, "The same-surface mean").
 #[test]
 fn the_same_surface_mean_finds_more_partly_hidden_berries() {
-    let plain = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None);
-    let within = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), Some(2.0));
+    let plain = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None, None);
+    let within = pooled(
+        CameraModel::PhoneTof,
+        false,
+        350.0,
+        Some(1.0),
+        Some(2.0),
+        None,
+    );
     eprintln!(
         "phone-tof 350 mm, step 1 mm: recall {:.3} with the plain mean, {:.3} with the mean \
          within 2 mm (precision {:.3}, median radius error {:.2} mm)",
@@ -144,13 +158,61 @@ fn the_same_surface_mean_finds_more_partly_hidden_berries() {
     );
 }
 
+/// A small berry at the bunch's outline is narrower than the 7 px edge filter; asking
+/// half its image radius keeps it, and precision holds (docs/VALIDATION.md, "The
+/// edge filter by radius").
+#[test]
+fn the_edge_filter_by_radius_finds_the_small_berries_at_the_outline() {
+    let fixed = pooled(
+        CameraModel::PhoneTof,
+        false,
+        350.0,
+        Some(1.0),
+        Some(2.0),
+        None,
+    );
+    let by_radius = pooled(
+        CameraModel::PhoneTof,
+        false,
+        350.0,
+        Some(1.0),
+        Some(2.0),
+        Some(0.5),
+    );
+    eprintln!(
+        "phone-tof 350 mm, step 1 mm, mean within 2 mm: recall {:.3} with the 7 px edge \
+         filter, {:.3} by radius (precision {:.3} / {:.3}, median radius error {:.2} mm)",
+        fixed.recall,
+        by_radius.recall,
+        fixed.precision,
+        by_radius.precision,
+        by_radius.median_radius_error_mm
+    );
+    assert!(
+        by_radius.recall >= fixed.recall + EDGE_FRACTION_GAIN,
+        "recall {} by radius, {} with 7 px",
+        by_radius.recall,
+        fixed.recall
+    );
+    assert!(
+        by_radius.precision >= PRECISION,
+        "precision {}",
+        by_radius.precision
+    );
+    assert!(
+        by_radius.median_radius_error_mm <= MEDIAN_RADIUS_MM,
+        "median radius error {}",
+        by_radius.median_radius_error_mm
+    );
+}
+
 /// With the thesis's connectivity (no step cut), where peaks stand out only by the
 /// pointed tip: the cut finds the smooth caps of painted berries too, and the
 /// difference shrinks (docs/VALIDATION.md).
 #[test]
 fn painted_berries_give_fewer_peaks() {
-    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0, None, None);
-    let painted = pooled(CameraModel::PhoneTof, true, 350.0, None, None);
+    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0, None, None, None);
+    let painted = pooled(CameraModel::PhoneTof, true, 350.0, None, None, None);
     eprintln!(
         "peaks: unpainted {}, painted {}",
         unpainted.peaks, painted.peaks
