@@ -137,12 +137,19 @@ impl BerryDetector {
             return Vec::new();
         }
         let unit = frame.depth_unit_mm;
-        let max_counts = s.max_range_mm.map(|r| r / unit);
+        // Depths are whole counts: d ≤ range ⇔ d ≤ ⌊range⌋ (an integer compare, which
+        // vectorises).
+        let max_counts = s.max_range_mm.map_or(u16::MAX, |r| {
+            (r / unit).floor().clamp(0.0, f64::from(u16::MAX)) as u16
+        });
         self.kept.clear();
-        self.kept
-            .extend(frame.depth.iter().zip(&frame.confidence).map(|(&d, &c)| {
-                d != 0 && c >= s.min_confidence && max_counts.is_none_or(|m| f64::from(d) <= m)
-            }));
+        self.kept.extend(
+            frame
+                .depth
+                .iter()
+                .zip(&frame.confidence)
+                .map(|(&d, &c)| d != 0 && c >= s.min_confidence && d <= max_counts),
+        );
         // Peaks of the raw depth, or of its masked mean in tenths of a depth unit.
         let scale = if s.smooth_px > 0 {
             let smoothed = &mut self.smoothed;

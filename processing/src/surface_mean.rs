@@ -5,7 +5,8 @@
 //! blurs every depth step over the window: the pixels of a berry partly hidden behind
 //! another then slope up towards the nearer berry's edge, and its own peak can vanish.
 //!
-//! One window offset at a time over whole rows, so that the loops vectorise.
+//! One row of centres at a time, one window offset at a time over the row, so that the
+//! loops vectorise and the row's sums stay in the L1 cache.
 
 /// Reusable sums for [`SurfaceMean::each`].
 #[derive(Debug, Default)]
@@ -35,31 +36,38 @@ impl SurfaceMean {
         }
         // At most 65 535 depths of at most 65 535 sum in a u32.
         let r = r.min(w.max(h)).min(127);
+        // One row of centres at a time, so that its sums stay in the L1 cache while
+        // every offset of the window adds to them.
         self.sum.clear();
-        self.sum.resize(n, 0);
+        self.sum.resize(w, 0);
         self.count.clear();
-        self.count.resize(n, 0);
+        self.count.resize(w, 0);
         let max_diff = i32::from(max_diff);
-        for dv in -(r as isize)..=r as isize {
-            for du in -(r as isize)..=r as isize {
-                // Rows of centre pixels whose neighbour at (du, dv) is in the image.
-                let v0 = dv.min(0).unsigned_abs();
-                let v1 = (h as isize - dv.max(0)).max(0) as usize;
-                let u0 = du.min(0).unsigned_abs();
-                let u1 = (w as isize - du.max(0)).max(0) as usize;
-                if u0 >= u1 {
+        let r = r as isize;
+        for v in 0..h {
+            self.sum.fill(0);
+            self.count.fill(0);
+            let c = v * w;
+            let here_row = &depth[c..c + w];
+            for dv in -r..=r {
+                let qv = v as isize + dv;
+                if qv < 0 || qv >= h as isize {
                     continue;
                 }
-                for v in v0..v1.max(v0) {
-                    let c = v * w;
-                    let q = (v as isize + dv) as usize * w;
-                    let q0 = (u0 as isize + du) as usize;
-                    let qs = q + q0..q + q0 + (u1 - u0);
-                    let here = &depth[c + u0..c + u1];
-                    for ((((s, k), &d), &dq), &kq) in self.sum[c + u0..c + u1]
+                let q = qv as usize * w;
+                for du in -r..=r {
+                    // The centres whose neighbour at (du, dv) is in the image.
+                    let u0 = du.min(0).unsigned_abs();
+                    let u1 = (w as isize - du.max(0)).max(0) as usize;
+                    if u0 >= u1 {
+                        continue;
+                    }
+                    let q0 = q + (u0 as isize + du) as usize;
+                    let qs = q0..q0 + (u1 - u0);
+                    for ((((s, k), &d), &dq), &kq) in self.sum[u0..u1]
                         .iter_mut()
-                        .zip(&mut self.count[c + u0..c + u1])
-                        .zip(here)
+                        .zip(&mut self.count[u0..u1])
+                        .zip(&here_row[u0..u1])
                         .zip(&depth[qs.clone()])
                         .zip(&keep[qs])
                     {
@@ -69,16 +77,16 @@ impl SurfaceMean {
                     }
                 }
             }
-        }
-        for (i, ((&s, &c), (&d, &k))) in self
-            .sum
-            .iter()
-            .zip(&self.count)
-            .zip(depth.iter().zip(keep))
-            .enumerate()
-        {
-            if k && d != 0 {
-                out(i, s, c);
+            for (u, ((&s, &k), (&d, &kept))) in self
+                .sum
+                .iter()
+                .zip(&self.count)
+                .zip(here_row.iter().zip(&keep[c..c + w]))
+                .enumerate()
+            {
+                if kept && d != 0 {
+                    out(c + u, s, k);
+                }
             }
         }
     }

@@ -93,6 +93,27 @@ fn pooled(
     }
 }
 
+/// `better` has at least `gain` more recall than `base`, at precision ≥ [`PRECISION`]
+/// and median radius error ≤ [`MEDIAN_RADIUS_MM`].
+fn assert_adds_recall(better: &Pooled, base: &Pooled, gain: f64) {
+    assert!(
+        better.recall >= base.recall + gain,
+        "recall {} against {}",
+        better.recall,
+        base.recall
+    );
+    assert!(
+        better.precision >= PRECISION,
+        "precision {}",
+        better.precision
+    );
+    assert!(
+        better.median_radius_error_mm <= MEDIAN_RADIUS_MM,
+        "median radius error {}",
+        better.median_radius_error_mm
+    );
+}
+
 #[test]
 fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
     let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None, None);
@@ -140,22 +161,7 @@ fn the_same_surface_mean_finds_more_partly_hidden_berries() {
          within 2 mm (precision {:.3}, median radius error {:.2} mm)",
         plain.recall, within.recall, within.precision, within.median_radius_error_mm
     );
-    assert!(
-        within.recall >= plain.recall + SURFACE_GAIN,
-        "recall {} within 2 mm, {} plain",
-        within.recall,
-        plain.recall
-    );
-    assert!(
-        within.precision >= PRECISION,
-        "precision {}",
-        within.precision
-    );
-    assert!(
-        within.median_radius_error_mm <= MEDIAN_RADIUS_MM,
-        "median radius error {}",
-        within.median_radius_error_mm
-    );
+    assert_adds_recall(&within, &plain, SURFACE_GAIN);
 }
 
 /// A small berry at the bunch's outline is narrower than the 7 px edge filter; asking
@@ -188,22 +194,7 @@ fn the_edge_filter_by_radius_finds_the_small_berries_at_the_outline() {
         by_radius.precision,
         by_radius.median_radius_error_mm
     );
-    assert!(
-        by_radius.recall >= fixed.recall + EDGE_FRACTION_GAIN,
-        "recall {} by radius, {} with 7 px",
-        by_radius.recall,
-        fixed.recall
-    );
-    assert!(
-        by_radius.precision >= PRECISION,
-        "precision {}",
-        by_radius.precision
-    );
-    assert!(
-        by_radius.median_radius_error_mm <= MEDIAN_RADIUS_MM,
-        "median radius error {}",
-        by_radius.median_radius_error_mm
-    );
+    assert_adds_recall(&by_radius, &fixed, EDGE_FRACTION_GAIN);
 }
 
 /// With the thesis's connectivity (no step cut), where peaks stand out only by the
