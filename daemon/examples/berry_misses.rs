@@ -1,7 +1,8 @@
 //! Why visible-centre berries are missed: for each simulated bunch (phone-tof, 350 mm;
 //! the chain 3 × 3 mean, 3 mm, step 1 mm, overlap 0, with the plain mean, with the
-//! mean within 2 mm of the centre pixel, and with that and the edge filter asking at
-//! most half the berry's image radius), every berry whose centre is visible and that
+//! mean within 2 mm of the centre pixel, with that and the edge filter asking at most
+//! half the berry's image radius, and with the edge filter asking 0.2 of it from the
+//! kept region's edge and from drops of the peak's surface by over 5 mm), every berry whose centre is visible and that
 //! the detector did not match is put in the first stage of the chain that lost it:
 //!
 //! - **no peak**: no depth peak of persistence ≥ 0.3 mm within half the berry's image
@@ -14,6 +15,9 @@
 //!   the true radius from the true centre (or that another berry's match took).
 //!
 //! `cargo run --release -p vinescan --example berry_misses [SEEDS] [FIRST]`
+//!
+//! The false detections are split too: a second one on a berry another matched, one
+//! near a berry no detection matched (within two radii of its centre), one on no berry.
 //!
 //! Precision is printed pooled (true detections over all detections) and as the mean
 //! over bunches (as `berry_sweep` and the thesis average it).
@@ -44,16 +48,24 @@ fn main() {
         ..BerrySettings::default()
     };
     s.growing.overlap_allowed = 0.0;
-    for (diff, fraction) in [(None, None), (Some(2.0), None), (Some(2.0), Some(0.5))] {
+    let chains = [
+        (None, None, None),
+        (Some(2.0), None, None),
+        (Some(2.0), Some(0.5), None),
+        (Some(2.0), Some(0.2), Some(5.0)),
+    ];
+    for (diff, fraction, drop) in chains {
         let s = BerrySettings {
             smooth_max_diff_mm: diff,
             edge_radius_fraction: fraction,
+            drop_off_mm: drop,
             ..s
         };
         println!(
-            "mean within: {}; edge filter: {}",
+            "mean within: {}; edge filter: {}; drops: {}",
             diff.map_or("every kept pixel".into(), |d: f64| format!("{d} mm")),
-            fraction.map_or("7 px".into(), |f: f64| format!("min(7 px, {f} r_px)"))
+            fraction.map_or("7 px".into(), |f: f64| format!("min(7 px, {f} r_px)")),
+            drop.map_or("not counted".into(), |j: f64| format!("over {j} mm"))
         );
         diagnose(first..first + seeds, model, &s);
     }
@@ -79,6 +91,9 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
     // beyond the range, low confidence, a hole the closing kept]; and their distances to that pixel.
     let mut edge_kinds = [[0usize; 4]; 2];
     let mut edge_dists: Vec<f64> = Vec::new();
+    // False detections: [a second one on a matched berry, on a berry no detection
+    // matched (its centre more than a radius off), on no berry (a leaf)].
+    let mut false_kinds = [0usize; 3];
     let bunches = seeds.end - seeds.start;
     for seed in seeds {
         let e = evaluate(seed, model, false, &spec, &s);
@@ -96,6 +111,34 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
         };
         let all = BerryDetector::new().detect(&e.sim.frame, &loose);
         let above = BerryDetector::new().detect(&e.sim.frame, &unfiltered);
+        for (b, _) in e
+            .found
+            .iter()
+            .zip(&e.score.detection_matched)
+            .filter(|(_, &m)| !m)
+        {
+            // The true berry whose sphere holds the detection's surface point, or the
+            // nearest within two radii.
+            let near = e
+                .sim
+                .truth
+                .iter()
+                .enumerate()
+                .map(|(j, t)| {
+                    let d: f64 = (0..3)
+                        .map(|a| (b.centre_mm[a] - t.centre_mm[a]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    (d / t.radius_mm, j)
+                })
+                .filter(|(d, _)| *d <= 2.0)
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            false_kinds[match near {
+                Some((_, j)) if e.score.matched[j] => 0,
+                Some(_) => 1,
+                None => 2,
+            }] += 1;
+        }
         for (j, t) in e.sim.truth.iter().enumerate() {
             if !t.centre_visible {
                 continue;
@@ -137,6 +180,10 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
     {
         println!("  {name}: {n}");
     }
+    println!(
+        "  false detections: {} on a berry another matched, {} on a berry none matched, {} on no berry within two radii",
+        false_kinds[0], false_kinds[1], false_kinds[2]
+    );
     edge_dists.sort_by(f64::total_cmp);
     println!(
         "  edge misses, normal / small berries: {} / {}; outside their nearest: no depth {}, beyond the range {}, low confidence {}, a kept hole {}; distance median {:.1} px",

@@ -192,7 +192,7 @@ fn by_visibility(seeds: u64, label: &str, s: &BerrySettings) {
 /// The recommended chain (3 × 3 mean, 3 mm, step 1 mm, overlap 0) with the mean over
 /// the same surface only (`smooth_max_diff_mm`), against the edge filter's radius and
 /// with the edge filter asking at most a fraction of each berry's image radius
-/// (`edge_radius_fraction`).
+/// (`edge_radius_fraction`), also from drops of the peak's surface (`drop_off_mm`).
 fn surface_mean_rows(seeds: u64) {
     let m = CameraModel::PhoneTof;
     let mut chain = BerrySettings {
@@ -229,6 +229,18 @@ fn surface_mean_rows(seeds: u64) {
             &run(seeds, m, false, 350.0, &s),
         );
     }
+    for (fraction, drop) in [(0.2, 4.0), (0.2, 5.0), (0.2, 8.0), (0.3, 5.0), (0.4, 5.0)] {
+        let s = BerrySettings {
+            smooth_max_diff_mm: Some(2.0),
+            edge_radius_fraction: Some(fraction),
+            drop_off_mm: Some(drop),
+            ..chain
+        };
+        print(
+            &format!("mean within 2, edge min(7, {fraction} r_px), drops over {drop} mm"),
+            &run(seeds, m, false, 350.0, &s),
+        );
+    }
     let mut painted = BerrySettings {
         smooth_px: 1,
         max_step_mm: Some(STEP_MM),
@@ -248,6 +260,15 @@ fn surface_mean_rows(seeds: u64) {
         "mean within 2, edge min(7, 0.5 r_px), painted",
         &run(seeds, m, true, 350.0, &painted_fraction),
     );
+    let painted_drops = BerrySettings {
+        edge_radius_fraction: Some(0.2),
+        drop_off_mm: Some(5.0),
+        ..painted
+    };
+    print(
+        "mean within 2, edge min(7, 0.2 r_px), drops over 5 mm, painted",
+        &run(seeds, m, true, 350.0, &painted_drops),
+    );
     println!(
         "\n| phone-tof 350 mm, recall by seen fraction of the berry | < 0.6 | 0.6–0.8 | 0.8–0.9 | 0.9–0.95 | ≥ 0.95 |"
     );
@@ -266,6 +287,16 @@ fn surface_mean_rows(seeds: u64) {
         seeds,
         "the same, edge filter min(7 px, 0.5 r_px)",
         &fraction,
+    );
+    let drops = BerrySettings {
+        edge_radius_fraction: Some(0.2),
+        drop_off_mm: Some(5.0),
+        ..within
+    };
+    by_visibility(
+        seeds,
+        "mean within 2 mm, edge min(7 px, 0.2 r_px), drops over 5 mm",
+        &drops,
     );
 }
 

@@ -88,6 +88,11 @@ pub struct BerriesArgs {
     /// the edge px of every peak). Keeps small berries at a bunch's outline.
     #[arg(long)]
     pub edge_radius_fraction: Option<f64>,
+    /// Also measure the edge filter from where a peak's own surface drops by more than
+    /// this to a deeper one, mm (above 0, to 100; not in the thesis; unset: only the
+    /// kept region's edge). Drops the peaks leaves make on their outline.
+    #[arg(long)]
+    pub drop_off_mm: Option<f64>,
     /// Overlap of neighbouring spheres allowed before they shrink, as a fraction of the
     /// radius (0 to 1; thesis: 0.5, for squashed Chardonnay berries).
     #[arg(long, default_value_t = 0.5)]
@@ -172,6 +177,12 @@ pub(crate) fn settings(
             args.edge_radius_fraction,
             1.0,
             "leave it out to ask the edge px of every peak",
+        )?,
+        drop_off_mm: above_zero(
+            "--drop-off-mm",
+            args.drop_off_mm,
+            100.0,
+            "leave it out to count only the kept region's edge",
         )?,
         smooth_px: bounded("--smooth-px", f64::from(args.smooth_px), 0.0, 5.0)? as u32,
         max_step_mm: above_zero(

@@ -63,6 +63,7 @@ pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
         min_persistence_mm: cfg.min_persistence_mm,
         edge_px: cfg.edge_px as f32,
         edge_radius_fraction: cfg.edge_radius_fraction,
+        drop_off_mm: cfg.drop_off_mm,
         smooth_px: cfg.smooth_px,
         max_step_mm: cfg.max_step_mm,
         smooth_max_diff_mm: cfg.smooth_max_diff_mm,

@@ -145,6 +145,7 @@ pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
             "max_range_mm": s.max_range_mm,
             "edge_px": s.edge_px,
             "edge_radius_fraction": s.edge_radius_fraction,
+            "drop_off_mm": s.drop_off_mm,
             "smooth_px": s.smooth_px,
             "max_step_mm": s.max_step_mm,
             "smooth_max_diff_mm": s.smooth_max_diff_mm,

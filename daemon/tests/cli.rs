@@ -1069,10 +1069,23 @@ fn berries_sim_bunch_scores_against_the_true_berries() {
         cut["matched_visible"].as_u64() > thesis["matched_visible"].as_u64(),
         "cut {cut}\nthesis {thesis}"
     );
-    let by_radius = sim(&["--max-step-mm", "1", "--edge-radius-fraction", "0.5"]);
-    assert_eq!(by_radius["settings"]["edge_radius_fraction"], 0.5);
+    let by_radius = sim(&[
+        "--max-step-mm",
+        "1",
+        "--edge-radius-fraction",
+        "0.2",
+        "--drop-off-mm",
+        "5",
+    ]);
+    assert_eq!(by_radius["settings"]["edge_radius_fraction"], 0.2);
+    assert_eq!(by_radius["settings"]["drop_off_mm"], 5.0);
     assert!(cut["settings"]["edge_radius_fraction"].is_null());
-    for (flag, value) in [("--max-step-mm", "0"), ("--edge-radius-fraction", "1.5")] {
+    assert!(cut["settings"]["drop_off_mm"].is_null());
+    for (flag, value) in [
+        ("--max-step-mm", "0"),
+        ("--edge-radius-fraction", "1.5"),
+        ("--drop-off-mm", "0"),
+    ] {
         let mut c = bin();
         c.args(["berries", "--sim-bunch", "3", flag, value]);
         let bad = run(c, Duration::from_secs(30));

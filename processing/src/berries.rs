@@ -19,13 +19,17 @@
 //!    "edge" within 7 px of every peak). With `edge_radius_fraction` (not in the
 //!    thesis; default: none) a peak needs only `min(edge_px, fraction · r_px)`, its
 //!    grown sphere's image radius: 7 px is wider than a 4 mm berry at 350 mm (5.8 px),
-//!    so every small berry at the bunch's outline is lost without it.
+//!    so every small berry at the bunch's outline is lost without it. With
+//!    `drop_off_mm` (not in the thesis; default: none) the same distance is also asked
+//!    from where the peak's own surface drops by more than that to a deeper one
+//!    ([`crate::drop_off`]): a leaf in front of the bunch peaks on its own outline.
 //! 4. Back-project each peak (its depth less `berry_bias_mm`, the camera's known depth
 //!    bias on berries, if set), grow one sphere per peak together (with
 //!    `edge_radius_fraction`, before step 3, among all the peaks).
 
 use crate::berry_sizing::{back_project, grow_spheres, Growing};
 use crate::depth_peaks::PeakFinder;
+use crate::drop_off::DropOff;
 use crate::edge_test::EdgeTest;
 use crate::peak_snap::BoxMean;
 use crate::surface_mean::SurfaceMean;
@@ -49,6 +53,11 @@ pub struct BerrySettings {
     /// (not in the thesis; spheres are then grown among all the peaks, before the
     /// filter). `None`: `edge_px` for every peak, as the thesis.
     pub edge_radius_fraction: Option<f64>,
+    /// The edge filter also asks a peak to be as far from where its own surface drops
+    /// by more than this to a deeper one, mm ([`crate::drop_off`]; not in the thesis):
+    /// a leaf in front of the bunch peaks on its own outline. `None`: only the kept
+    /// region's edge counts, as the thesis.
+    pub drop_off_mm: Option<f64>,
     /// Radius of the closing that fills small holes before the edge is found, px
     /// (0: none).
     pub close_px: u32,
@@ -81,6 +90,7 @@ impl Default for BerrySettings {
             min_persistence_mm: 3.0,
             edge_px: 7.0,
             edge_radius_fraction: None,
+            drop_off_mm: None,
             close_px: 1,
             berry_bias_mm: 0.0,
             smooth_px: 0,
@@ -113,6 +123,7 @@ pub struct BerryDetector {
     peaks: PeakFinder,
     kept: Vec<bool>,
     edges: EdgeTest,
+    drops: DropOff,
     box_mean: BoxMean,
     surface_mean: SurfaceMean,
     smoothed: Vec<u16>,
@@ -199,9 +210,16 @@ impl BerryDetector {
         self.edges
             .reset(k.width as usize, k.height as usize, s.close_px as usize);
         let edges = &mut self.edges;
+        let drops = &mut self.drops;
         let kept = &self.kept;
+        let jump = s
+            .drop_off_mm
+            .map(|m| (m / unit * scale).round().clamp(0.0, f64::from(u16::MAX)) as u16);
+        let size = (k.width as usize, k.height as usize);
         let mut far = |p: &crate::depth_peaks::DepthPeak, edge_px: f32| {
-            edges.far_from_edge(kept, p.u as usize, p.v as usize, edge_px)
+            let at = (p.u as usize, p.v as usize);
+            edges.far_from_edge(kept, at.0, at.1, edge_px)
+                && jump.is_none_or(|j| drops.clear_of_drops(depth_map, kept, size, at, edge_px, j))
         };
         let peaks: Vec<_> = match s.edge_radius_fraction {
             // The sphere's size is asked of the filter: grow first.
@@ -432,5 +450,30 @@ mod tests {
         }
         let found = BerryDetector::new().detect(&plane, &by_radius);
         assert!(found.is_empty(), "{found:?}");
+    }
+
+    #[test]
+    fn a_leaf_peaking_on_its_outline_over_a_deeper_surface_is_dropped_with_drops() {
+        // A berry, and a leaf leaning towards its own left edge, both over a
+        // background at 600 mm that the range keeps: no mask edge near either.
+        let mut f = frame(&[([-60.0, 0.0, 350.0], 8.0)], 3.0);
+        for v in 60..180usize {
+            for u in 180..300usize {
+                f.depth[v * 320 + u] = (330 + (u - 180) / 2) as u16;
+            }
+        }
+        let s = BerrySettings {
+            edge_radius_fraction: Some(0.2),
+            ..BerrySettings::default()
+        };
+        let found = BerryDetector::new().detect(&f, &s);
+        assert!(found.iter().any(|b| b.u >= 180), "{found:?}");
+        let drops = BerrySettings {
+            drop_off_mm: Some(5.0),
+            ..s
+        };
+        let found = BerryDetector::new().detect(&f, &drops);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(found[0].u < 180, "{found:?}");
     }
 }

@@ -55,6 +55,8 @@ pub struct Score {
     pub matched_unoccluded: usize,
     /// Per true berry, in the order given: whether a detection matched it.
     pub matched: Vec<bool>,
+    /// Per detection, in the order given: whether it matched a true berry.
+    pub detection_matched: Vec<bool>,
     /// `|r_found − r_true|` per matched pair, mm.
     pub radius_errors: Vec<f64>,
     /// Signed mean radius error, mm.
@@ -148,6 +150,7 @@ pub fn score(found: &[([f64; 3], f64)], truth: &[TrueSphere]) -> Score {
         radius_bias_mm: (!signed.is_empty())
             .then(|| signed.iter().sum::<f64>() / signed.len() as f64),
         matched: true_used,
+        detection_matched: det_used,
         radius_errors: errors,
     }
 }
@@ -178,6 +181,7 @@ mod tests {
         let s = score(&found, &truth);
         assert_eq!((s.matched_visible, s.matched_hidden), (2, 1));
         assert_eq!(s.matched, [true, true, true]);
+        assert_eq!(s.detection_matched, [true, false, true, true, false]);
         assert_eq!(s.precision(), Some(3.0 / 5.0));
         assert_eq!(s.recall(), Some(1.0));
         assert_eq!(s.recall_unoccluded(), Some(1.0));

@@ -19,6 +19,7 @@
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
 //! | the edge filter at the peaks only | [`edge_test::EdgeTest`] | ch. 4 §3 |
+//! | the same-surface mean; drops of a peak's surface to a deeper one | [`surface_mean`], [`drop_off`] | — |
 //! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
 //! | depth points into the colour image (nearest kept) | [`registration`] | ch. 4 eq. 1–4 |
 //! | snapping 2-D detections to depth peaks | [`peak_snap`] | ch. 4 eq. 5–8 |
@@ -46,6 +47,7 @@ pub mod berry_score;
 pub mod berry_sizing;
 mod correlation;
 pub mod depth_peaks;
+pub mod drop_off;
 pub mod edge_test;
 pub mod frame_shape;
 pub mod isosurface;

@@ -35,6 +35,10 @@ pub struct BerriesConfig {
     /// the thesis); unset asks `edge_px` of every peak, as the thesis. Keeps the small
     /// berries at a bunch's outline (docs/VALIDATION.md).
     pub edge_radius_fraction: Option<f64>,
+    /// The edge filter also measures from where a peak's own surface drops by more than
+    /// this to a deeper one, mm (above 0, to 100; not in the thesis): a leaf in front
+    /// of the bunch peaks on its own outline. Unset: only the kept region's edge.
+    pub drop_off_mm: Option<f64>,
     /// Radius of the masked mean applied to the depth before the peak search, px (0 to
     /// 8; default 0, the thesis's raw map; 1 is 3 × 3: see docs/VALIDATION.md).
     pub smooth_px: u32,
@@ -66,6 +70,7 @@ impl Default for BerriesConfig {
             min_persistence_mm: 3.0,
             edge_px: 7.0,
             edge_radius_fraction: None,
+            drop_off_mm: None,
             smooth_px: 0,
             max_step_mm: None,
             smooth_max_diff_mm: None,
@@ -106,6 +111,13 @@ impl BerriesConfig {
                 "berries.edge_radius_fraction",
                 f,
                 FloatRange::above(0.0, 1.0, ""),
+            )?;
+        }
+        if let Some(m) = self.drop_off_mm {
+            bounds::float(
+                "berries.drop_off_mm",
+                m,
+                FloatRange::above(0.0, 100.0, "mm"),
             )?;
         }
         bounds::int("berries.smooth_px", self.smooth_px, 0, 8)?;
@@ -171,6 +183,7 @@ mod tests {
                 |b| b.edge_radius_fraction = Some(0.0),
                 "berries.edge_radius_fraction",
             ),
+            (|b| b.drop_off_mm = Some(f64::NAN), "berries.drop_off_mm"),
         ];
         for (edit, key) in cases {
             let mut b = BerriesConfig::default();

@@ -34,6 +34,10 @@ const SURFACE_GAIN: f64 = 0.03;
 /// recall by at least this much over the 7 px filter, both with the mean within 2 mm
 /// (measured on seeds 1–10: +0.07; on seeds 11–30: +0.10).
 const EDGE_FRACTION_GAIN: f64 = 0.04;
+/// Counting drops with the edge filter at 0.2 of the radius raises the recall by at
+/// least this much over the edge filter by radius at 0.5 (measured, pooled: seeds 1–10
+/// +0.06, 11–30 +0.03, 31–60 +0.04).
+const DROPS_GAIN: f64 = 0.02;
 /// Painted bunches give fewer peaks than this fraction of the unpainted ones' count.
 const PAINTED_RATIO: f64 = 0.85;
 
@@ -45,18 +49,11 @@ struct Pooled {
     peaks: usize,
 }
 
-/// The recommended settings with a step cut (`Some`, mm), or without one and with
-/// the 2 mm threshold that then suits (`None`); with the mean over pixels within
-/// `within` mm of the centre's depth, or over every kept pixel; with the edge filter
-/// asking at most `edge_fraction` of each berry's image radius, or the thesis's 7 px.
-fn pooled(
-    model: CameraModel,
-    painted: bool,
-    distance: f64,
-    step: Option<f64>,
-    within: Option<f64>,
-    edge_fraction: Option<f64>,
-) -> Pooled {
+/// The phone's ToF camera at 350 mm, seeds 1..=8, with the recommended settings: a
+/// step cut (`Some`, mm), or none and the 2 mm threshold that then suits (`None`);
+/// then `extra` (the options of later sections of docs/VALIDATION.md).
+fn pooled(painted: bool, step: Option<f64>, extra: fn(&mut BerrySettings)) -> Pooled {
+    let (model, distance) = (CameraModel::PhoneTof, 350.0);
     let (bias, range) = default_bias_and_range(model, painted, distance);
     let mut s = BerrySettings {
         max_range_mm: Some(range),
@@ -64,13 +61,12 @@ fn pooled(
         smooth_px: 1,
         min_persistence_mm: if step.is_some() { 3.0 } else { 2.0 },
         max_step_mm: step,
-        smooth_max_diff_mm: within,
-        edge_radius_fraction: edge_fraction,
         ..BerrySettings::default()
     };
     // The simulated berries are rigid spheres that touch: no overlap is right for them
     // (the thesis's 0.5 is for squashed Chardonnay).
     s.growing.overlap_allowed = 0.0;
+    extra(&mut s);
     let spec = BunchSpec {
         distance_mm: distance,
         ..BunchSpec::default()
@@ -116,8 +112,8 @@ fn assert_adds_recall(better: &Pooled, base: &Pooled, gain: f64) {
 
 #[test]
 fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
-    let p = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None, None);
-    let uncut = pooled(CameraModel::PhoneTof, false, 350.0, None, None, None);
+    let p = pooled(false, Some(1.0), |_| {});
+    let uncut = pooled(false, None, |_| {});
     eprintln!(
         "phone-tof 350 mm, step 1 mm: precision {:.3}, recall {:.3} (unoccluded {:.3}), \
          median radius error {:.2} mm, {} peaks; without the cut: recall {:.3}",
@@ -147,15 +143,8 @@ fn phone_tof_at_lab_distance_counts_and_sizes_the_visible_berries() {
 /// average the nearer berry's depth in (docs/VALIDATION.md, "The same-surface mean").
 #[test]
 fn the_same_surface_mean_finds_more_partly_hidden_berries() {
-    let plain = pooled(CameraModel::PhoneTof, false, 350.0, Some(1.0), None, None);
-    let within = pooled(
-        CameraModel::PhoneTof,
-        false,
-        350.0,
-        Some(1.0),
-        Some(2.0),
-        None,
-    );
+    let plain = pooled(false, Some(1.0), |_| {});
+    let within = pooled(false, Some(1.0), |s| s.smooth_max_diff_mm = Some(2.0));
     eprintln!(
         "phone-tof 350 mm, step 1 mm: recall {:.3} with the plain mean, {:.3} with the mean \
          within 2 mm (precision {:.3}, median radius error {:.2} mm)",
@@ -169,22 +158,11 @@ fn the_same_surface_mean_finds_more_partly_hidden_berries() {
 /// edge filter by radius").
 #[test]
 fn the_edge_filter_by_radius_finds_the_small_berries_at_the_outline() {
-    let fixed = pooled(
-        CameraModel::PhoneTof,
-        false,
-        350.0,
-        Some(1.0),
-        Some(2.0),
-        None,
-    );
-    let by_radius = pooled(
-        CameraModel::PhoneTof,
-        false,
-        350.0,
-        Some(1.0),
-        Some(2.0),
-        Some(0.5),
-    );
+    let fixed = pooled(false, Some(1.0), |s| s.smooth_max_diff_mm = Some(2.0));
+    let by_radius = pooled(false, Some(1.0), |s| {
+        s.smooth_max_diff_mm = Some(2.0);
+        s.edge_radius_fraction = Some(0.5);
+    });
     eprintln!(
         "phone-tof 350 mm, step 1 mm, mean within 2 mm: recall {:.3} with the 7 px edge \
          filter, {:.3} by radius (precision {:.3} / {:.3}, median radius error {:.2} mm)",
@@ -197,13 +175,46 @@ fn the_edge_filter_by_radius_finds_the_small_berries_at_the_outline() {
     assert_adds_recall(&by_radius, &fixed, EDGE_FRACTION_GAIN);
 }
 
+/// Counting a peak's distance from where its own surface drops to a deeper one lets
+/// the edge filter ask less of the kept region's edge (0.2 of the berry's image
+/// radius): more berries at no loss of precision (docs/VALIDATION.md, "Drops of a
+/// peak's surface").
+#[test]
+fn counting_drops_lets_the_edge_filter_ask_less() {
+    let by_radius = pooled(false, Some(1.0), |s| {
+        s.smooth_max_diff_mm = Some(2.0);
+        s.edge_radius_fraction = Some(0.5);
+    });
+    let drops = pooled(false, Some(1.0), |s| {
+        s.smooth_max_diff_mm = Some(2.0);
+        s.edge_radius_fraction = Some(0.2);
+        s.drop_off_mm = Some(5.0);
+    });
+    eprintln!(
+        "phone-tof 350 mm, step 1 mm, mean within 2 mm: recall {:.3} by radius 0.5, {:.3} \
+         by radius 0.2 with drops (precision {:.3} / {:.3}, median radius error {:.2} mm)",
+        by_radius.recall,
+        drops.recall,
+        by_radius.precision,
+        drops.precision,
+        drops.median_radius_error_mm
+    );
+    assert_adds_recall(&drops, &by_radius, DROPS_GAIN);
+    assert!(
+        drops.precision >= by_radius.precision - 0.01,
+        "precision {} with drops, {} without",
+        drops.precision,
+        by_radius.precision
+    );
+}
+
 /// With the thesis's connectivity (no step cut), where peaks stand out only by the
 /// pointed tip: the cut finds the smooth caps of painted berries too, and the
 /// difference shrinks (docs/VALIDATION.md).
 #[test]
 fn painted_berries_give_fewer_peaks() {
-    let unpainted = pooled(CameraModel::PhoneTof, false, 350.0, None, None, None);
-    let painted = pooled(CameraModel::PhoneTof, true, 350.0, None, None, None);
+    let unpainted = pooled(false, None, |_| {});
+    let painted = pooled(true, None, |_| {});
     eprintln!(
         "peaks: unpainted {}, painted {}",
         unpainted.peaks, painted.peaks
