@@ -7,8 +7,8 @@
 //! Each frame is rendered once, then `BerryDetector::detect` is timed RUNS times
 //! (default 20) per frame for each chain: the thesis's (raw map, 3 mm, 7 px edge filter),
 //! the base recommended one (3 × 3 mean, 3 mm, step 1 mm, overlap 0), and that with the
-//! mean within 2 mm and the edge filter by radius (0.5), as `docs/VALIDATION.md`
-//! recommends. Prints the median and the worst of all the timings of a chain, and the
+//! mean within 2 mm, the edge filter at 0.2 of the radius and drops over 5 mm counted,
+//! the full chain of `docs/VALIDATION.md`. Prints the median and the worst of all the timings of a chain, and the
 //! berries found per frame. The target: under 10 ms a frame on one core.
 
 use std::time::{Duration, Instant};
@@ -47,7 +47,8 @@ fn main() {
     base.growing.overlap_allowed = 0.0;
     let full = BerrySettings {
         smooth_max_diff_mm: Some(2.0),
-        edge_radius_fraction: Some(0.5),
+        edge_radius_fraction: Some(0.2),
+        drop_off_mm: Some(5.0),
         ..base
     };
     println!(
@@ -56,7 +57,10 @@ fn main() {
     for (name, s) in [
         ("thesis chain (raw map, 3 mm, 7 px)", thesis),
         ("3 x 3 mean, 3 mm, step 1 mm, overlap 0", base),
-        ("the same, mean within 2 mm, edge by radius 0.5", full),
+        (
+            "the same, mean within 2 mm, edge 0.2 r_px, drops over 5 mm",
+            full,
+        ),
     ] {
         let mut detector = BerryDetector::new();
         let mut times: Vec<Duration> = Vec::new();

@@ -89,13 +89,11 @@ impl BerriesConfig {
             1,
             MAX_QUEUE_FRAMES,
         )?;
-        if let Some(r) = self.max_range_mm {
-            bounds::float(
-                "berries.max_range_mm",
-                r,
-                FloatRange::above(0.0, 20_000.0, "mm"),
-            )?;
-        }
+        bounds::optional_float(
+            "berries.max_range_mm",
+            self.max_range_mm,
+            FloatRange::above(0.0, 20_000.0, "mm"),
+        )?;
         bounds::float(
             "berries.min_persistence_mm",
             self.min_persistence_mm,
@@ -106,35 +104,27 @@ impl BerriesConfig {
             self.edge_px,
             FloatRange::closed(0.0, 100.0, "px"),
         )?;
-        if let Some(f) = self.edge_radius_fraction {
-            bounds::float(
-                "berries.edge_radius_fraction",
-                f,
-                FloatRange::above(0.0, 1.0, ""),
-            )?;
-        }
-        if let Some(m) = self.drop_off_mm {
-            bounds::float(
-                "berries.drop_off_mm",
-                m,
-                FloatRange::above(0.0, 100.0, "mm"),
-            )?;
-        }
+        bounds::optional_float(
+            "berries.edge_radius_fraction",
+            self.edge_radius_fraction,
+            FloatRange::above(0.0, 1.0, ""),
+        )?;
+        bounds::optional_float(
+            "berries.drop_off_mm",
+            self.drop_off_mm,
+            FloatRange::above(0.0, 100.0, "mm"),
+        )?;
         bounds::int("berries.smooth_px", self.smooth_px, 0, 8)?;
-        if let Some(m) = self.max_step_mm {
-            bounds::float(
-                "berries.max_step_mm",
-                m,
-                FloatRange::above(0.0, 100.0, "mm"),
-            )?;
-        }
-        if let Some(m) = self.smooth_max_diff_mm {
-            bounds::float(
-                "berries.smooth_max_diff_mm",
-                m,
-                FloatRange::above(0.0, 100.0, "mm"),
-            )?;
-        }
+        bounds::optional_float(
+            "berries.max_step_mm",
+            self.max_step_mm,
+            FloatRange::above(0.0, 100.0, "mm"),
+        )?;
+        bounds::optional_float(
+            "berries.smooth_max_diff_mm",
+            self.smooth_max_diff_mm,
+            FloatRange::above(0.0, 100.0, "mm"),
+        )?;
         bounds::float(
             "berries.berry_bias_mm",
             self.berry_bias_mm,

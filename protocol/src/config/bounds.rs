@@ -96,6 +96,15 @@ pub fn float(key: &str, v: f64, range: FloatRange) -> Result<f64, ConfigError> {
     }
 }
 
+/// Checks an optional `v` against `range` when it is set, naming `key`.
+pub fn optional_float(
+    key: &str,
+    v: Option<f64>,
+    range: FloatRange,
+) -> Result<Option<f64>, ConfigError> {
+    v.map(|v| float(key, v, range)).transpose()
+}
+
 /// Checks an integer `v` against `min ..= max`, naming `key`.
 pub fn int<T>(key: &str, v: T, min: T, max: T) -> Result<T, ConfigError>
 where

@@ -335,13 +335,11 @@ impl EnvConfig {
     /// Checks the deadline and the fallback temperature.
     pub fn validate(&self) -> Result<(), ConfigError> {
         bounds::float("devices.env.timeout_s", self.timeout_s, DEADLINE_S)?;
-        if let Some(t) = self.fallback_temperature_c {
-            bounds::float(
-                "devices.env.fallback_temperature_c",
-                t,
-                FALLBACK_TEMPERATURE_C,
-            )?;
-        }
+        bounds::optional_float(
+            "devices.env.fallback_temperature_c",
+            self.fallback_temperature_c,
+            FALLBACK_TEMPERATURE_C,
+        )?;
         Ok(())
     }
 }
