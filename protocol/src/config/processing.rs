@@ -230,13 +230,11 @@ impl QualityConfig {
             self.max_clipped_fraction,
             FloatRange::closed(0.0, 1.0, ""),
         )?;
-        if let Some(snr) = self.min_snr_db {
-            bounds::float(
-                &k("min_snr_db"),
-                snr,
-                FloatRange::closed(-100.0, 100.0, "dB"),
-            )?;
-        }
+        bounds::optional_float(
+            &k("min_snr_db"),
+            self.min_snr_db,
+            FloatRange::closed(-100.0, 100.0, "dB"),
+        )?;
         bounds::float(
             &k("dead_channel_ratio"),
             self.dead_channel_ratio,
