@@ -22,17 +22,21 @@ use vinescan_processing::depth_peaks::PeakFinder;
 use vinescan_protocol::capture::{DepthFrame, Distortion, Extrinsics, Intrinsics};
 use vinescan_protocol::time::Timestamp;
 
-fn frame() -> Vec<u16> {
-    let (w, h) = (640usize, 480usize);
-    let f = 320.0 / (58.5f64.to_radians() / 2.0).tan();
-    let mut depth = vec![600u16; w * h];
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
+/// Uniform numbers in [0, 1) from `seed` (xorshift64).
+fn uniforms(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
         seed ^= seed << 13;
         seed ^= seed >> 7;
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64
-    };
+    }
+}
+
+fn frame() -> Vec<u16> {
+    let (w, h) = (640usize, 480usize);
+    let f = 320.0 / (58.5f64.to_radians() / 2.0).tan();
+    let mut depth = vec![600u16; w * h];
+    let mut next = uniforms(0x2545_f491_4f6c_dd1d);
     for _ in 0..150 {
         let (x, y) = ((next() - 0.5) * 300.0, (next() - 0.5) * 220.0);
         let z = 340.0 + 30.0 * next();
@@ -91,14 +95,8 @@ fn main() {
     // The same frame with white noise of 1 mm RMS, as the simulator's ToF models give
     // at lab distances: many more local minima than the clean frame.
     let mut noisy = frame.clone();
-    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = uniforms(0x9e37_79b9_7f4a_7c15);
     for d in &mut noisy.depth {
-        let mut uniform = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
         // Sum of three uniforms: variance 3/12, scaled to 1 mm RMS.
         let n = (uniform() + uniform() + uniform() - 1.5) * 2.0;
         *d = (f64::from(*d) + n).round().max(1.0) as u16;

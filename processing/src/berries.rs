@@ -129,6 +129,11 @@ pub struct BerryDetector {
     smoothed: Vec<u16>,
 }
 
+/// A whole number of depth counts (or tenths of one), saturated to what a map holds.
+fn counts(x: f64) -> u16 {
+    x.clamp(0.0, f64::from(u16::MAX)) as u16
+}
+
 /// Smoothed depth is searched for peaks in tenths of a depth unit (so up to 6553.5
 /// units, 6.5 m in millimetres; farther depths clip).
 const SMOOTH_SCALE: f64 = 10.0;
@@ -143,16 +148,17 @@ impl BerryDetector {
     /// its intrinsics gives none.
     pub fn detect(&mut self, frame: &DepthFrame, s: &BerrySettings) -> Vec<Berry> {
         let k = frame.intrinsics;
-        let n = k.width as usize * k.height as usize;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = w * h;
         if frame.depth.len() != n || frame.confidence.len() != n || frame.depth_unit_mm <= 0.0 {
             return Vec::new();
         }
         let unit = frame.depth_unit_mm;
         // Depths are whole counts: d ≤ range ⇔ d ≤ ⌊range⌋ (an integer compare, which
         // vectorises).
-        let max_counts = s.max_range_mm.map_or(u16::MAX, |r| {
-            (r / unit).floor().clamp(0.0, f64::from(u16::MAX)) as u16
-        });
+        let max_counts = s
+            .max_range_mm
+            .map_or(u16::MAX, |r| counts((r / unit).floor()));
         self.kept.clear();
         self.kept.extend(
             frame
@@ -174,11 +180,10 @@ impl BerryDetector {
                     smoothed[i] = (mean * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16;
                 }
             };
-            let (w, h) = (k.width as usize, k.height as usize);
             let r = s.smooth_px as usize;
             match s.smooth_max_diff_mm {
                 Some(diff) => {
-                    let diff = (diff / unit).floor().clamp(0.0, f64::from(u16::MAX)) as u16;
+                    let diff = counts((diff / unit).floor());
                     self.surface_mean
                         .each(&frame.depth, kept, (w, h), r, diff, |i, sum, count| {
                             put(i, u64::from(sum), count)
@@ -196,9 +201,7 @@ impl BerryDetector {
         } else {
             &frame.depth
         };
-        let max_step = s
-            .max_step_mm
-            .map(|m| (m / unit * scale).floor().clamp(0.0, f64::from(u16::MAX)) as u16);
+        let max_step = s.max_step_mm.map(|m| counts((m / unit * scale).floor()));
         let peaks = self.peaks.find_peaks(
             depth_map,
             Some(&self.kept),
@@ -207,19 +210,16 @@ impl BerryDetector {
             min_persistence,
             max_step,
         );
-        self.edges
-            .reset(k.width as usize, k.height as usize, s.close_px as usize);
+        self.edges.reset(w, h, s.close_px as usize);
         let edges = &mut self.edges;
         let drops = &mut self.drops;
         let kept = &self.kept;
-        let jump = s
-            .drop_off_mm
-            .map(|m| (m / unit * scale).round().clamp(0.0, f64::from(u16::MAX)) as u16);
-        let size = (k.width as usize, k.height as usize);
+        let jump = s.drop_off_mm.map(|m| counts((m / unit * scale).round()));
         let mut far = |p: &crate::depth_peaks::DepthPeak, edge_px: f32| {
             let at = (p.u as usize, p.v as usize);
             edges.far_from_edge(kept, at.0, at.1, edge_px)
-                && jump.is_none_or(|j| drops.clear_of_drops(depth_map, kept, size, at, edge_px, j))
+                && jump
+                    .is_none_or(|j| drops.clear_of_drops(depth_map, kept, (w, h), at, edge_px, j))
         };
         let peaks: Vec<_> = match s.edge_radius_fraction {
             // The sphere's size is asked of the filter: grow first.
