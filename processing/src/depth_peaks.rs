@@ -298,14 +298,21 @@ fn point_down(
     let step = i32::from(step);
     let RowKeys { best, nearest } = rows_buf;
     for row in 1..rows.saturating_sub(1) {
-        let mid = &depth[row * pw + 1..row * pw + 1 + inner];
+        let line = &depth[row * pw + 1..row * pw + 1 + inner];
+        // Only from the row's first pixel with depth to its last (a range mask leaves
+        // most of a frame out).
+        let Some(lo) = line.iter().position(|&d| d != 0) else {
+            continue;
+        };
+        let hi = line.iter().rposition(|&d| d != 0).map_or(lo, |u| u + 1);
+        let mid = &line[lo..hi];
         best.clear();
         best.extend(mid.iter().map(|&d| i32::from(d) << 4 | 4));
         nearest.clear();
         nearest.extend_from_slice(best);
         for (dr, dc, slot) in AROUND {
-            let start = (row + dr - 1) * pw + dc;
-            let around = &depth[start..start + inner];
+            let start = (row + dr - 1) * pw + dc + lo;
+            let around = &depth[start..start + mid.len()];
             for (((&d, &dq), b), n) in mid
                 .iter()
                 .zip(around)
@@ -324,7 +331,8 @@ fn point_down(
                 *b = (*b).min(if connected { key } else { i32::MAX });
             }
         }
-        let out = &mut down[row * pw + 1..row * pw + 1 + inner];
+        let first = row * pw + 1 + lo;
+        let out = &mut down[first..first + mid.len()];
         for (u, (((&d, &b), &n), o)) in mid
             .iter()
             .zip(best.iter())
@@ -335,7 +343,7 @@ fn point_down(
             if d == 0 {
                 continue;
             }
-            let x = row * pw + 1 + u;
+            let x = first + u;
             *o = x.wrapping_add_signed(slots[(b & 15) as usize]) as u32;
             let own = i32::from(d) << 4 | 4;
             if b == own && n < own {

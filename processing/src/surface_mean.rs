@@ -6,7 +6,8 @@
 //! another then slope up towards the nearer berry's edge, and its own peak can vanish.
 //!
 //! One row of centres at a time, one window offset at a time over the row, so that the
-//! loops vectorise and the row's sums stay in the L1 cache.
+//! loops vectorise and the row's sums stay in the L1 cache; only from the row's first
+//! kept pixel to its last (a range mask leaves most of a frame out).
 
 /// Reusable sums for [`SurfaceMean::each`].
 #[derive(Debug, Default)]
@@ -45,10 +46,17 @@ impl SurfaceMean {
         let max_diff = i32::from(max_diff);
         let r = r as isize;
         for v in 0..h {
-            self.sum.fill(0);
-            self.count.fill(0);
             let c = v * w;
             let here_row = &depth[c..c + w];
+            let kept_row = &keep[c..c + w];
+            // Only the centres from the row's first kept pixel to its last give calls.
+            let on = |u: &usize| kept_row[*u] && here_row[*u] != 0;
+            let Some(lo) = (0..w).find(on) else {
+                continue;
+            };
+            let hi = (lo..w).rfind(on).map_or(lo, |u| u + 1);
+            self.sum[lo..hi].fill(0);
+            self.count[lo..hi].fill(0);
             for dv in -r..=r {
                 let qv = v as isize + dv;
                 if qv < 0 || qv >= h as isize {
@@ -57,8 +65,8 @@ impl SurfaceMean {
                 let q = qv as usize * w;
                 for du in -r..=r {
                     // The centres whose neighbour at (du, dv) is in the image.
-                    let u0 = du.min(0).unsigned_abs();
-                    let u1 = (w as isize - du.max(0)).max(0) as usize;
+                    let u0 = du.min(0).unsigned_abs().max(lo);
+                    let u1 = ((w as isize - du.max(0)).max(0) as usize).min(hi);
                     if u0 >= u1 {
                         continue;
                     }
@@ -77,15 +85,14 @@ impl SurfaceMean {
                     }
                 }
             }
-            for (u, ((&s, &k), (&d, &kept))) in self
-                .sum
+            for (u, ((&s, &k), (&d, &kept))) in self.sum[lo..hi]
                 .iter()
-                .zip(&self.count)
-                .zip(here_row.iter().zip(&keep[c..c + w]))
+                .zip(&self.count[lo..hi])
+                .zip(here_row[lo..hi].iter().zip(&kept_row[lo..hi]))
                 .enumerate()
             {
                 if kept && d != 0 {
-                    out(c + u, s, k);
+                    out(c + lo + u, s, k);
                 }
             }
         }
