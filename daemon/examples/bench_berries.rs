@@ -12,7 +12,7 @@
 //! berries found per frame. The target: under 10 ms a frame on one core.
 
 use std::time::{Duration, Instant};
-use vinescan::sim_bunch_ops::{default_bias_and_range, render};
+use vinescan::sim_bunch_ops::{default_bias_and_range, recommended_settings, render};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
 use vinescan_simulator::{BunchSpec, CameraModel};
 
@@ -45,11 +45,10 @@ fn main() {
         ..thesis
     };
     base.growing.overlap_allowed = 0.0;
+    let recommended = recommended_settings(model, false, 350.0);
     let full = BerrySettings {
-        smooth_max_diff_mm: Some(2.0),
-        edge_radius_fraction: Some(0.2),
-        drop_off_mm: Some(5.0),
-        ..base
+        outline_drop_mm: None,
+        ..recommended
     };
     println!(
         "berry detection, phone-tof 640x480 at 350 mm, {seeds} frames x {runs} runs, one thread"
@@ -60,6 +59,10 @@ fn main() {
         (
             "the same, mean within 2 mm, edge 0.2 r_px, drops over 5 mm",
             full,
+        ),
+        (
+            "the recommended chain: the same, spheres within their outline",
+            recommended,
         ),
     ] {
         let mut detector = BerryDetector::new();

@@ -1,9 +1,11 @@
 //! Why visible-centre berries are missed: for each simulated bunch (phone-tof, 350 mm;
 //! the chain 3 × 3 mean, 3 mm, step 1 mm, overlap 0, with the plain mean, with the
 //! mean within 2 mm of the centre pixel, with that and the edge filter asking at most
-//! half the berry's image radius, and with the edge filter asking 0.2 of it from the
-//! kept region's edge and from drops of the peak's surface by over 5 mm), every berry whose centre is visible and that
-//! the detector did not match is put in the first stage of the chain that lost it:
+//! half the berry's image radius, with the edge filter asking 0.2 of it from the kept
+//! region's edge and from drops of the peak's surface by over 5 mm, and with that and
+//! spheres no bigger than their outline: the recommended chain), every berry whose
+//! centre is visible and that the detector did not match is put in the first stage of
+//! the chain that lost it:
 //!
 //! - **no peak**: no depth peak of persistence ≥ 0.3 mm within half the berry's image
 //!   radius of its centre's pixel (the search without edge filter and threshold);
@@ -20,10 +22,12 @@
 //! near a berry no detection matched (within two radii of its centre), one on no berry.
 //!
 //! Precision is printed pooled (true detections over all detections) and as the mean
-//! over bunches (as `berry_sweep` and the thesis average it).
+//! over bunches (as `berry_sweep` and the thesis average it), and the radius errors
+//! `|r_found − r_true|` of all matched berries pooled.
 
-use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};
+use vinescan::sim_bunch_ops::{evaluate, recommended_settings};
 use vinescan_processing::berries::{Berry, BerryDetector, BerrySettings};
+use vinescan_processing::berry_score::median;
 use vinescan_simulator::{BunchSpec, CameraModel};
 
 fn main() {
@@ -38,34 +42,35 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(1);
     let model = CameraModel::PhoneTof;
-    let (berry_bias_mm, range) = default_bias_and_range(model, false, 350.0);
-    let mut s = BerrySettings {
-        max_range_mm: Some(range),
-        berry_bias_mm,
-        smooth_px: 1,
-        min_persistence_mm: 3.0,
-        max_step_mm: Some(1.0),
-        ..BerrySettings::default()
+    // The recommended chain, and the same without its later options.
+    let s = BerrySettings {
+        smooth_max_diff_mm: None,
+        edge_radius_fraction: None,
+        drop_off_mm: None,
+        outline_drop_mm: None,
+        ..recommended_settings(model, false, 350.0)
     };
-    s.growing.overlap_allowed = 0.0;
     let chains = [
-        (None, None, None),
-        (Some(2.0), None, None),
-        (Some(2.0), Some(0.5), None),
-        (Some(2.0), Some(0.2), Some(5.0)),
+        (None, None, None, None),
+        (Some(2.0), None, None, None),
+        (Some(2.0), Some(0.5), None, None),
+        (Some(2.0), Some(0.2), Some(5.0), None),
+        (Some(2.0), Some(0.2), Some(5.0), Some(5.0)),
     ];
-    for (diff, fraction, drop) in chains {
+    for (diff, fraction, drop, outline) in chains {
         let s = BerrySettings {
             smooth_max_diff_mm: diff,
             edge_radius_fraction: fraction,
             drop_off_mm: drop,
+            outline_drop_mm: outline,
             ..s
         };
         println!(
-            "mean within: {}; edge filter: {}; drops: {}",
+            "mean within: {}; edge filter: {}; drops: {}; outline: {}",
             diff.map_or("every kept pixel".into(), |d: f64| format!("{d} mm")),
             fraction.map_or("7 px".into(), |f: f64| format!("min(7 px, {f} r_px)")),
-            drop.map_or("not counted".into(), |j: f64| format!("over {j} mm"))
+            drop.map_or("not counted".into(), |j: f64| format!("over {j} mm")),
+            outline.map_or("not used".into(), |j: f64| format!("drops over {j} mm"))
         );
         diagnose(first..first + seeds, model, &s);
     }
@@ -94,6 +99,7 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
     // False detections: [a second one on a matched berry, on a berry no detection
     // matched (its centre more than a radius off), on no berry (a leaf)].
     let mut false_kinds = [0usize; 3];
+    let mut radius_errors: Vec<f64> = Vec::new();
     let bunches = seeds.end - seeds.start;
     for seed in seeds {
         let e = evaluate(seed, model, false, &spec, &s);
@@ -101,6 +107,7 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
         detections += e.score.detections;
         true_matches += e.score.matched_visible + e.score.matched_hidden;
         precisions.push(e.score.precision().unwrap_or(0.0));
+        radius_errors.extend(&e.score.radius_errors);
         let near = |found: &[Berry], c: [f64; 3], r: f64| {
             let (u, v) = (k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy);
             let radius_px = k.fx * r / c[2];
@@ -174,6 +181,11 @@ fn diagnose(seeds: std::ops::Range<u64>, model: CameraModel, s: &BerrySettings) 
         true_matches as f64 / detections.max(1) as f64,
         precisions.iter().sum::<f64>() / precisions.len().max(1) as f64
     );
+    println!(
+        "  radius error of the matched berries: median {:.2} mm, mean {:.2} mm",
+        median(&radius_errors).unwrap_or(f64::NAN),
+        radius_errors.iter().sum::<f64>() / radius_errors.len().max(1) as f64
+    );
     for (name, n) in ["no peak", "persistence", "edge filter", "sizing"]
         .iter()
         .zip(counts)
@@ -217,17 +229,6 @@ fn nearest_outside(
     u: f64,
     v: f64,
 ) -> (usize, f64) {
-    let (kind, dist, _) = nearest_outside_at(f, s, u, v);
-    (kind, dist)
-}
-
-/// [`nearest_outside`] with the outside pixel's offset from (`u`, `v`).
-fn nearest_outside_at(
-    f: &vinescan_protocol::capture::DepthFrame,
-    s: &BerrySettings,
-    u: f64,
-    v: f64,
-) -> (usize, f64, (i64, i64)) {
     let (w, h) = (f.intrinsics.width as i64, f.intrinsics.height as i64);
     let (u0, v0) = (u.round() as i64, v.round() as i64);
     let range = s.max_range_mm.unwrap_or(f64::INFINITY) / f.depth_unit_mm;
@@ -257,7 +258,7 @@ fn nearest_outside_at(
             && y < h
             && (-r..=r).all(|dy| (-r..=r).all(|dx| dilated(x + dx, y + dy)))
     };
-    let mut best = (3, f64::INFINITY, (0, 0));
+    let mut best = (3, f64::INFINITY);
     for dv in -12..=12i64 {
         for du in -12..=12i64 {
             let (x, y) = (u0 + du, v0 + dv);
@@ -266,7 +267,7 @@ fn nearest_outside_at(
             }
             let dist = ((du * du + dv * dv) as f64).sqrt();
             if dist < best.1 {
-                best = (kind_at(x, y).unwrap_or(3), dist, (du, dv));
+                best = (kind_at(x, y).unwrap_or(3), dist);
             }
         }
     }

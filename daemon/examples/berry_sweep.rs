@@ -15,7 +15,7 @@
 //! `max_step_mm` 1, neighbours more than 1 mm apart in depth not joined). Matching rule:
 //! `vinescan_processing::berry_score`.
 
-use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};
+use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate, recommended_settings};
 use vinescan_processing::berries::BerrySettings;
 use vinescan_processing::berry_score::median;
 use vinescan_simulator::{BunchSpec, CameraModel};
@@ -241,6 +241,21 @@ fn surface_mean_rows(seeds: u64) {
             &run(seeds, m, false, 350.0, &s),
         );
     }
+    let recommended = recommended_settings(m, false, 350.0);
+    for drop in [3.0, 5.0, 8.0] {
+        let s = BerrySettings {
+            outline_drop_mm: Some(drop),
+            ..recommended
+        };
+        print(
+            &format!("mean within 2, edge min(7, 0.2 r_px), drops over 5 mm, outline at drops over {drop} mm"),
+            &run(seeds, m, false, 350.0, &s),
+        );
+    }
+    print(
+        "the recommended chain (outline at drops over 5 mm), painted",
+        &run(seeds, m, true, 350.0, &recommended_settings(m, true, 350.0)),
+    );
     let mut painted = BerrySettings {
         smooth_px: 1,
         max_step_mm: Some(STEP_MM),
@@ -297,6 +312,11 @@ fn surface_mean_rows(seeds: u64) {
         seeds,
         "mean within 2 mm, edge min(7 px, 0.2 r_px), drops over 5 mm",
         &drops,
+    );
+    by_visibility(
+        seeds,
+        "the recommended chain: the same, spheres within their outline",
+        &recommended,
     );
 }
 

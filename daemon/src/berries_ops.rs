@@ -58,18 +58,26 @@ pub struct BerriesArgs {
     /// 16UC1 depth is in millimetres).
     #[arg(long, default_value_t = 1.0)]
     pub depth_unit_mm: f64,
-    /// Least persistence of a berry peak, mm (0 to 100; an assumption, the thesis gives
-    /// none).
-    #[arg(long, default_value_t = 3.0)]
-    pub min_persistence_mm: f64,
+    /// The detector chain the other detector flags start from: `thesis` (the thesis's
+    /// chain, every option below that is not in the thesis off) or `recommended` (the
+    /// chain docs/VALIDATION.md measured best on simulated ToF bunches at lab distance:
+    /// --smooth-px 1 --smooth-max-diff-mm 2 --max-step-mm 1 --edge-radius-fraction 0.2
+    /// --drop-off-mm 5 --outline-drop-mm 5 --overlap-allowed 0). A flag given overrides
+    /// the chain's value.
+    #[arg(long, value_enum, default_value_t = Chain::Thesis)]
+    pub chain: Chain,
+    /// Least persistence of a berry peak, mm (0 to 100; default 3 in both chains, an
+    /// assumption: the thesis gives none).
+    #[arg(long)]
+    pub min_persistence_mm: Option<f64>,
     /// Drop depths beyond this, mm (1 to 20000; the thesis's lab setting is 300; with
     /// `--sim-bunch` the default is the bunch distance + 150 mm).
     #[arg(long)]
     pub max_range_mm: Option<f64>,
     /// Radius of a masked mean over the depth before the peak search, px (0 to 5; 0: the
-    /// thesis's raw map; 1: 3 × 3).
-    #[arg(long, default_value_t = 0)]
-    pub smooth_px: u32,
+    /// thesis's raw map, the thesis chain's default; 1: 3 × 3).
+    #[arg(long)]
+    pub smooth_px: Option<u32>,
     /// Largest depth step between neighbouring pixels that still joins them in the peak
     /// search, mm (above 0, to 100; not in the thesis; unset: every pair joins). Keeps
     /// berries partly hidden behind others: see docs/VALIDATION.md.
@@ -80,9 +88,10 @@ pub struct BerriesArgs {
     /// Keeps the mean from blurring the edge where one berry hides another.
     #[arg(long)]
     pub smooth_max_diff_mm: Option<f64>,
-    /// Least distance of a peak from the kept region's edge, px (0 to 50; thesis: 7).
-    #[arg(long, default_value_t = 7.0)]
-    pub edge_px: f64,
+    /// Least distance of a peak from the kept region's edge, px (0 to 50; default 7,
+    /// the thesis's).
+    #[arg(long)]
+    pub edge_px: Option<f64>,
     /// Ask a peak for at most this fraction of its berry's image radius from the edge:
     /// `min(edge px, fraction × radius px)` (above 0, to 1; not in the thesis; unset:
     /// the edge px of every peak). Keeps small berries at a bunch's outline.
@@ -93,10 +102,17 @@ pub struct BerriesArgs {
     /// kept region's edge). Drops the peaks leaves make on their outline.
     #[arg(long)]
     pub drop_off_mm: Option<f64>,
+    /// Stop each berry's sphere at the radius of its seen outline, where its surface
+    /// drops by more than this to a deeper one or leaves the kept region, mm (above 0,
+    /// to 100; not in the thesis; unset: spheres grow as the thesis's). Sizes small
+    /// berries with no found neighbour close by; never changes which berries are found.
+    #[arg(long)]
+    pub outline_drop_mm: Option<f64>,
     /// Overlap of neighbouring spheres allowed before they shrink, as a fraction of the
-    /// radius (0 to 1; thesis: 0.5, for squashed Chardonnay berries).
-    #[arg(long, default_value_t = 0.5)]
-    pub overlap_allowed: f64,
+    /// radius (0 to 1; the thesis chain's default 0.5 is the thesis's, for squashed
+    /// Chardonnay berries).
+    #[arg(long)]
+    pub overlap_allowed: Option<f64>,
     /// The camera's depth bias on berries, mm, taken off each peak before sizing (0 to
     /// 30; thesis ch. 3: ≈ 8 for ToF and LiDAR). Default 0; with `--sim-bunch` 8 for a
     /// ToF or LiDAR model and unpainted berries, else 0.
@@ -157,45 +173,102 @@ fn above_zero(flag: &str, v: Option<f64>, hi: f64, unset: &str) -> Result<Option
     }
 }
 
-/// The detector settings of the flags; `default_range_mm` and `default_bias_mm` stand
-/// in for the flags left out.
+/// The detector chain of `--chain`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Chain {
+    /// The thesis's chain ([`BerrySettings::default`]).
+    Thesis,
+    /// [`BerrySettings::recommended`].
+    Recommended,
+}
+
+impl Chain {
+    /// Its settings.
+    pub fn settings(self) -> BerrySettings {
+        match self {
+            Chain::Thesis => BerrySettings::default(),
+            Chain::Recommended => BerrySettings::recommended(),
+        }
+    }
+
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Chain::Thesis => "thesis",
+            Chain::Recommended => "recommended",
+        }
+    }
+}
+
+/// The detector settings of the flags over those of `--chain`; `default_range_mm` and
+/// `default_bias_mm` stand in for the flags left out.
 pub(crate) fn settings(
     args: &BerriesArgs,
     default_range_mm: Option<f64>,
     default_bias_mm: f64,
 ) -> Result<BerrySettings, CliError> {
-    let d = BerrySettings::default();
+    let d = args.chain.settings();
+    // An optional option: the flag's value, checked, or the chain's.
+    let option = |flag: &str, v: Option<f64>, chain: Option<f64>, hi: f64, unset: &str| {
+        Ok::<_, CliError>(above_zero(flag, v, hi, unset)?.or(chain))
+    };
     Ok(BerrySettings {
-        min_persistence_mm: bounded("--min-persistence-mm", args.min_persistence_mm, 0.0, 100.0)?,
+        min_persistence_mm: bounded(
+            "--min-persistence-mm",
+            args.min_persistence_mm.unwrap_or(d.min_persistence_mm),
+            0.0,
+            100.0,
+        )?,
         max_range_mm: match args.max_range_mm.or(default_range_mm) {
             Some(r) => Some(bounded("--max-range-mm", r, 1.0, 20_000.0)?),
             None => None,
         },
-        edge_px: bounded("--edge-px", args.edge_px, 0.0, 50.0)? as f32,
-        edge_radius_fraction: above_zero(
+        edge_px: bounded(
+            "--edge-px",
+            args.edge_px.unwrap_or(f64::from(d.edge_px)),
+            0.0,
+            50.0,
+        )? as f32,
+        edge_radius_fraction: option(
             "--edge-radius-fraction",
             args.edge_radius_fraction,
+            d.edge_radius_fraction,
             1.0,
-            "leave it out to ask the edge px of every peak",
+            "leave it out to ask the edge px of every peak, with --chain thesis",
         )?,
-        drop_off_mm: above_zero(
+        drop_off_mm: option(
             "--drop-off-mm",
             args.drop_off_mm,
+            d.drop_off_mm,
             100.0,
-            "leave it out to count only the kept region's edge",
+            "leave it out to count only the kept region's edge, with --chain thesis",
         )?,
-        smooth_px: bounded("--smooth-px", f64::from(args.smooth_px), 0.0, 5.0)? as u32,
-        max_step_mm: above_zero(
+        outline_drop_mm: option(
+            "--outline-drop-mm",
+            args.outline_drop_mm,
+            d.outline_drop_mm,
+            100.0,
+            "leave it out to grow spheres as the thesis, with --chain thesis",
+        )?,
+        smooth_px: bounded(
+            "--smooth-px",
+            f64::from(args.smooth_px.unwrap_or(d.smooth_px)),
+            0.0,
+            5.0,
+        )? as u32,
+        max_step_mm: option(
             "--max-step-mm",
             args.max_step_mm,
+            d.max_step_mm,
             100.0,
-            "leave it out to join every pair",
+            "leave it out to join every pair, with --chain thesis",
         )?,
-        smooth_max_diff_mm: above_zero(
+        smooth_max_diff_mm: option(
             "--smooth-max-diff-mm",
             args.smooth_max_diff_mm,
+            d.smooth_max_diff_mm,
             100.0,
-            "leave it out to average every kept pixel",
+            "leave it out to average every kept pixel, with --chain thesis",
         )?,
         berry_bias_mm: bounded(
             "--berry-bias-mm",
@@ -204,10 +277,35 @@ pub(crate) fn settings(
             30.0,
         )?,
         growing: Growing {
-            overlap_allowed: bounded("--overlap-allowed", args.overlap_allowed, 0.0, 1.0)?,
+            overlap_allowed: bounded(
+                "--overlap-allowed",
+                args.overlap_allowed.unwrap_or(d.growing.overlap_allowed),
+                0.0,
+                1.0,
+            )?,
             ..d.growing
         },
         ..d
+    })
+}
+
+/// The detector settings as the JSON of `vinescan berries` echoes them, with the
+/// `--chain` they started from.
+pub(crate) fn settings_json(s: &BerrySettings, chain: Chain) -> serde_json::Value {
+    serde_json::json!({
+        "chain": chain.name(),
+        "min_confidence": s.min_confidence,
+        "min_persistence_mm": s.min_persistence_mm,
+        "max_range_mm": s.max_range_mm,
+        "edge_px": s.edge_px,
+        "edge_radius_fraction": s.edge_radius_fraction,
+        "drop_off_mm": s.drop_off_mm,
+        "outline_drop_mm": s.outline_drop_mm,
+        "smooth_px": s.smooth_px,
+        "max_step_mm": s.max_step_mm,
+        "smooth_max_diff_mm": s.smooth_max_diff_mm,
+        "berry_bias_mm": s.berry_bias_mm,
+        "overlap_allowed": s.growing.overlap_allowed,
     })
 }
 
@@ -385,6 +483,7 @@ fn report(
     }
     let report = serde_json::json!({
         "file": shown,
+        "settings": settings_json(&settings, args.chain),
         "frames": frames,
         "failed_frames": failed,
         "time_s": started.elapsed().as_secs_f64(),

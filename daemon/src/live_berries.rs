@@ -13,6 +13,7 @@ use crate::sinks::{Encoded, Outbox};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
+use vinescan_processing::berry_sizing::Growing;
 use vinescan_protocol::capture::DepthFrame;
 use vinescan_protocol::config::BerriesConfig;
 use vinescan_protocol::scene3d;
@@ -64,10 +65,15 @@ pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
         edge_px: cfg.edge_px as f32,
         edge_radius_fraction: cfg.edge_radius_fraction,
         drop_off_mm: cfg.drop_off_mm,
+        outline_drop_mm: cfg.outline_drop_mm,
         smooth_px: cfg.smooth_px,
         max_step_mm: cfg.max_step_mm,
         smooth_max_diff_mm: cfg.smooth_max_diff_mm,
         berry_bias_mm: cfg.berry_bias_mm,
+        growing: Growing {
+            overlap_allowed: cfg.overlap_allowed,
+            ..Growing::default()
+        },
         ..BerrySettings::default()
     }
 }
@@ -243,5 +249,46 @@ mod tests {
         assert_eq!(summary.frames_searched, 1);
         assert_eq!(messages.len(), 1);
         assert_eq!(messages[0].stream.name, "berries");
+    }
+
+    #[test]
+    fn every_detector_key_of_the_table_reaches_the_detector() {
+        let cfg = BerriesConfig {
+            min_confidence: 100,
+            max_range_mm: Some(500.0),
+            min_persistence_mm: 2.5,
+            edge_px: 6.0,
+            edge_radius_fraction: Some(0.2),
+            drop_off_mm: Some(5.0),
+            outline_drop_mm: Some(4.0),
+            overlap_allowed: 0.0,
+            smooth_px: 1,
+            max_step_mm: Some(1.0),
+            smooth_max_diff_mm: Some(2.0),
+            berry_bias_mm: 8.0,
+            ..BerriesConfig::default()
+        };
+        let s = settings(&cfg);
+        assert_eq!(
+            s,
+            BerrySettings {
+                min_confidence: 100,
+                max_range_mm: Some(500.0),
+                min_persistence_mm: 2.5,
+                edge_px: 6.0,
+                edge_radius_fraction: Some(0.2),
+                drop_off_mm: Some(5.0),
+                outline_drop_mm: Some(4.0),
+                smooth_px: 1,
+                max_step_mm: Some(1.0),
+                smooth_max_diff_mm: Some(2.0),
+                berry_bias_mm: 8.0,
+                growing: Growing {
+                    overlap_allowed: 0.0,
+                    ..Growing::default()
+                },
+                ..BerrySettings::default()
+            }
+        );
     }
 }

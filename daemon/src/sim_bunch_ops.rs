@@ -8,7 +8,7 @@
 //! its grapes 200 mm away and cut at 300 mm), and the depth bias on berries is taken off
 //! before sizing for ToF and LiDAR models with unpainted berries (≈ 8 mm, thesis ch. 3).
 
-use crate::berries_ops::{berry_json, bounded, settings, write_ply, BerriesArgs};
+use crate::berries_ops::{berry_json, bounded, settings, settings_json, write_ply, BerriesArgs};
 use crate::cli::CliError;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -102,6 +102,17 @@ pub fn default_bias_and_range(model: CameraModel, painted: bool, distance_mm: f6
     (bias, distance_mm + RANGE_BEHIND_MM)
 }
 
+/// [`BerrySettings::recommended`] with the range mask and bias of
+/// [`default_bias_and_range`]: the chain the examples and the system tests score.
+pub fn recommended_settings(model: CameraModel, painted: bool, distance_mm: f64) -> BerrySettings {
+    let (berry_bias_mm, range) = default_bias_and_range(model, painted, distance_mm);
+    BerrySettings {
+        max_range_mm: Some(range),
+        berry_bias_mm,
+        ..BerrySettings::recommended()
+    }
+}
+
 /// Runs `vinescan berries --sim-bunch SEED`.
 pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
     let model = camera_model(&args.camera)?;
@@ -140,18 +151,7 @@ pub fn run(args: &BerriesArgs, seed: u64) -> Result<ExitCode, CliError> {
             "visible_centres": sc.visible,
             "unoccluded": sc.unoccluded,
         },
-        "settings": {
-            "min_persistence_mm": s.min_persistence_mm,
-            "max_range_mm": s.max_range_mm,
-            "edge_px": s.edge_px,
-            "edge_radius_fraction": s.edge_radius_fraction,
-            "drop_off_mm": s.drop_off_mm,
-            "smooth_px": s.smooth_px,
-            "max_step_mm": s.max_step_mm,
-            "smooth_max_diff_mm": s.smooth_max_diff_mm,
-            "berry_bias_mm": s.berry_bias_mm,
-            "overlap_allowed": s.growing.overlap_allowed,
-        },
+        "settings": settings_json(&s, args.chain),
         "frames": [{
             "log_time_ns": 0,
             "count": found.len(),

@@ -1001,6 +1001,8 @@ fn berries_lists_every_depth_frame_of_a_recording() {
     let frames = r["frames"].as_array().unwrap();
     assert_eq!(frames.len() as u64, v["depth_frames"].as_u64().unwrap());
     assert_eq!(r["failed_frames"], 0);
+    assert_eq!(r["settings"]["chain"], "thesis");
+    assert_eq!(r["settings"]["edge_px"], 7.0);
     let berries: Vec<&serde_json::Value> = frames
         .iter()
         .flat_map(|f| f["berries"].as_array().unwrap())
@@ -1076,15 +1078,49 @@ fn berries_sim_bunch_scores_against_the_true_berries() {
         "0.2",
         "--drop-off-mm",
         "5",
+        "--outline-drop-mm",
+        "5",
     ]);
     assert_eq!(by_radius["settings"]["edge_radius_fraction"], 0.2);
     assert_eq!(by_radius["settings"]["drop_off_mm"], 5.0);
+    assert_eq!(by_radius["settings"]["outline_drop_mm"], 5.0);
+    assert!(cut["settings"]["outline_drop_mm"].is_null());
     assert!(cut["settings"]["edge_radius_fraction"].is_null());
     assert!(cut["settings"]["drop_off_mm"].is_null());
+    // The recommended chain, and a flag over it.
+    let recommended = sim(&["--chain", "recommended"]);
+    let st = &recommended["settings"];
+    assert_eq!(st["chain"], "recommended");
+    assert_eq!(st["max_step_mm"], 1.0);
+    assert_eq!(st["smooth_max_diff_mm"], 2.0);
+    assert_eq!(st["outline_drop_mm"], 5.0);
+    assert_eq!(st["overlap_allowed"], 0.0);
+    assert!(
+        recommended["matched_visible"].as_u64() > cut["matched_visible"].as_u64(),
+        "recommended {recommended}\ncut {cut}"
+    );
+    let over = sim(&[
+        "--chain",
+        "recommended",
+        "--drop-off-mm",
+        "4",
+        "--edge-px",
+        "6",
+    ]);
+    assert_eq!(over["settings"]["drop_off_mm"], 4.0);
+    assert_eq!(over["settings"]["edge_px"], 6.0);
+    assert_eq!(over["settings"]["outline_drop_mm"], 5.0);
+    let mut c = bin();
+    c.args(["berries", "--sim-bunch", "3", "--chain", "best"]);
+    let bad = run(c, Duration::from_secs(30));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("--chain"), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("recommended"), "{}", stderr(&bad));
     for (flag, value) in [
         ("--max-step-mm", "0"),
         ("--edge-radius-fraction", "1.5"),
         ("--drop-off-mm", "0"),
+        ("--outline-drop-mm", "101"),
     ] {
         let mut c = bin();
         c.args(["berries", "--sim-bunch", "3", flag, value]);

@@ -25,12 +25,21 @@
 //!    ([`crate::drop_off`]): a leaf in front of the bunch peaks on its own outline.
 //! 4. Back-project each peak (its depth less `berry_bias_mm`, the camera's known depth
 //!    bias on berries, if set), grow one sphere per peak together (with
-//!    `edge_radius_fraction`, before step 3, among all the peaks).
+//!    `edge_radius_fraction`, before step 3, among all the peaks); a sphere squeezed
+//!    to nothing is dropped.
+//! 5. With `outline_drop_mm` (not in the thesis; default: none), grow the spheres of
+//!    the berries kept again, each no bigger than its seen outline gives
+//!    ([`crate::outline`]): a small berry with no found neighbour close by otherwise
+//!    grows to `r_max`. This changes sizes and centres, not which peaks are berries.
+//!
+//! [`BerrySettings::default`] is the thesis's chain; [`BerrySettings::recommended`]
+//! the one `docs/VALIDATION.md` measured best on simulated ToF bunches.
 
-use crate::berry_sizing::{back_project, grow_spheres, Growing};
+use crate::berry_sizing::{back_project, grow_spheres, grow_spheres_within, Growing};
 use crate::depth_peaks::PeakFinder;
 use crate::drop_off::DropOff;
 use crate::edge_test::EdgeTest;
+use crate::outline::{outline_radius_px, sphere_radius, TOLERANCE_PX};
 use crate::peak_snap::BoxMean;
 use crate::surface_mean::SurfaceMean;
 use vinescan_protocol::capture::DepthFrame;
@@ -58,6 +67,12 @@ pub struct BerrySettings {
     /// a leaf in front of the bunch peaks on its own outline. `None`: only the kept
     /// region's edge counts, as the thesis.
     pub drop_off_mm: Option<f64>,
+    /// Sphere growing stops each berry at the radius its seen outline gives, the
+    /// outline being where its surface drops by more than this to a deeper one, mm, or
+    /// leaves the kept region ([`crate::outline`]; not in the thesis): a small berry
+    /// with no found neighbour close by no longer grows to `r_max`. `None`: spheres
+    /// grow as the thesis's.
+    pub outline_drop_mm: Option<f64>,
     /// Radius of the closing that fills small holes before the edge is found, px
     /// (0: none).
     pub close_px: u32,
@@ -91,12 +106,40 @@ impl Default for BerrySettings {
             edge_px: 7.0,
             edge_radius_fraction: None,
             drop_off_mm: None,
+            outline_drop_mm: None,
             close_px: 1,
             berry_bias_mm: 0.0,
             smooth_px: 0,
             smooth_max_diff_mm: None,
             max_step_mm: None,
             growing: Growing::default(),
+        }
+    }
+}
+
+impl BerrySettings {
+    /// The chain `docs/VALIDATION.md` recommends for a ToF camera at lab distance,
+    /// every option measured there on simulated bunches (the range mask and the
+    /// camera's berry bias depend on the scene and the camera, and stay unset here):
+    /// a 3 × 3 mean over pixels within 2 mm of the centre's depth, a 3 mm persistence
+    /// threshold, neighbours more than 1 mm apart not joined, the edge filter at 0.2
+    /// of the berry's image radius from the kept region's edge and from drops over
+    /// 5 mm, spheres no bigger than their outline (drops over 5 mm), no sphere overlap
+    /// (rigid round berries that only touch; the thesis's 0.5 is for squashed ones).
+    pub fn recommended() -> Self {
+        Self {
+            smooth_px: 1,
+            smooth_max_diff_mm: Some(2.0),
+            min_persistence_mm: 3.0,
+            max_step_mm: Some(1.0),
+            edge_radius_fraction: Some(0.2),
+            drop_off_mm: Some(5.0),
+            outline_drop_mm: Some(5.0),
+            growing: Growing {
+                overlap_allowed: 0.0,
+                ..Growing::default()
+            },
+            ..Self::default()
         }
     }
 }
@@ -132,6 +175,48 @@ pub struct BerryDetector {
 /// A whole number of depth counts (or tenths of one), saturated to what a map holds.
 fn counts(x: f64) -> u16 {
     x.clamp(0.0, f64::from(u16::MAX)) as u16
+}
+
+/// The radius of the sphere whose nearest point is `surface` (mm, camera frame) and
+/// whose outline is that of the surface around pixel `at` ([`outline_radius_px`], and
+/// [`TOLERANCE_PX`] more,
+/// looked for out to a little beyond an `r_max` sphere's image); infinite (no cap)
+/// where the outline is not seen.
+fn outline_cap(
+    depth: &[u16],
+    kept: &[bool],
+    k: &vinescan_protocol::capture::Intrinsics,
+    at: (u32, u32),
+    surface: &[f64; 3],
+    jump: u16,
+    r_max: f64,
+) -> f64 {
+    let (u, v) = (f64::from(at.0), f64::from(at.1));
+    let z = surface[2].max(1e-3);
+    let max_px = (k.fx * r_max / z + 2.0) as f32;
+    let (w, h) = (k.width as usize, k.height as usize);
+    outline_radius_px(
+        depth,
+        kept,
+        (w, h),
+        (at.0 as usize, at.1 as usize),
+        jump,
+        max_px,
+    )
+    .and_then(|r_px| {
+        // The outline's angle off the peak's ray, measured along the image's rows,
+        // with the tolerance of a cap.
+        let a = back_project(u, v, 1.0, k);
+        let b = back_project(u + f64::from(r_px) + TOLERANCE_PX, v, 1.0, k);
+        let dot: f64 = (0..3).map(|i| a[i] * b[i]).sum();
+        let angle = (dot / (norm(&a) * norm(&b))).clamp(-1.0, 1.0).acos();
+        sphere_radius(norm(surface), angle)
+    })
+    .unwrap_or(f64::INFINITY)
+}
+
+fn norm(x: &[f64; 3]) -> f64 {
+    (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
 }
 
 /// Smoothed depth is searched for peaks in tenths of a depth unit (so up to 6553.5
@@ -177,7 +262,9 @@ impl BerryDetector {
             let mut put = |i: usize, sum: u64, count: u32| {
                 if kept[i] && count > 0 {
                     let mean = f64::from((sum as f64 / f64::from(count)) as f32);
-                    smoothed[i] = (mean * SMOOTH_SCALE).round().clamp(1.0, 65535.0) as u16;
+                    // Rounded half up (as `round` for these positive values, without
+                    // its library call).
+                    smoothed[i] = (mean * SMOOTH_SCALE + 0.5).clamp(1.0, 65535.0) as u16;
                 }
             };
             let r = s.smooth_px as usize;
@@ -239,17 +326,41 @@ impl BerryDetector {
             .collect();
         // A sphere its neighbours squeezed to nothing is a second peak on their
         // berry, not a berry of its own.
-        grow_spheres(&surface, &s.growing)
+        let (mut spheres, mut peaks): (Vec<_>, Vec<_>) = grow_spheres(&surface, &s.growing)
             .into_iter()
-            .zip(&peaks)
-            .filter(|(sphere, p)| {
+            .zip(surface)
+            .zip(peaks)
+            .filter(|((sphere, _), p)| {
                 sphere.r > 0.0
                     && s.edge_radius_fraction.is_none_or(|f| {
                         let r_px = k.fx * sphere.r / sphere.centre[2].max(unit);
                         far(p, s.edge_px.min((f * r_px) as f32))
                     })
             })
-            .map(|(sphere, p)| Berry {
+            .unzip();
+        // The outline caps the sizes of the berries found, never which they are.
+        if let Some(m) = s.outline_drop_mm {
+            let jump = counts((m / unit * scale).round());
+            let surface: Vec<[f64; 3]> = spheres.iter().map(|(_, x)| *x).collect();
+            let caps: Vec<f64> = peaks
+                .iter()
+                .zip(&surface)
+                .map(|(p, x)| {
+                    outline_cap(depth_map, kept, &k, (p.u, p.v), x, jump, s.growing.r_max)
+                })
+                .collect();
+            let capped = grow_spheres_within(&surface, &caps, &s.growing);
+            (spheres, peaks) = capped
+                .into_iter()
+                .zip(surface)
+                .zip(peaks)
+                .filter(|((sphere, _), _)| sphere.r > 0.0)
+                .unzip();
+        }
+        spheres
+            .into_iter()
+            .zip(peaks)
+            .map(|((sphere, _), p)| Berry {
                 u: p.u,
                 v: p.v,
                 centre_mm: sphere.centre,
@@ -332,6 +443,39 @@ mod tests {
             assert!(nearest < 3.0, "{c:?}: {nearest} mm off");
         }
         assert!(found.iter().all(|b| b.persistence_mm >= 3.0));
+    }
+
+    #[test]
+    fn the_outline_sizes_a_berry_with_no_neighbour_and_finds_the_same_berries() {
+        // Two separate berries over the background: the thesis grows both to r_max.
+        let truth = [([-30.0, 0.0, 300.0], 6.0), ([30.0, 0.0, 320.0], 9.0)];
+        let f = frame(&truth, 3.0);
+        let thesis = BerryDetector::new().detect(&f, &BerrySettings::default());
+        let s = BerrySettings {
+            outline_drop_mm: Some(5.0),
+            ..BerrySettings::default()
+        };
+        let outline = BerryDetector::new().detect(&f, &s);
+        assert_eq!(thesis.len(), 2, "{thesis:?}");
+        assert!(thesis.iter().all(|b| b.r_mm == 10.0), "{thesis:?}");
+        assert_eq!(outline.len(), 2, "{outline:?}");
+        for (c, r) in truth {
+            let b = outline
+                .iter()
+                .find(|b| (b.centre_mm[0] - c[0]).abs() < 5.0)
+                .unwrap();
+            // Within the outline's tolerance of a pixel (1.05 mm at 300 mm here) and a
+            // pixel of outline position.
+            assert!((b.r_mm - r).abs() <= 2.0, "{c:?} r {r}: {b:?}");
+            assert!((b.centre_mm[2] - c[2]).abs() <= 2.0, "{c:?}: {b:?}");
+            assert_eq!((b.u, b.v), {
+                let t = thesis
+                    .iter()
+                    .find(|t| (t.centre_mm[0] - c[0]).abs() < 5.0)
+                    .unwrap();
+                (t.u, t.v)
+            });
+        }
     }
 
     #[test]

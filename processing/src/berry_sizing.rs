@@ -167,7 +167,20 @@ fn centre(x: &[f64; 3], r: f64) -> [f64; 3] {
 /// Grows one sphere per surface point in `surface` (module docs); the spheres in the
 /// same order.
 pub fn grow_spheres(surface: &[[f64; 3]], g: &Growing) -> Vec<Sphere> {
+    grow_spheres_within(surface, &[], g)
+}
+
+/// [`grow_spheres`] with a largest radius per sphere: sphere `i` grows to at most
+/// `caps[i]` (but not below `g.r_start` nor above `g.r_max`) instead of `g.r_max`;
+/// spheres past the end of `caps` to `g.r_max`.
+pub fn grow_spheres_within(surface: &[[f64; 3]], caps: &[f64], g: &Growing) -> Vec<Sphere> {
     let n = surface.len();
+    let r_max: Vec<f64> = (0..n)
+        .map(|i| {
+            caps.get(i)
+                .map_or(g.r_max, |&c| c.max(g.r_start).min(g.r_max))
+        })
+        .collect();
     // Only spheres whose surface points lie within 4·r_max can ever overlap: a centre
     // sits at most r_max behind its point, and overlapping centres are at most 2·r_max
     // apart.
@@ -190,12 +203,13 @@ pub fn grow_spheres(surface: &[[f64; 3]], g: &Growing) -> Vec<Sphere> {
                 .map(|&k| r[i] + r[k] - dist(&c[i], &c[k]))
                 .fold(f64::NEG_INFINITY, f64::max);
             let ri = r[i];
-            next[i] = if gamma <= g.overlap_allowed * ri && ri <= g.r_max {
-                (ri + g.grow_mm).min(g.r_max.max(g.r_start))
+            let cap = r_max[i];
+            next[i] = if gamma <= g.overlap_allowed * ri && ri <= cap {
+                (ri + g.grow_mm).min(cap.max(g.r_start))
             } else if gamma > g.overlap_allowed * ri {
                 (ri - g.shrink * gamma).max(0.0)
             } else {
-                g.r_max
+                cap
             };
             changed |= (next[i] - ri).abs() > 1e-3;
         }

@@ -19,7 +19,7 @@
 //! | berry candidates: depth-map peaks with their persistence | [`depth_peaks::depth_peaks`] | ch. 4 §3 |
 //! | mask-edge distance, back-projection, sphere growing | [`berry_sizing`] | ch. 4 §3–5 |
 //! | the edge filter at the peaks only | [`edge_test::EdgeTest`] | ch. 4 §3 |
-//! | the same-surface mean; drops of a peak's surface to a deeper one | [`surface_mean`], [`drop_off`] | — |
+//! | the same-surface mean; drops of a peak's surface to a deeper one; a berry's seen outline | [`surface_mean`], [`drop_off`], [`outline`] | — |
 //! | berries of a depth frame, the chain assembled | [`berries::BerryDetector`] | ch. 4 §3–5 |
 //! | depth points into the colour image (nearest kept) | [`registration`] | ch. 4 eq. 1–4 |
 //! | snapping 2-D detections to depth peaks | [`peak_snap`] | ch. 4 eq. 5–8 |
@@ -51,6 +51,7 @@ pub mod drop_off;
 pub mod edge_test;
 pub mod frame_shape;
 pub mod isosurface;
+pub mod outline;
 pub mod peak_snap;
 pub mod pipeline;
 pub mod quality;

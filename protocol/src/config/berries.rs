@@ -39,6 +39,16 @@ pub struct BerriesConfig {
     /// this to a deeper one, mm (above 0, to 100; not in the thesis): a leaf in front
     /// of the bunch peaks on its own outline. Unset: only the kept region's edge.
     pub drop_off_mm: Option<f64>,
+    /// Sphere growing stops each berry at the radius of its seen outline, where its
+    /// surface drops by more than this to a deeper one or leaves the kept region, mm
+    /// (above 0, to 100; not in the thesis). Sizes small berries that have no found
+    /// neighbour close by; it never changes which berries are found. Unset: spheres grow
+    /// as the thesis's.
+    pub outline_drop_mm: Option<f64>,
+    /// Overlap of neighbouring spheres allowed before they shrink, as a fraction of the
+    /// radius (0 to 1; default 0.5, the thesis's, for its squashed Chardonnay berries;
+    /// round berries that only touch want 0: docs/VALIDATION.md).
+    pub overlap_allowed: f64,
     /// Radius of the masked mean applied to the depth before the peak search, px (0 to
     /// 8; default 0, the thesis's raw map; 1 is 3 × 3: see docs/VALIDATION.md).
     pub smooth_px: u32,
@@ -71,6 +81,8 @@ impl Default for BerriesConfig {
             edge_px: 7.0,
             edge_radius_fraction: None,
             drop_off_mm: None,
+            outline_drop_mm: None,
+            overlap_allowed: 0.5,
             smooth_px: 0,
             max_step_mm: None,
             smooth_max_diff_mm: None,
@@ -113,6 +125,16 @@ impl BerriesConfig {
             "berries.drop_off_mm",
             self.drop_off_mm,
             FloatRange::above(0.0, 100.0, "mm"),
+        )?;
+        bounds::optional_float(
+            "berries.outline_drop_mm",
+            self.outline_drop_mm,
+            FloatRange::above(0.0, 100.0, "mm"),
+        )?;
+        bounds::float(
+            "berries.overlap_allowed",
+            self.overlap_allowed,
+            FloatRange::closed(0.0, 1.0, ""),
         )?;
         bounds::int("berries.smooth_px", self.smooth_px, 0, 8)?;
         bounds::optional_float(
@@ -174,6 +196,8 @@ mod tests {
                 "berries.edge_radius_fraction",
             ),
             (|b| b.drop_off_mm = Some(f64::NAN), "berries.drop_off_mm"),
+            (|b| b.outline_drop_mm = Some(0.0), "berries.outline_drop_mm"),
+            (|b| b.overlap_allowed = 1.5, "berries.overlap_allowed"),
         ];
         for (edit, key) in cases {
             let mut b = BerriesConfig::default();

@@ -2,18 +2,17 @@
 //! (`vinescan berries --sim-bunch`): what holds over several seeds at the lab distance
 //! with the phone's ToF camera, and that painted berries give fewer peaks.
 //!
-//! The issue's targets (precision ≥ 0.95, recall ≥ 0.9 over visible centres, median
-//! radius error ≤ 1 mm) are not all met: these tests assert what the detector does reach
-//! with the settings `docs/VALIDATION.md` recommends (a 3 × 3 masked mean before the
-//! peak search, a 3 mm persistence threshold, neighbours more than 1 mm apart in depth
-//! not joined, no sphere overlap allowed), so that a regression shows, and that the
-//! step cut finds the berries partly hidden behind others that the thesis's chain
-//! misses. `docs/VALIDATION.md` gives the causes of what is still missed.
+//! The recommended chain (`BerrySettings::recommended`) meets the issue's targets
+//! (precision ≥ 0.95, recall ≥ 0.9 over visible centres, median radius error ≤ 1 mm)
+//! on these bunches; the other tests assert that each of its options adds what
+//! `docs/VALIDATION.md` says it adds, so that a regression shows, and that the step
+//! cut finds the berries partly hidden behind others that the thesis's chain misses.
+//! `docs/VALIDATION.md` gives the causes of what is still missed.
 //!
 //! Figures and the full table: `docs/VALIDATION.md`
 //! (`cargo run --release -p vinescan --example berry_sweep`).
 
-use vinescan::sim_bunch_ops::{default_bias_and_range, evaluate};
+use vinescan::sim_bunch_ops::{evaluate, recommended_settings};
 use vinescan_processing::berries::BerrySettings;
 use vinescan_processing::berry_score::median;
 use vinescan_simulator::{BunchSpec, CameraModel};
@@ -38,6 +37,10 @@ const EDGE_FRACTION_GAIN: f64 = 0.04;
 /// least this much over the edge filter by radius at 0.5 (measured, pooled: seeds 1–10
 /// +0.06, 11–30 +0.03, 31–60 +0.04).
 const DROPS_GAIN: f64 = 0.02;
+/// Spheres no bigger than their outline raise the recall by at least this much over
+/// the same chain growing them as the thesis (measured, pooled over seeds 1–60:
+/// 0.892 → 0.908, seeds 1–8 in this test: see its output).
+const OUTLINE_GAIN: f64 = 0.01;
 /// Painted bunches give fewer peaks than this fraction of the unpainted ones' count.
 const PAINTED_RATIO: f64 = 0.85;
 
@@ -49,23 +52,21 @@ struct Pooled {
     peaks: usize,
 }
 
-/// The phone's ToF camera at 350 mm, seeds 1..=8, with the recommended settings: a
-/// step cut (`Some`, mm), or none and the 2 mm threshold that then suits (`None`);
-/// then `extra` (the options of later sections of docs/VALIDATION.md).
+/// The phone's ToF camera at 350 mm, seeds 1..=8, with the first options of the
+/// recommended chain (a 3 × 3 mean, 3 mm, no sphere overlap): a step cut (`Some`,
+/// mm), or none and the 2 mm threshold that then suits (`None`); then `extra` (the
+/// options of later sections of docs/VALIDATION.md).
 fn pooled(painted: bool, step: Option<f64>, extra: fn(&mut BerrySettings)) -> Pooled {
     let (model, distance) = (CameraModel::PhoneTof, 350.0);
-    let (bias, range) = default_bias_and_range(model, painted, distance);
     let mut s = BerrySettings {
-        max_range_mm: Some(range),
-        berry_bias_mm: bias,
-        smooth_px: 1,
         min_persistence_mm: if step.is_some() { 3.0 } else { 2.0 },
         max_step_mm: step,
-        ..BerrySettings::default()
+        smooth_max_diff_mm: None,
+        edge_radius_fraction: None,
+        drop_off_mm: None,
+        outline_drop_mm: None,
+        ..recommended_settings(model, painted, distance)
     };
-    // The simulated berries are rigid spheres that touch: no overlap is right for them
-    // (the thesis's 0.5 is for squashed Chardonnay).
-    s.growing.overlap_allowed = 0.0;
     extra(&mut s);
     let spec = BunchSpec {
         distance_mm: distance,
@@ -205,6 +206,62 @@ fn counting_drops_lets_the_edge_filter_ask_less() {
         "precision {} with drops, {} without",
         drops.precision,
         by_radius.precision
+    );
+}
+
+/// The issue's targets, with the recommended chain (means over seeds 1–8; measured
+/// 0.978, 0.943 and 0.61 mm: see the test's output).
+#[test]
+fn the_recommended_chain_meets_the_targets() {
+    let r = pooled(false, Some(1.0), |s| {
+        *s = recommended_settings(CameraModel::PhoneTof, false, 350.0)
+    });
+    eprintln!(
+        "phone-tof 350 mm, the recommended chain: precision {:.3}, recall {:.3} (unoccluded \
+         {:.3}), median radius error {:.2} mm",
+        r.precision, r.recall, r.recall_unoccluded, r.median_radius_error_mm
+    );
+    assert!(r.precision >= 0.95, "precision {}", r.precision);
+    assert!(r.recall >= 0.9, "recall {}", r.recall);
+    assert!(
+        r.median_radius_error_mm <= 1.0,
+        "median radius error {}",
+        r.median_radius_error_mm
+    );
+}
+
+/// A small berry with no found neighbour close by grows to `r_max` as the thesis
+/// grows spheres, its centre millimetres too deep to match; no bigger than its outline
+/// it is found, and which peaks are berries does not change (docs/VALIDATION.md, "The
+/// outline of a berry").
+#[test]
+fn spheres_within_their_outline_size_the_small_berries() {
+    let drops = pooled(false, Some(1.0), |s| {
+        s.smooth_max_diff_mm = Some(2.0);
+        s.edge_radius_fraction = Some(0.2);
+        s.drop_off_mm = Some(5.0);
+    });
+    let recommended = pooled(false, Some(1.0), |s| {
+        *s = recommended_settings(CameraModel::PhoneTof, false, 350.0)
+    });
+    eprintln!(
+        "phone-tof 350 mm, the recommended chain: recall {:.3} growing as the thesis, \
+         {:.3} within the outline (precision {:.3} / {:.3}, median radius error {:.2} / \
+         {:.2} mm)",
+        drops.recall,
+        recommended.recall,
+        drops.precision,
+        recommended.precision,
+        drops.median_radius_error_mm,
+        recommended.median_radius_error_mm
+    );
+    assert_adds_recall(&recommended, &drops, OUTLINE_GAIN);
+    assert_eq!(recommended.peaks, drops.peaks);
+    assert!(
+        recommended.precision >= drops.precision,
+        "precision {} within the outline, {} without",
+        recommended.precision,
+        drops.precision
     );
 }
 
