@@ -25,6 +25,7 @@ use std::time::Instant;
 use vinescan_processing::berries::{Berry, BerryDetector, BerrySettings};
 use vinescan_processing::berry_sizing::{back_project, Growing};
 use vinescan_protocol::capture::{DepthFrame, Distortion, Extrinsics, Intrinsics};
+use vinescan_protocol::config::DetectorChain;
 use vinescan_protocol::decode;
 use vinescan_protocol::proto::foxglove;
 use vinescan_protocol::time::Timestamp;
@@ -64,8 +65,8 @@ pub struct BerriesArgs {
     /// --smooth-px 1 --smooth-max-diff-mm 2 --max-step-mm 1 --edge-radius-fraction 0.2
     /// --drop-off-mm 5 --outline-drop-mm 5 --overlap-allowed 0). A flag given overrides
     /// the chain's value.
-    #[arg(long, value_enum, default_value_t = Chain::Thesis)]
-    pub chain: Chain,
+    #[arg(long, default_value = "thesis")]
+    pub chain: DetectorChain,
     /// Least persistence of a berry peak, mm (0 to 100; default 3 in both chains, an
     /// assumption: the thesis gives none).
     #[arg(long)]
@@ -173,33 +174,6 @@ fn above_zero(flag: &str, v: Option<f64>, hi: f64, unset: &str) -> Result<Option
     }
 }
 
-/// The detector chain of `--chain`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Chain {
-    /// The thesis's chain ([`BerrySettings::default`]).
-    Thesis,
-    /// [`BerrySettings::recommended`].
-    Recommended,
-}
-
-impl Chain {
-    /// Its settings.
-    pub fn settings(self) -> BerrySettings {
-        match self {
-            Chain::Thesis => BerrySettings::default(),
-            Chain::Recommended => BerrySettings::recommended(),
-        }
-    }
-
-    /// Its name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Chain::Thesis => "thesis",
-            Chain::Recommended => "recommended",
-        }
-    }
-}
-
 /// The detector settings of the flags over those of `--chain`; `default_range_mm` and
 /// `default_bias_mm` stand in for the flags left out.
 pub(crate) fn settings(
@@ -207,7 +181,7 @@ pub(crate) fn settings(
     default_range_mm: Option<f64>,
     default_bias_mm: f64,
 ) -> Result<BerrySettings, CliError> {
-    let d = args.chain.settings();
+    let d = BerrySettings::of_chain(args.chain);
     // An optional option: the flag's value, checked, or the chain's.
     let option = |flag: &str, v: Option<f64>, chain: Option<f64>, hi: f64, unset: &str| {
         Ok::<_, CliError>(above_zero(flag, v, hi, unset)?.or(chain))
@@ -291,7 +265,7 @@ pub(crate) fn settings(
 
 /// The detector settings as the JSON of `vinescan berries` echoes them, with the
 /// `--chain` they started from.
-pub(crate) fn settings_json(s: &BerrySettings, chain: Chain) -> serde_json::Value {
+pub(crate) fn settings_json(s: &BerrySettings, chain: DetectorChain) -> serde_json::Value {
     serde_json::json!({
         "chain": chain.name(),
         "min_confidence": s.min_confidence,

@@ -56,25 +56,27 @@ pub struct BerrySink {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-/// The detector settings of a `[berries]` table.
+/// The detector settings of a `[berries]` table: its chain's, with every key set
+/// over them.
 pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
+    let chain = BerrySettings::of_chain(cfg.chain);
     BerrySettings {
         min_confidence: cfg.min_confidence,
         max_range_mm: cfg.max_range_mm,
-        min_persistence_mm: cfg.min_persistence_mm,
-        edge_px: cfg.edge_px as f32,
-        edge_radius_fraction: cfg.edge_radius_fraction,
-        drop_off_mm: cfg.drop_off_mm,
-        outline_drop_mm: cfg.outline_drop_mm,
-        smooth_px: cfg.smooth_px,
-        max_step_mm: cfg.max_step_mm,
-        smooth_max_diff_mm: cfg.smooth_max_diff_mm,
+        min_persistence_mm: cfg.min_persistence_mm.unwrap_or(chain.min_persistence_mm),
+        edge_px: cfg.edge_px.map_or(chain.edge_px, |px| px as f32),
+        edge_radius_fraction: cfg.edge_radius_fraction.or(chain.edge_radius_fraction),
+        drop_off_mm: cfg.drop_off_mm.or(chain.drop_off_mm),
+        outline_drop_mm: cfg.outline_drop_mm.or(chain.outline_drop_mm),
+        smooth_px: cfg.smooth_px.unwrap_or(chain.smooth_px),
+        max_step_mm: cfg.max_step_mm.or(chain.max_step_mm),
+        smooth_max_diff_mm: cfg.smooth_max_diff_mm.or(chain.smooth_max_diff_mm),
         berry_bias_mm: cfg.berry_bias_mm,
         growing: Growing {
-            overlap_allowed: cfg.overlap_allowed,
-            ..Growing::default()
+            overlap_allowed: cfg.overlap_allowed.unwrap_or(chain.growing.overlap_allowed),
+            ..chain.growing
         },
-        ..BerrySettings::default()
+        ..chain
     }
 }
 
@@ -179,6 +181,7 @@ mod tests {
     use super::*;
     use prost::Message;
     use vinescan_protocol::capture::{Distortion, Extrinsics, Intrinsics};
+    use vinescan_protocol::config::DetectorChain;
     use vinescan_protocol::proto::foxglove;
     use vinescan_protocol::time::Timestamp;
 
@@ -256,21 +259,20 @@ mod tests {
         let cfg = BerriesConfig {
             min_confidence: 100,
             max_range_mm: Some(500.0),
-            min_persistence_mm: 2.5,
-            edge_px: 6.0,
+            min_persistence_mm: Some(2.5),
+            edge_px: Some(6.0),
             edge_radius_fraction: Some(0.2),
             drop_off_mm: Some(5.0),
             outline_drop_mm: Some(4.0),
-            overlap_allowed: 0.0,
-            smooth_px: 1,
+            overlap_allowed: Some(0.0),
+            smooth_px: Some(1),
             max_step_mm: Some(1.0),
             smooth_max_diff_mm: Some(2.0),
             berry_bias_mm: 8.0,
             ..BerriesConfig::default()
         };
-        let s = settings(&cfg);
         assert_eq!(
-            s,
+            settings(&cfg),
             BerrySettings {
                 min_confidence: 100,
                 max_range_mm: Some(500.0),
@@ -288,6 +290,29 @@ mod tests {
                     ..Growing::default()
                 },
                 ..BerrySettings::default()
+            }
+        );
+        // Unset keys take the chain's values; a key set overrides the chain.
+        assert_eq!(
+            settings(&BerriesConfig::default()),
+            BerrySettings::default()
+        );
+        let recommended = BerriesConfig {
+            chain: DetectorChain::Recommended,
+            ..BerriesConfig::default()
+        };
+        assert_eq!(settings(&recommended), BerrySettings::recommended());
+        let over = BerriesConfig {
+            drop_off_mm: Some(4.0),
+            smooth_px: Some(2),
+            ..recommended
+        };
+        assert_eq!(
+            settings(&over),
+            BerrySettings {
+                drop_off_mm: Some(4.0),
+                smooth_px: 2,
+                ..BerrySettings::recommended()
             }
         );
     }

@@ -43,6 +43,7 @@ use crate::outline::{outline_radius_px, sphere_radius, TOLERANCE_PX};
 use crate::peak_snap::BoxMean;
 use crate::surface_mean::SurfaceMean;
 use vinescan_protocol::capture::DepthFrame;
+use vinescan_protocol::config::DetectorChain;
 
 /// Settings of [`BerryDetector`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -118,6 +119,15 @@ impl Default for BerrySettings {
 }
 
 impl BerrySettings {
+    /// The settings of a detector chain: [`BerrySettings::default`] for the thesis's,
+    /// [`BerrySettings::recommended`].
+    pub fn of_chain(chain: DetectorChain) -> Self {
+        match chain {
+            DetectorChain::Thesis => Self::default(),
+            DetectorChain::Recommended => Self::recommended(),
+        }
+    }
+
     /// The chain `docs/VALIDATION.md` recommends for a ToF camera at lab distance,
     /// every option measured there on simulated bunches (the range mask and the
     /// camera's berry bias depend on the scene and the camera, and stay unset here):

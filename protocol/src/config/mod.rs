@@ -26,7 +26,7 @@ pub mod zenoh;
 pub mod zenoh_security;
 
 pub use acquisition::AcquisitionConfig;
-pub use berries::BerriesConfig;
+pub use berries::{BerriesConfig, DetectorChain};
 pub use devices::{CameraConfig, DaqConfig, DevicesConfig, EnvConfig, FanConfig, GantryConfig};
 pub use driver::{DriverKind, DriverSettings};
 pub use error::ConfigError;
