@@ -99,13 +99,7 @@ impl DropOff {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A `w` × `h` map at `base`, with `f(u, v)` painted over it where it is `Some`.
-    fn map(w: usize, h: usize, base: u16, f: impl Fn(usize, usize) -> Option<u16>) -> Vec<u16> {
-        (0..w * h)
-            .map(|i| f(i % w, i / w).unwrap_or(base))
-            .collect()
-    }
+    use crate::test_maps::map;
 
     #[test]
     fn a_surface_ending_at_a_deeper_one_is_a_drop_a_nearer_one_is_not() {

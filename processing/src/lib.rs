@@ -58,6 +58,8 @@ pub mod quality;
 pub mod registration;
 pub mod surface_mean;
 #[cfg(test)]
+mod test_maps;
+#[cfg(test)]
 mod test_rng;
 pub mod volume;
 pub mod voxels;

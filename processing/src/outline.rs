@@ -62,18 +62,10 @@ pub fn outline_radius_px(
     }
     let mut found = [0f32; RAYS];
     let mut count = 0;
+    let planes = Planes { depth, kept, w, h };
     for ray in 0..RAYS {
         let angle = TAU * ray as f64 / RAYS as f64;
-        if let Some(d) = walk(
-            depth,
-            kept,
-            (w, h),
-            (u, v),
-            angle.cos(),
-            angle.sin(),
-            jump,
-            max_px,
-        ) {
+        if let Some(d) = planes.walk((u, v), (angle.cos(), angle.sin()), jump, max_px) {
             found[count] = d;
             count += 1;
         }
@@ -90,61 +82,69 @@ pub fn outline_radius_px(
     })
 }
 
-/// One ray of [`outline_radius_px`]: where the surface ends along it, px from the
-/// start; `None` where a nearer surface or the image border cuts it.
-#[allow(clippy::too_many_arguments)]
-fn walk(
-    depth: &[u16],
-    kept: &[bool],
-    (w, h): (usize, usize),
-    (u, v): (usize, usize),
-    cos: f64,
-    sin: f64,
-    jump: u16,
-    max_px: f32,
-) -> Option<f32> {
-    let mut last = depth[v * w + u];
-    // Distances of the last sample on the surface and of the first of a gap, px.
-    let (mut last_d, mut gap_d) = (0.0f64, 0.0f64);
-    let mut gap = 0;
-    let mut at = (u as i64, v as i64);
-    let mut t = 0.0f64;
-    while t < f64::from(max_px) {
-        t += 1.0;
-        let (x, y) = (
-            (u as f64 + t * cos).round() as i64,
-            (v as f64 + t * sin).round() as i64,
-        );
-        if (x, y) == at {
-            continue;
-        }
-        at = (x, y);
-        if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
-            return None;
-        }
-        let d_px = ((x - u as i64).pow(2) as f64 + (y - v as i64).pow(2) as f64).sqrt();
-        let i = y as usize * w + x as usize;
-        if !kept[i] || depth[i] == 0 {
-            gap += 1;
-            if gap == 1 {
-                gap_d = d_px;
-            } else {
-                return Some(((last_d + gap_d) / 2.0) as f32);
+/// The planes [`outline_radius_px`] walks over, of checked sizes.
+struct Planes<'a> {
+    depth: &'a [u16],
+    kept: &'a [bool],
+    w: usize,
+    h: usize,
+}
+
+impl Planes<'_> {
+    /// One ray of [`outline_radius_px`] from (`u`, `v`) along (`cos`, `sin`): where
+    /// the surface ends along it, px from the start; `None` where a nearer surface or
+    /// the image border cuts it.
+    fn walk(
+        &self,
+        (u, v): (usize, usize),
+        (cos, sin): (f64, f64),
+        jump: u16,
+        max_px: f32,
+    ) -> Option<f32> {
+        let Planes { depth, kept, w, h } = *self;
+        let mut last = depth[v * w + u];
+        // Distances of the last sample on the surface and of the first of a gap, px.
+        let (mut last_d, mut gap_d) = (0.0f64, 0.0f64);
+        let mut gap = 0;
+        let mut at = (u as i64, v as i64);
+        let mut t = 0.0f64;
+        while t < f64::from(max_px) {
+            t += 1.0;
+            let (x, y) = (
+                (u as f64 + t * cos).round() as i64,
+                (v as f64 + t * sin).round() as i64,
+            );
+            if (x, y) == at {
+                continue;
             }
-            continue;
+            at = (x, y);
+            if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+                return None;
+            }
+            let d_px = ((x - u as i64).pow(2) as f64 + (y - v as i64).pow(2) as f64).sqrt();
+            let i = y as usize * w + x as usize;
+            if !kept[i] || depth[i] == 0 {
+                gap += 1;
+                if gap == 1 {
+                    gap_d = d_px;
+                } else {
+                    return Some(((last_d + gap_d) / 2.0) as f32);
+                }
+                continue;
+            }
+            gap = 0;
+            let d = depth[i];
+            if d > last.saturating_add(jump) {
+                return Some(((last_d + d_px) / 2.0) as f32);
+            }
+            if d.saturating_add(jump) < last {
+                return None;
+            }
+            last = d;
+            last_d = d_px;
         }
-        gap = 0;
-        let d = depth[i];
-        if d > last.saturating_add(jump) {
-            return Some(((last_d + d_px) / 2.0) as f32);
-        }
-        if d.saturating_add(jump) < last {
-            return None;
-        }
-        last = d;
-        last_d = d_px;
+        Some(max_px)
     }
-    Some(max_px)
 }
 
 /// The radius of a sphere whose nearest point is `distance_mm` from the camera and
@@ -160,13 +160,7 @@ pub fn sphere_radius(distance_mm: f64, angle: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A `w` × `h` map at `base`, with `f(u, v)` painted over it where it is `Some`.
-    fn map(w: usize, h: usize, base: u16, f: impl Fn(usize, usize) -> Option<u16>) -> Vec<u16> {
-        (0..w * h)
-            .map(|i| f(i % w, i / w).unwrap_or(base))
-            .collect()
-    }
+    use crate::test_maps::map;
 
     fn disc(c: (f64, f64), r: f64) -> impl Fn(usize, usize) -> bool {
         move |u, v| (u as f64 - c.0).powi(2) + (v as f64 - c.1).powi(2) <= r * r
