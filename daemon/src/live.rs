@@ -180,38 +180,28 @@ impl LivePublisher {
         {
             use zenoh::Wait;
             let key = topics::TF_STATIC.key_expr(rig);
-            let queryable = session
-                .declare_queryable(format!("{key}/**"))
-                .wait()
-                .map_err(zerr)
-                .with_context(|| format!("declaring zenoh queryable {key}"))?;
             let latched = latched.clone();
             let encoding = encoding_of(&topics::TF_STATIC);
             // Ends when the session closes (not joined: it outlives the drain threads).
-            std::thread::Builder::new()
-                .name("tf_static".into())
-                .spawn(move || {
-                    while let Ok(query) = queryable.recv() {
-                        for (_, p) in latched.latest() {
-                            // Each reply on the key of its child frame, so that a `get`
-                            // with the default consolidation keeps all of them.
-                            let child = <vinescan_protocol::proto::foxglove::FrameTransform as prost::Message>::decode(&p[..])
-                                .map(|t| t.child_frame_id)
-                                .unwrap_or_default();
-                            if vinescan_protocol::topics::validate_rig_name(&child).is_err() {
-                                continue;
-                            }
-                            if let Err(e) = query
-                                .reply(format!("{key}/{child}"), p.to_vec())
-                                .encoding(encoding.clone())
-                                .wait()
-                            {
-                                tracing::debug!("tf_static reply failed: {e}");
-                            }
-                        }
+            serve_queries(session, &format!("{key}/**"), "tf_static", move |query| {
+                for (_, p) in latched.latest() {
+                    // Each reply on the key of its child frame, so that a `get` with the
+                    // default consolidation keeps all of them.
+                    let child = <vinescan_protocol::proto::foxglove::FrameTransform as prost::Message>::decode(&p[..])
+                        .map(|t| t.child_frame_id)
+                        .unwrap_or_default();
+                    if vinescan_protocol::topics::validate_rig_name(&child).is_err() {
+                        continue;
                     }
-                })
-                .context("starting the tf_static thread")?;
+                    if let Err(e) = query
+                        .reply(format!("{key}/{child}"), p.to_vec())
+                        .encoding(encoding.clone())
+                        .wait()
+                    {
+                        tracing::debug!("tf_static reply failed: {e}");
+                    }
+                }
+            })?;
         }
         serve_latest_status(session, rig, latched.clone())?;
         Ok(Self {
@@ -282,30 +272,45 @@ fn serve_latest_status(
 ) -> anyhow::Result<()> {
     use zenoh::Wait;
     let key = topics::SCAN_STATUS.key_expr(rig);
+    let encoding = encoding_of(&topics::SCAN_STATUS);
+    serve_queries(session, &key.clone(), "latest status", move |query| {
+        let Some((_, payload)) = latched.status() else {
+            return;
+        };
+        if let Err(e) = query
+            .reply(key.clone(), payload.to_vec())
+            .encoding(encoding.clone())
+            .wait()
+        {
+            tracing::debug!("latest status reply failed: {e}");
+        }
+    })?;
+    Ok(())
+}
+
+/// Declares a queryable on `key` and answers each query with `answer` on an OS thread
+/// named `name` of its own (Zenoh replies block while a client is congested, which must
+/// never stall the runtime that drives acquisition), until the session closes.
+fn serve_queries(
+    session: &zenoh::Session,
+    key: &str,
+    name: &str,
+    mut answer: impl FnMut(zenoh::query::Query) + Send + 'static,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    use zenoh::Wait;
     let queryable = session
-        .declare_queryable(key.clone())
+        .declare_queryable(key.to_owned())
         .wait()
         .map_err(zerr)
         .with_context(|| format!("declaring zenoh queryable {key}"))?;
-    let encoding = encoding_of(&topics::SCAN_STATUS);
     std::thread::Builder::new()
-        .name("latest status".into())
+        .name(name.into())
         .spawn(move || {
             while let Ok(query) = queryable.recv() {
-                let Some((_, payload)) = latched.status() else {
-                    continue;
-                };
-                if let Err(e) = query
-                    .reply(key.clone(), payload.to_vec())
-                    .encoding(encoding.clone())
-                    .wait()
-                {
-                    tracing::debug!("latest status reply failed: {e}");
-                }
+                answer(query);
             }
         })
-        .context("starting the latest status thread")?;
-    Ok(())
+        .with_context(|| format!("starting the {name} thread"))
 }
 
 /// Serves `vinescan/<rig>/schemas[/<name>]` (FileDescriptorSet bytes) and
@@ -318,58 +323,41 @@ pub fn serve_schemas(
 ) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> {
     use zenoh::Wait;
     let base = topics::schemas_key(rig);
-    let schemas = session
-        .declare_queryable(format!("{base}/**"))
-        .wait()
-        .map_err(zerr)
-        .with_context(|| format!("declaring zenoh queryable {base}"))?;
-    let catalog_key = topics::catalog_key(rig);
-    let catalog = session
-        .declare_queryable(catalog_key.clone())
-        .wait()
-        .map_err(zerr)
-        .with_context(|| format!("declaring zenoh queryable {catalog_key}"))?;
     let catalog_json = serde_json::to_vec(&topics::catalog(rig))?;
     let prefix = format!("{base}/");
-    let t1 = std::thread::Builder::new()
-        .name("schemas".into())
-        .spawn(move || {
-            while let Ok(query) = schemas.recv() {
-                let key = query.key_expr().as_str().to_owned();
-                let reply = match key.strip_prefix(&prefix) {
-                    None => Ok(DESCRIPTOR_SET_BYTES.to_vec()),
-                    Some(name) => descriptor_set_for(name).map_err(|e| e.to_string()),
-                };
-                let sent = match reply {
-                    Ok(bytes) => query
-                        .reply(key.clone(), bytes)
-                        .encoding(
-                            Encoding::APPLICATION_PROTOBUF
-                                .with_schema("google.protobuf.FileDescriptorSet"),
-                        )
-                        .wait(),
-                    Err(msg) => query.reply_err(msg).wait(),
-                };
-                if let Err(e) = sent {
-                    tracing::debug!("schema reply on {key} failed: {e}");
-                }
+    let t1 = serve_queries(session, &format!("{base}/**"), "schemas", move |query| {
+        let key = query.key_expr().as_str().to_owned();
+        let reply = match key.strip_prefix(&prefix) {
+            None => Ok(DESCRIPTOR_SET_BYTES.to_vec()),
+            Some(name) => descriptor_set_for(name).map_err(|e| e.to_string()),
+        };
+        let sent = match reply {
+            Ok(bytes) => query
+                .reply(key.clone(), bytes)
+                .encoding(
+                    Encoding::APPLICATION_PROTOBUF.with_schema("google.protobuf.FileDescriptorSet"),
+                )
+                .wait(),
+            Err(msg) => query.reply_err(msg).wait(),
+        };
+        if let Err(e) = sent {
+            tracing::debug!("schema reply on {key} failed: {e}");
+        }
+    })?;
+    let t2 = serve_queries(
+        session,
+        &topics::catalog_key(rig),
+        "catalog",
+        move |query| {
+            let key = query.key_expr().clone();
+            if let Err(e) = query
+                .reply(key, catalog_json.clone())
+                .encoding(Encoding::APPLICATION_JSON)
+                .wait()
+            {
+                tracing::debug!("catalog reply failed: {e}");
             }
-        })
-        .context("starting the schema thread")?;
-    let t2 = std::thread::Builder::new()
-        .name("catalog".into())
-        .spawn(move || {
-            while let Ok(query) = catalog.recv() {
-                let key = query.key_expr().clone();
-                if let Err(e) = query
-                    .reply(key, catalog_json.clone())
-                    .encoding(Encoding::APPLICATION_JSON)
-                    .wait()
-                {
-                    tracing::debug!("catalog reply failed: {e}");
-                }
-            }
-        })
-        .context("starting the catalog thread")?;
+        },
+    )?;
     Ok(vec![t1, t2])
 }
