@@ -23,9 +23,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 use vinescan_processing::berries::{Berry, BerryDetector, BerrySettings};
-use vinescan_processing::berry_sizing::{back_project, Growing};
+use vinescan_processing::berry_sizing::back_project;
 use vinescan_protocol::capture::{DepthFrame, Distortion, Extrinsics, Intrinsics};
-use vinescan_protocol::config::DetectorChain;
+use vinescan_protocol::config::{BerriesConfig, DetectorChain};
 use vinescan_protocol::decode;
 use vinescan_protocol::proto::foxglove;
 use vinescan_protocol::time::Timestamp;
@@ -174,73 +174,57 @@ fn above_zero(flag: &str, v: Option<f64>, hi: f64, unset: &str) -> Result<Option
     }
 }
 
-/// The detector settings of the flags over those of `--chain`; `default_range_mm` and
+/// The detector settings of the flags over those of `--chain`
+/// ([`BerrySettings::from_config`], as a `[berries]` table); `default_range_mm` and
 /// `default_bias_mm` stand in for the flags left out.
 pub(crate) fn settings(
     args: &BerriesArgs,
     default_range_mm: Option<f64>,
     default_bias_mm: f64,
 ) -> Result<BerrySettings, CliError> {
-    let d = BerrySettings::of_chain(args.chain);
-    // An optional option: the flag's value, checked, or the chain's.
-    let option = |flag: &str, v: Option<f64>, chain: Option<f64>, hi: f64, unset: &str| {
-        Ok::<_, CliError>(above_zero(flag, v, hi, unset)?.or(chain))
+    // A flag given, checked; none leaves the chain's value.
+    let checked = |flag: &str, v: Option<f64>, lo: f64, hi: f64| {
+        v.map(|v| bounded(flag, v, lo, hi)).transpose()
     };
-    Ok(BerrySettings {
-        min_persistence_mm: bounded(
-            "--min-persistence-mm",
-            args.min_persistence_mm.unwrap_or(d.min_persistence_mm),
-            0.0,
-            100.0,
+    let table = BerriesConfig {
+        chain: args.chain,
+        min_persistence_mm: checked("--min-persistence-mm", args.min_persistence_mm, 0.0, 100.0)?,
+        max_range_mm: checked(
+            "--max-range-mm",
+            args.max_range_mm.or(default_range_mm),
+            1.0,
+            20_000.0,
         )?,
-        max_range_mm: match args.max_range_mm.or(default_range_mm) {
-            Some(r) => Some(bounded("--max-range-mm", r, 1.0, 20_000.0)?),
-            None => None,
-        },
-        edge_px: bounded(
-            "--edge-px",
-            args.edge_px.unwrap_or(f64::from(d.edge_px)),
-            0.0,
-            50.0,
-        )? as f32,
-        edge_radius_fraction: option(
+        edge_px: checked("--edge-px", args.edge_px, 0.0, 50.0)?,
+        edge_radius_fraction: above_zero(
             "--edge-radius-fraction",
             args.edge_radius_fraction,
-            d.edge_radius_fraction,
             1.0,
             "leave it out to ask the edge px of every peak, with --chain thesis",
         )?,
-        drop_off_mm: option(
+        drop_off_mm: above_zero(
             "--drop-off-mm",
             args.drop_off_mm,
-            d.drop_off_mm,
             100.0,
             "leave it out to count only the kept region's edge, with --chain thesis",
         )?,
-        outline_drop_mm: option(
+        outline_drop_mm: above_zero(
             "--outline-drop-mm",
             args.outline_drop_mm,
-            d.outline_drop_mm,
             100.0,
             "leave it out to grow spheres as the thesis, with --chain thesis",
         )?,
-        smooth_px: bounded(
-            "--smooth-px",
-            f64::from(args.smooth_px.unwrap_or(d.smooth_px)),
-            0.0,
-            5.0,
-        )? as u32,
-        max_step_mm: option(
+        smooth_px: checked("--smooth-px", args.smooth_px.map(f64::from), 0.0, 5.0)?
+            .map(|px| px as u32),
+        max_step_mm: above_zero(
             "--max-step-mm",
             args.max_step_mm,
-            d.max_step_mm,
             100.0,
             "leave it out to join every pair, with --chain thesis",
         )?,
-        smooth_max_diff_mm: option(
+        smooth_max_diff_mm: above_zero(
             "--smooth-max-diff-mm",
             args.smooth_max_diff_mm,
-            d.smooth_max_diff_mm,
             100.0,
             "leave it out to average every kept pixel, with --chain thesis",
         )?,
@@ -250,17 +234,10 @@ pub(crate) fn settings(
             0.0,
             30.0,
         )?,
-        growing: Growing {
-            overlap_allowed: bounded(
-                "--overlap-allowed",
-                args.overlap_allowed.unwrap_or(d.growing.overlap_allowed),
-                0.0,
-                1.0,
-            )?,
-            ..d.growing
-        },
-        ..d
-    })
+        overlap_allowed: checked("--overlap-allowed", args.overlap_allowed, 0.0, 1.0)?,
+        ..BerriesConfig::default()
+    };
+    Ok(BerrySettings::from_config(&table))
 }
 
 /// The detector settings as the JSON of `vinescan berries` echoes them, with the

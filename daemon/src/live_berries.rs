@@ -13,7 +13,6 @@ use crate::sinks::{Encoded, Outbox};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc};
 use vinescan_processing::berries::{BerryDetector, BerrySettings};
-use vinescan_processing::berry_sizing::Growing;
 use vinescan_protocol::capture::DepthFrame;
 use vinescan_protocol::config::BerriesConfig;
 use vinescan_protocol::scene3d;
@@ -56,30 +55,6 @@ pub struct BerrySink {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-/// The detector settings of a `[berries]` table: its chain's, with every key set
-/// over them.
-pub fn settings(cfg: &BerriesConfig) -> BerrySettings {
-    let chain = BerrySettings::of_chain(cfg.chain);
-    BerrySettings {
-        min_confidence: cfg.min_confidence,
-        max_range_mm: cfg.max_range_mm,
-        min_persistence_mm: cfg.min_persistence_mm.unwrap_or(chain.min_persistence_mm),
-        edge_px: cfg.edge_px.map_or(chain.edge_px, |px| px as f32),
-        edge_radius_fraction: cfg.edge_radius_fraction.or(chain.edge_radius_fraction),
-        drop_off_mm: cfg.drop_off_mm.or(chain.drop_off_mm),
-        outline_drop_mm: cfg.outline_drop_mm.or(chain.outline_drop_mm),
-        smooth_px: cfg.smooth_px.unwrap_or(chain.smooth_px),
-        max_step_mm: cfg.max_step_mm.or(chain.max_step_mm),
-        smooth_max_diff_mm: cfg.smooth_max_diff_mm.or(chain.smooth_max_diff_mm),
-        berry_bias_mm: cfg.berry_bias_mm,
-        growing: Growing {
-            overlap_allowed: cfg.overlap_allowed.unwrap_or(chain.growing.overlap_allowed),
-            ..chain.growing
-        },
-        ..chain
-    }
-}
-
 impl BerrySink {
     /// Starts the search thread for `cfg` (validated by the config loader).
     pub fn start(cfg: &BerriesConfig) -> std::io::Result<Self> {
@@ -87,7 +62,7 @@ impl BerrySink {
         let (tx, rx) = mpsc::sync_channel::<DepthFrame>(queue);
         let shared = Arc::new(Shared::default());
         let out = shared.clone();
-        let s = settings(cfg);
+        let s = BerrySettings::from_config(cfg);
         let stride = cfg.cloud_stride;
         let thread = std::thread::Builder::new()
             .name("berries".into())
@@ -181,7 +156,6 @@ mod tests {
     use super::*;
     use prost::Message;
     use vinescan_protocol::capture::{Distortion, Extrinsics, Intrinsics};
-    use vinescan_protocol::config::DetectorChain;
     use vinescan_protocol::proto::foxglove;
     use vinescan_protocol::time::Timestamp;
 
@@ -252,68 +226,5 @@ mod tests {
         assert_eq!(summary.frames_searched, 1);
         assert_eq!(messages.len(), 1);
         assert_eq!(messages[0].stream.name, "berries");
-    }
-
-    #[test]
-    fn every_detector_key_of_the_table_reaches_the_detector() {
-        let cfg = BerriesConfig {
-            min_confidence: 100,
-            max_range_mm: Some(500.0),
-            min_persistence_mm: Some(2.5),
-            edge_px: Some(6.0),
-            edge_radius_fraction: Some(0.2),
-            drop_off_mm: Some(5.0),
-            outline_drop_mm: Some(4.0),
-            overlap_allowed: Some(0.0),
-            smooth_px: Some(1),
-            max_step_mm: Some(1.0),
-            smooth_max_diff_mm: Some(2.0),
-            berry_bias_mm: 8.0,
-            ..BerriesConfig::default()
-        };
-        assert_eq!(
-            settings(&cfg),
-            BerrySettings {
-                min_confidence: 100,
-                max_range_mm: Some(500.0),
-                min_persistence_mm: 2.5,
-                edge_px: 6.0,
-                edge_radius_fraction: Some(0.2),
-                drop_off_mm: Some(5.0),
-                outline_drop_mm: Some(4.0),
-                smooth_px: 1,
-                max_step_mm: Some(1.0),
-                smooth_max_diff_mm: Some(2.0),
-                berry_bias_mm: 8.0,
-                growing: Growing {
-                    overlap_allowed: 0.0,
-                    ..Growing::default()
-                },
-                ..BerrySettings::default()
-            }
-        );
-        // Unset keys take the chain's values; a key set overrides the chain.
-        assert_eq!(
-            settings(&BerriesConfig::default()),
-            BerrySettings::default()
-        );
-        let recommended = BerriesConfig {
-            chain: DetectorChain::Recommended,
-            ..BerriesConfig::default()
-        };
-        assert_eq!(settings(&recommended), BerrySettings::recommended());
-        let over = BerriesConfig {
-            drop_off_mm: Some(4.0),
-            smooth_px: Some(2),
-            ..recommended
-        };
-        assert_eq!(
-            settings(&over),
-            BerrySettings {
-                drop_off_mm: Some(4.0),
-                smooth_px: 2,
-                ..BerrySettings::recommended()
-            }
-        );
     }
 }

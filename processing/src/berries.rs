@@ -35,7 +35,7 @@
 //! [`BerrySettings::default`] is the thesis's chain; [`BerrySettings::recommended`]
 //! the one `docs/VALIDATION.md` measured best on simulated ToF bunches.
 
-use crate::berry_sizing::{back_project, grow_spheres, grow_spheres_within, Growing};
+use crate::berry_sizing::{back_project, grow_spheres, grow_spheres_within, norm, Growing};
 use crate::depth_peaks::PeakFinder;
 use crate::drop_off::DropOff;
 use crate::edge_test::EdgeTest;
@@ -43,7 +43,7 @@ use crate::outline::{outline_radius_px, sphere_radius, TOLERANCE_PX};
 use crate::peak_snap::BoxMean;
 use crate::surface_mean::SurfaceMean;
 use vinescan_protocol::capture::DepthFrame;
-use vinescan_protocol::config::DetectorChain;
+use vinescan_protocol::config::{BerriesConfig, DetectorChain};
 
 /// Settings of [`BerryDetector`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -128,6 +128,31 @@ impl BerrySettings {
         }
     }
 
+    /// The detector settings of a `[berries]` table: its chain's, with every key set
+    /// over them (`vinescan berries` builds one from its flags). The table's numbers
+    /// are taken as they are: check them with [`BerriesConfig::validate`] first.
+    pub fn from_config(cfg: &BerriesConfig) -> Self {
+        let chain = Self::of_chain(cfg.chain);
+        Self {
+            min_confidence: cfg.min_confidence,
+            max_range_mm: cfg.max_range_mm,
+            min_persistence_mm: cfg.min_persistence_mm.unwrap_or(chain.min_persistence_mm),
+            edge_px: cfg.edge_px.map_or(chain.edge_px, |px| px as f32),
+            edge_radius_fraction: cfg.edge_radius_fraction.or(chain.edge_radius_fraction),
+            drop_off_mm: cfg.drop_off_mm.or(chain.drop_off_mm),
+            outline_drop_mm: cfg.outline_drop_mm.or(chain.outline_drop_mm),
+            smooth_px: cfg.smooth_px.unwrap_or(chain.smooth_px),
+            max_step_mm: cfg.max_step_mm.or(chain.max_step_mm),
+            smooth_max_diff_mm: cfg.smooth_max_diff_mm.or(chain.smooth_max_diff_mm),
+            berry_bias_mm: cfg.berry_bias_mm,
+            growing: Growing {
+                overlap_allowed: cfg.overlap_allowed.unwrap_or(chain.growing.overlap_allowed),
+                ..chain.growing
+            },
+            ..chain
+        }
+    }
+
     /// The chain `docs/VALIDATION.md` recommends for a ToF camera at lab distance,
     /// every option measured there on simulated bunches (the range mask and the
     /// camera's berry bias depend on the scene and the camera, and stay unset here):
@@ -188,10 +213,9 @@ fn counts(x: f64) -> u16 {
 }
 
 /// The radius of the sphere whose nearest point is `surface` (mm, camera frame) and
-/// whose outline is that of the surface around pixel `at` ([`outline_radius_px`], and
-/// [`TOLERANCE_PX`] more,
-/// looked for out to a little beyond an `r_max` sphere's image); infinite (no cap)
-/// where the outline is not seen.
+/// whose outline is that of the surface around pixel `at` ([`outline_radius_px`],
+/// looked for out to a little beyond an `r_max` sphere's image, and [`TOLERANCE_PX`]
+/// more); infinite (no cap) where the outline is not seen.
 fn outline_cap(
     depth: &[u16],
     kept: &[bool],
@@ -223,10 +247,6 @@ fn outline_cap(
         sphere_radius(norm(surface), angle)
     })
     .unwrap_or(f64::INFINITY)
-}
-
-fn norm(x: &[f64; 3]) -> f64 {
-    (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
 }
 
 /// Smoothed depth is searched for peaks in tenths of a depth unit (so up to 6553.5
@@ -629,5 +649,71 @@ mod tests {
         let found = BerryDetector::new().detect(&f, &drops);
         assert_eq!(found.len(), 1, "{found:?}");
         assert!(found[0].u < 180, "{found:?}");
+    }
+
+    #[test]
+    fn every_detector_key_of_the_table_reaches_the_detector() {
+        let cfg = BerriesConfig {
+            min_confidence: 100,
+            max_range_mm: Some(500.0),
+            min_persistence_mm: Some(2.5),
+            edge_px: Some(6.0),
+            edge_radius_fraction: Some(0.2),
+            drop_off_mm: Some(5.0),
+            outline_drop_mm: Some(4.0),
+            overlap_allowed: Some(0.0),
+            smooth_px: Some(1),
+            max_step_mm: Some(1.0),
+            smooth_max_diff_mm: Some(2.0),
+            berry_bias_mm: 8.0,
+            ..BerriesConfig::default()
+        };
+        assert_eq!(
+            BerrySettings::from_config(&cfg),
+            BerrySettings {
+                min_confidence: 100,
+                max_range_mm: Some(500.0),
+                min_persistence_mm: 2.5,
+                edge_px: 6.0,
+                edge_radius_fraction: Some(0.2),
+                drop_off_mm: Some(5.0),
+                outline_drop_mm: Some(4.0),
+                smooth_px: 1,
+                max_step_mm: Some(1.0),
+                smooth_max_diff_mm: Some(2.0),
+                berry_bias_mm: 8.0,
+                growing: Growing {
+                    overlap_allowed: 0.0,
+                    ..Growing::default()
+                },
+                ..BerrySettings::default()
+            }
+        );
+        // Unset keys take the chain's values; a key set overrides the chain.
+        assert_eq!(
+            BerrySettings::from_config(&BerriesConfig::default()),
+            BerrySettings::default()
+        );
+        let recommended = BerriesConfig {
+            chain: DetectorChain::Recommended,
+            ..BerriesConfig::default()
+        };
+        assert_eq!(
+            BerrySettings::from_config(&recommended),
+            BerrySettings::recommended()
+        );
+        let over = BerriesConfig {
+            drop_off_mm: Some(4.0),
+            smooth_px: Some(2),
+            ..recommended
+        };
+        assert_eq!(
+            BerrySettings::from_config(&over),
+            BerrySettings {
+                drop_off_mm: Some(4.0),
+                smooth_px: 2,
+                ..BerrySettings::recommended()
+            }
+        );
     }
 }

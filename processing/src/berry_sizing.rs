@@ -151,8 +151,13 @@ impl Default for Growing {
     }
 }
 
+/// The length of `x`.
+pub(crate) fn norm(x: &[f64; 3]) -> f64 {
+    (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
+}
+
 fn centre(x: &[f64; 3], r: f64) -> [f64; 3] {
-    let n = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+    let n = norm(x);
     if n > 0.0 {
         [
             x[0] + r * x[0] / n,
