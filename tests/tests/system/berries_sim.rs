@@ -39,7 +39,7 @@ const EDGE_FRACTION_GAIN: f64 = 0.04;
 const DROPS_GAIN: f64 = 0.02;
 /// Spheres no bigger than their outline raise the recall by at least this much over
 /// the same chain growing them as the thesis (measured, pooled over seeds 1–60:
-/// 0.892 → 0.908, seeds 1–8 in this test: see its output).
+/// 0.892 → 0.907; seeds 1–8 in this test: 0.926 → 0.943).
 const OUTLINE_GAIN: f64 = 0.01;
 /// Painted bunches give fewer peaks than this fraction of the unpainted ones' count.
 const PAINTED_RATIO: f64 = 0.85;
